@@ -1,0 +1,51 @@
+# halfcar_ros: set-up, build, demo, tests and benchmarks. Every target works from a fresh clone.
+SHELL := /bin/bash
+.DEFAULT_GOAL := demo
+
+VENV     := .venv
+PY       := $(VENV)/bin/python
+STAMP    := $(VENV)/.installed
+BUILT    := install/.built
+# Keep DDS on this machine and away from other runs (see README, "Networking").
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
+export PYTHONDONTWRITEBYTECODE := 1
+export MPLBACKEND := Agg
+
+SCENARIO ?= seed
+MODE     ?= lockstep
+SOURCES  := $(shell find halfcar_ros config -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.csv' \) 2>/dev/null) setup.py setup.cfg package.xml
+
+.PHONY: setup build demo test bench clean
+
+setup: $(STAMP)
+$(STAMP): requirements.txt requirements-test.txt
+	@python_exe=$$(scripts/find_python.sh) || exit 1; \
+	echo "[setup] creating $(VENV) with $$python_exe ($$($$python_exe --version))"; \
+	[ -x $(PY) ] || $$python_exe -m venv $(VENV) || { echo "error: '$$python_exe -m venv' failed; on Debian install python3-venv" >&2; exit 1; }
+	@echo "[setup] installing pinned packages (requirements.txt, requirements-test.txt)"
+	@$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt -r requirements-test.txt 2>&1 | grep -v "^WARNING: Location" || true
+	@$(PY) -c "import rclpy, std_msgs.msg, numpy, mcap, rosbags, matplotlib" || { echo "error: the virtual environment is incomplete; remove .venv and run make again" >&2; exit 1; }
+	@touch $(STAMP)
+
+build: $(BUILT)
+$(BUILT): $(STAMP) $(SOURCES)
+	@echo "[build] colcon build -> install/"
+	@mkdir -p log && source $(VENV)/bin/activate && colcon build --base-paths . --build-base build --install-base install \
+	    --event-handlers console_direct- summary- > log/colcon_build.txt 2>&1 \
+	    || { mkdir -p log; cat log/colcon_build.txt; echo "error: colcon build failed" >&2; exit 1; }
+	@touch $(BUILT)
+
+demo: $(BUILT)
+	@source $(VENV)/bin/activate && source install/setup.bash && \
+	    python -m halfcar_ros.cli.demo --scenario "$(SCENARIO)" --mode "$(MODE)" --out runs/demo
+
+test: $(BUILT)
+	@source $(VENV)/bin/activate && source install/setup.bash && \
+	    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python -m pytest -q test
+
+bench: $(BUILT)
+	@source $(VENV)/bin/activate && source install/setup.bash && python -m halfcar_ros.bench --out bench
+
+clean:
+	rm -rf build install log runs
