@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import functools
 import struct
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -122,7 +122,7 @@ class TopicLayout:
         return [prefix + blob[i * width : (i + 1) * width] for i in range(rows.shape[0])]
 
     def as_dict(self, values: Sequence[float] | FloatArray) -> dict[str, float]:
-        return {name: float(v) for name, v in zip(self.fields, values)}
+        return {name: float(v) for name, v in zip(self.fields, values, strict=False)}
 
     def row(self, mapping: Mapping[str, float]) -> FloatArray:
         """Values in field order from a ``{field: value}`` mapping (every field required)."""
@@ -219,7 +219,9 @@ def decode_rows(layout: TopicLayout, blobs: Sequence[bytes]) -> FloatArray:
     for i, blob in enumerate(blobs):
         label, data = decode_float64_multi_array(blob)
         if label != layout.label or data.shape != (layout.size,):
-            raise ValueError(f"{layout.name}: message {i} has layout '{label}' ({data.size} values), expected '{layout.label}'")
+            raise ValueError(
+                f"{layout.name}: message {i} has layout '{label}' ({data.size} values), expected '{layout.label}'"
+            )
         rows[i] = data
     return rows
 
@@ -232,12 +234,12 @@ def encode_clock(t: float) -> bytes:
 
 def decode_clock(blob: bytes) -> float:
     sec, nanosec = struct.unpack_from("<iI", blob, 4)
-    return sec + nanosec * 1e-9
+    return float(sec + nanosec * 1e-9)
 
 
 def split_time(t: float) -> tuple[int, int]:
     """Seconds and nanoseconds of ``t`` (rounded to the nearest nanosecond)."""
-    total = int(round(t * 1e9))
+    total = round(t * 1e9)
     return total // 1_000_000_000, total % 1_000_000_000
 
 

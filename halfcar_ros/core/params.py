@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import difflib
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping, Union
+from typing import Any, Union
 
 import yaml
 
-ParamValue = Union[bool, int, float, str]
+ParamValue = Union[bool, int, float, str]  # noqa: UP007 - runtime alias, Python 3.10
 
 #: Node names that may have their own section in a params file (besides ``/**``).
 NODE_NAMES: tuple[str, ...] = (
@@ -129,7 +130,9 @@ class ParamSpec:
             if self.choices is not None and value not in self.choices:
                 hint = _closest(value, self.choices)
                 raise ParamError(
-                    source, self.name, f"got '{value}'; allowed: {self.allowed()}" + (f" (did you mean '{hint}'?)" if hint else "")
+                    source,
+                    self.name,
+                    f"got '{value}'; allowed: {self.allowed()}" + (f" (did you mean '{hint}'?)" if hint else ""),
                 )
         if kind in (int, float):
             number = float(value)  # type: ignore[arg-type]
@@ -196,7 +199,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     # road
     ParamSpec("road.type", "sine", "", "road profile", choices=ROAD_TYPES),
     _positive("road.speed", 20.0, "m/s", "vehicle forward speed V (rear wheel delay (a+b)/V; ISO/CSV distance)"),
-    ParamSpec("road.rear_delay", True, "", "rear wheel meets the front wheel's road (a+b)/V later (else the same instant)"),
+    ParamSpec(
+        "road.rear_delay", True, "", "rear wheel meets the front wheel's road (a+b)/V later (else the same instant)"
+    ),
     _nonneg("road.sine_amplitude", 0.03, "m", "seed sine amplitude"),
     _positive("road.sine_frequency", 5.0, "Hz", "seed sine frequency"),
     _nonneg("road.bump_height", 0.05, "m", "bump height A"),
@@ -207,7 +212,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     _positive("road.iso_n_min", 0.011, "cycles/m", "lowest spatial frequency of the ISO synthesis"),
     _positive("road.iso_n_max", 2.83, "cycles/m", "highest spatial frequency of the ISO synthesis"),
     ParamSpec("road.iso_n_count", 400, "", "number of sinusoids in the ISO synthesis", low=10, high=100000),
-    ParamSpec("road.csv_path", "", "", "CSV road file: two columns, abscissa and height [m]; relative to the params file"),
+    ParamSpec(
+        "road.csv_path", "", "", "CSV road file: two columns, abscissa and height [m]; relative to the params file"
+    ),
     ParamSpec("road.csv_abscissa", "time", "", "first CSV column: time [s] or distance [m]", choices=CSV_ABSCISSAE),
     # controller
     ParamSpec("controller.algorithm", "composite", "", "control law", choices=ALGORITHMS),
@@ -235,7 +242,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     _positive("sim.duration", 5.0, "s", "run duration", high=1.0e6),
     ParamSpec("sim.mode", "lockstep", "", "timing mode", choices=MODES),
     _positive("sim.lockstep_timeout", 5.0, "s", "lockstep: wall time to wait for a step's command or road sample"),
-    _positive("sim.command_timeout", 0.005, "s", "realtime: command age after which the plant falls back to passive (u = 0)"),
+    _positive(
+        "sim.command_timeout", 0.005, "s", "realtime: command age after which the plant falls back to passive (u = 0)"
+    ),
 )
 
 SPECS: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA}
@@ -249,7 +258,7 @@ class VehicleParams:
     """Plant truth (MODEL.md section 4).  SI units."""
 
     M: float
-    I: float  # noqa: E741 - the model's symbol
+    I: float
     m_f: float
     m_r: float
     k_f: float
@@ -364,7 +373,7 @@ class SimParams:
     @property
     def steps(self) -> int:
         """Number of plant steps in the run (duration * rate, rounded)."""
-        return int(round(self.duration * self.rate_hz))
+        return round(self.duration * self.rate_hz)
 
 
 @dataclass(frozen=True)
@@ -378,7 +387,7 @@ class Params:
     sim: SimParams
     source: str = "<defaults>"
 
-    def with_values(self, **dotted: ParamValue) -> "Params":
+    def with_values(self, **dotted: ParamValue) -> Params:
         """A copy with some values replaced, e.g. ``p.with_values(**{"controller.algorithm": "passive"})``.
 
         Replacements are validated like a params file.
@@ -421,7 +430,9 @@ def params_from_mapping(values: Mapping[str, object], source: str, base_dir: Pat
         if name not in SPECS:
             hint = _closest(name, list(SPECS))
             raise ParamError(
-                source, name, "unknown parameter" + (f"; did you mean '{hint}'?" if hint else "; see README 'Parameters'")
+                source,
+                name,
+                "unknown parameter" + (f"; did you mean '{hint}'?" if hint else "; see README 'Parameters'"),
             )
     checked: dict[str, ParamValue] = {}
     for spec in SCHEMA:
@@ -444,17 +455,25 @@ def _cross_check(p: Params, source: str) -> None:
     if not c.I_min < c.I_max:
         raise ParamError(source, "controller.I_min", f"{c.I_min} must be below controller.I_max = {c.I_max}")
     if not c.M_min <= c.M_hat_0 <= c.M_max:
-        raise ParamError(source, "controller.M_hat_0", f"{c.M_hat_0} must lie in [M_min, M_max] = [{c.M_min}, {c.M_max}]")
+        raise ParamError(
+            source, "controller.M_hat_0", f"{c.M_hat_0} must lie in [M_min, M_max] = [{c.M_min}, {c.M_max}]"
+        )
     if not c.I_min <= c.I_hat_0 <= c.I_max:
-        raise ParamError(source, "controller.I_hat_0", f"{c.I_hat_0} must lie in [I_min, I_max] = [{c.I_min}, {c.I_max}]")
+        raise ParamError(
+            source, "controller.I_hat_0", f"{c.I_hat_0} must lie in [I_min, I_max] = [{c.I_min}, {c.I_max}]"
+        )
     r = p.road
     if not r.iso_n_min < r.iso_n_max:
         raise ParamError(source, "road.iso_n_min", f"{r.iso_n_min} must be below road.iso_n_max = {r.iso_n_max}")
     if r.type == "csv":
         if not r.csv_path:
-            raise ParamError(source, "road.csv_path", "road.type is 'csv' but no file is given; allowed: a CSV file path")
+            raise ParamError(
+                source, "road.csv_path", "road.type is 'csv' but no file is given; allowed: a CSV file path"
+            )
         if not Path(r.csv_path).is_file():
-            raise ParamError(source, "road.csv_path", f"file '{r.csv_path}' does not exist; allowed: an existing CSV file")
+            raise ParamError(
+                source, "road.csv_path", f"file '{r.csv_path}' does not exist; allowed: an existing CSV file"
+            )
     s = p.sim
     if s.steps < 1:
         raise ParamError(source, "sim.duration", f"{s.duration} s at {s.rate_hz} Hz is less than one step")
@@ -487,12 +506,13 @@ def read_params_file(path: str | Path, node: str | None = None) -> dict[str, obj
     sections: dict[str, dict[str, object]] = {}
     for key, section in document.items():
         name = str(key).lstrip("/") if str(key) != "/**" else "/**"
-        if name not in ("/**",) + NODE_NAMES:
+        if name not in ("/**", *NODE_NAMES):
             hint = _closest(name, list(NODE_NAMES))
             raise ParamError(
                 source,
                 "",
-                f"unknown node section '{key}'; allowed: /**, {', '.join(NODE_NAMES)}" + (f" (did you mean '{hint}'?)" if hint else ""),
+                f"unknown node section '{key}'; allowed: /**, {', '.join(NODE_NAMES)}"
+                + (f" (did you mean '{hint}'?)" if hint else ""),
             )
         if not isinstance(section, dict) or "ros__parameters" not in section:
             raise ParamError(source, "", f"section '{key}' must contain 'ros__parameters:'")
@@ -552,7 +572,15 @@ def markdown_table() -> str:
     """The README's parameter table: name, unit, default, allowed values, meaning."""
     rows = ["| parameter | unit | default | allowed | meaning |", "|---|---|---|---|---|"]
     for spec in SCHEMA:
-        default = f"'{spec.default}'" if isinstance(spec.default, str) else str(spec.default).lower() if isinstance(spec.default, bool) else f"{spec.default:g}" if isinstance(spec.default, float) else str(spec.default)
+        default = (
+            f"'{spec.default}'"
+            if isinstance(spec.default, str)
+            else str(spec.default).lower()
+            if isinstance(spec.default, bool)
+            else f"{spec.default:g}"
+            if isinstance(spec.default, float)
+            else str(spec.default)
+        )
         allowed = spec.allowed().replace(f" [{spec.unit}]", "") if spec.unit else spec.allowed()
         rows.append(f"| `{spec.name}` | {spec.unit} | {default} | {allowed} | {spec.description} |")
     return "\n".join(rows)
