@@ -75,8 +75,10 @@ def print_summary(result: RunResult, out: Path | None) -> None:
 
     metrics = run_metrics(result.as_fields(), result.params)
     algorithm = result.params.controller.algorithm
-    print(f"{algorithm}: {result.params.sim.duration:g} s simulated in {result.wall_time_s:.2f} s "
-          f"({result.realtime_factor:.0f}x real time)")
+    print(
+        f"{algorithm}: {result.params.sim.duration:g} s simulated in {result.wall_time_s:.2f} s "
+        f"({result.realtime_factor:.0f}x real time)"
+    )
     for name, entry in metrics.items():
         print(f"  {name:32s} {entry['value']:>14.6g} {entry['unit']}")
     if out is not None:
