@@ -212,6 +212,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     _positive("road.iso_n_min", 0.011, "cycles/m", "lowest spatial frequency of the ISO synthesis"),
     _positive("road.iso_n_max", 2.83, "cycles/m", "highest spatial frequency of the ISO synthesis"),
     ParamSpec("road.iso_n_count", 400, "", "number of sinusoids in the ISO synthesis", low=10, high=100000),
+    _nonneg("road.iso_fade_length", 5.0, "m", "ISO road fades in over this distance so it starts level (0: off)"),
     ParamSpec(
         "road.csv_path", "", "", "CSV road file: two columns, abscissa and height [m]; relative to the params file"
     ),
@@ -325,6 +326,7 @@ class RoadParams:
     iso_n_min: float
     iso_n_max: float
     iso_n_count: int
+    iso_fade_length: float
     csv_path: str
     csv_abscissa: str
 

@@ -1,0 +1,529 @@
+"""The half-car plant: MODEL.md sections 1-3 with exact geometry, and its fixed-step RK4 runner.
+
+State (MODEL.md section 1), deviations from static equilibrium, SI units::
+
+    x = [z_c, z_c_dot, phi, phi_dot, z_f, z_f_dot, z_r, z_r_dot]     [m, m/s, rad, rad/s, m, m/s, m, m/s]
+
+``z_c`` body heave at the centre of gravity (up positive), ``phi`` pitch (positive when the front
+rises), ``z_f``/``z_r`` wheel displacements (up positive).  ``road4 = (z_rf, z_rr, z_rf_dot,
+z_rr_dot)`` is the road under the front and rear tyre [m, m/s].
+
+Physics (MODEL.md sections 1-3)::
+
+    d_f = z_c + a sin(phi) - z_f            d_f_dot = z_c_dot + a cos(phi) phi_dot - z_f_dot
+    d_r = z_c - b sin(phi) - z_r            d_r_dot = z_c_dot - b cos(phi) phi_dot - z_r_dot
+    F_s = k d + k_n d^3                      (spring, tension positive; cubic term optional)
+    F_d = c d_dot                            (c = c_ext if d_dot > 0 else c_comp when asymmetric)
+    F_t = k_t (z_w - z_road) + c_t (z_w_dot - z_road_dot)     (dynamic tyre force, + = unloading)
+    M   z_c_ddot = -(F_sf + F_df) - (F_sr + F_dr) + u_f + u_r
+    I   phi_ddot =  a cos(phi) (u_f - F_sf - F_df) - b cos(phi) (u_r - F_sr - F_dr)
+    m_f z_f_ddot =  F_sf + F_df - u_f - F_tf
+    m_r z_r_ddot =  F_sr + F_dr - u_r - F_tr
+
+Actuator forces ``u_f, u_r`` act between body and wheel, positive pushes the body up and the
+wheel down; the plant clips them to ``[-u_max, u_max]`` (MODEL.md section 2, seed eq. 11) whatever
+it is commanded.  A NaN command is refused (``ValueError``) rather than silently integrated.
+
+Departure from the seed paper: the seed's pitch equation uses the constant moment arms ``a``,
+``b``; this plant uses ``a cos(phi)``, ``b cos(phi)``, the arms that make the moments consistent
+with the ``sin(phi)`` suspension travel (virtual work), so that the energy balance of MODEL.md
+section 3 holds exactly (:meth:`HalfCarPlant.energy`, :meth:`HalfCarPlant.power_terms`).  The
+damper's asymmetric branch uses ``c_comp`` for ``d_dot <= 0`` (the force is continuous at 0).
+
+Timing convention (also in :mod:`halfcar_ros.topics`): t_k = k h, h = ``params.sim.dt``.  The
+command given to :meth:`PlantRunner.advance` at step k is held (zero-order) over [t_k, t_(k+1)].
+:meth:`PlantRunner.state_row` at t_k reports the state x(t_k) and, as ``u_f, u_r``, the *applied*
+(saturated) command held over the previous step [t_(k-1), t_k] (zero at k = 0); the accelerations
+``z_c_ddot, phi_ddot`` and tyre forces in that row are evaluated at t_k with that same command,
+i.e. they are the left limits at t_k (the acceleration jumps when the next command takes over).
+
+Speed: the inner loop (:func:`_make_accelerations`, :func:`_make_stepper`) works on plain Python
+floats with :mod:`math`; numpy appears only at the API edges.  ``scripts/bench_plant.py`` prints
+the cost of one plant step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from halfcar_ros.core.params import Params, VehicleParams
+from halfcar_ros.topics import ROAD
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Names of the 8 state components, MODEL.md order.
+STATE_NAMES: tuple[str, ...] = ("z_c", "z_c_dot", "phi", "phi_dot", "z_f", "z_f_dot", "z_r", "z_r_dot")
+
+# (z_c, vz, phi, vphi, z_f, vf, z_r, vr, u_f, u_r, z_rf, z_rr, v_rf, v_rr) -> (a_zc, a_phi, a_zf, a_zr)
+AccelFn = Callable[
+    [float, float, float, float, float, float, float, float, float, float, float, float, float, float],
+    tuple[float, float, float, float],
+]
+State8 = tuple[float, float, float, float, float, float, float, float]
+Road4 = tuple[float, float, float, float]
+StepFn = Callable[[State8, float, float, Sequence[float]], State8]
+
+
+@dataclass(frozen=True)
+class PowerTerms:
+    """The power flows of MODEL.md section 3 [W]; ``dE/dt = p_act - p_damp - p_tyre_damp + p_road``."""
+
+    p_act: float  #: actuator mechanical power u_f d_f_dot + u_r d_r_dot (+ = actuator supplies energy)
+    p_damp: float  #: suspension damper dissipation F_df d_f_dot + F_dr d_r_dot (>= 0)
+    p_tyre_damp: float  #: tyre damper dissipation c_tf (z_f_dot - z_rf_dot)^2 + c_tr (...)^2 (>= 0)
+    p_road: float  #: work rate of the road on the tyres -(F_tf z_rf_dot + F_tr z_rr_dot)
+
+    @property
+    def dE_dt(self) -> float:
+        """Right-hand side of the energy balance [W]."""
+        return self.p_act - self.p_damp - self.p_tyre_damp + self.p_road
+
+
+def _make_accelerations(v: VehicleParams) -> AccelFn:
+    """The plant's equations of motion as a closure over the vehicle constants (hot path, floats only).
+
+    The command is used as given (saturate before calling).  This is the single definition of the
+    accelerations; every other method of this module calls it.
+    """
+    a = v.a
+    b = v.b
+    kf = v.k_f
+    kr = v.k_r
+    knf = v.k_nf
+    knr = v.k_nr
+    cf = v.c_f
+    cr = v.c_r
+    cfc = v.c_f_comp if v.damper_asymmetric else v.c_f
+    crc = v.c_r_comp if v.damper_asymmetric else v.c_r
+    ktf = v.k_tf
+    ktr = v.k_tr
+    ctf = v.c_tf
+    ctr = v.c_tr
+    inv_M = 1.0 / v.M
+    inv_I = 1.0 / v.I
+    inv_mf = 1.0 / v.m_f
+    inv_mr = 1.0 / v.m_r
+    sin = math.sin
+    cos = math.cos
+
+    def accelerations(
+        zc: float,
+        vz: float,
+        ph: float,
+        vp: float,
+        zf: float,
+        vf: float,
+        zr: float,
+        vr: float,
+        uf: float,
+        ur: float,
+        rf: float,
+        rr: float,
+        vrf: float,
+        vrr: float,
+    ) -> tuple[float, float, float, float]:
+        sp = sin(ph)
+        cp = cos(ph)
+        df = zc + a * sp - zf
+        dr = zc - b * sp - zr
+        acp = a * cp * vp
+        bcp = b * cp * vp
+        dfd = vz + acp - vf
+        drd = vz - bcp - vr
+        # net force of the suspension on the wheel (spring + damper - actuator), N
+        gf = df * (kf + knf * df * df) + (cf if dfd > 0.0 else cfc) * dfd - uf
+        gr = dr * (kr + knr * dr * dr) + (cr if drd > 0.0 else crc) * drd - ur
+        ftf = ktf * (zf - rf) + ctf * (vf - vrf)
+        ftr = ktr * (zr - rr) + ctr * (vr - vrr)
+        return (
+            -(gf + gr) * inv_M,
+            (b * gr - a * gf) * cp * inv_I,
+            (gf - ftf) * inv_mf,
+            (gr - ftr) * inv_mr,
+        )
+
+    return accelerations
+
+
+def _hermite_coefficients(s: float) -> tuple[float, float, float, float, float, float, float, float]:
+    """Cubic Hermite basis on the unit interval at ``s``: value and d/ds weights of (y0, y1, m0, m1)."""
+    s2 = s * s
+    s3 = s2 * s
+    return (
+        2.0 * s3 - 3.0 * s2 + 1.0,  # h00
+        -2.0 * s3 + 3.0 * s2,  # h01
+        s3 - 2.0 * s2 + s,  # h10
+        s3 - s2,  # h11
+        6.0 * s2 - 6.0 * s,  # h00'
+        -6.0 * s2 + 6.0 * s,  # h01'
+        3.0 * s2 - 4.0 * s + 1.0,  # h10'
+        3.0 * s2 - 2.0 * s,  # h11'
+    )
+
+
+def hermite_road(road_row: Sequence[float], s: float, h: float) -> tuple[float, float, float, float]:
+    """Road4 at the fraction ``s`` in [0, 1] of step k from a ROAD row (values + rates at both ends).
+
+    The cubic Hermite polynomial matches value and rate at t_k and t_k + h; its error is
+    ``f''''(xi)/24 (t - t_k)^2 (t - t_k - h)^2`` in value (at most ``h^4 max|f''''| / 384``, at mid-step).
+    """
+    _, _, zf0, zr0, vf0, vr0, zf1, zr1, vf1, vr1 = (float(v) for v in road_row)
+    h00, h01, h10, h11, d00, d01, d10, d11 = _hermite_coefficients(s)
+    return (
+        h00 * zf0 + h01 * zf1 + h * (h10 * vf0 + h11 * vf1),
+        h00 * zr0 + h01 * zr1 + h * (h10 * vr0 + h11 * vr1),
+        (d00 * zf0 + d01 * zf1) / h + d10 * vf0 + d11 * vf1,
+        (d00 * zr0 + d01 * zr1) / h + d10 * vr0 + d11 * vr1,
+    )
+
+
+def _make_stepper(v: VehicleParams, h: float, substeps: int) -> StepFn:
+    """One plant step of length ``h``: ``substeps`` classical RK4 substeps, road by cubic Hermite.
+
+    ``step(x, u_f, u_r, road)`` with ``road`` the 10 ROAD-row values (``t, k`` then the road at both
+    ends of the step); the command must already be saturated.  Floats only.
+    """
+    acc = _make_accelerations(v)
+    n = substeps
+    dt = h / n
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    # Hermite weights at the RK4 stage times s = j/n (j = 0..n) and (j + 1/2)/n (j = 0..n-1).
+    grid = [_hermite_coefficients(j / n) for j in range(n + 1)]
+    mids = [_hermite_coefficients((j + 0.5) / n) for j in range(n)]
+    inv_h = 1.0 / h
+
+    def road_at(
+        c: tuple[float, float, float, float, float, float, float, float], r: Sequence[float]
+    ) -> tuple[float, float, float, float]:
+        h00, h01, h10, h11, d00, d01, d10, d11 = c
+        return (
+            h00 * r[2] + h01 * r[6] + h * (h10 * r[4] + h11 * r[8]),
+            h00 * r[3] + h01 * r[7] + h * (h10 * r[5] + h11 * r[9]),
+            (d00 * r[2] + d01 * r[6]) * inv_h + d10 * r[4] + d11 * r[8],
+            (d00 * r[3] + d01 * r[7]) * inv_h + d10 * r[5] + d11 * r[9],
+        )
+
+    def step(x: State8, uf: float, ur: float, r: Sequence[float]) -> State8:
+        zc, vz, ph, vp, zf, vf, zr, vr = x
+        roads: tuple[tuple[Road4, Road4, Road4], ...]
+        if n == 1:
+            # ends exactly as given; the mid-step from the closed-form Hermite midpoint
+            q0 = (r[2], r[3], r[4], r[5])
+            q1 = (r[6], r[7], r[8], r[9])
+            qm = (
+                0.5 * (r[2] + r[6]) + 0.125 * h * (r[4] - r[8]),
+                0.5 * (r[3] + r[7]) + 0.125 * h * (r[5] - r[9]),
+                1.5 * (r[6] - r[2]) * inv_h - 0.25 * (r[4] + r[8]),
+                1.5 * (r[7] - r[3]) * inv_h - 0.25 * (r[5] + r[9]),
+            )
+            roads = ((q0, qm, q1),)
+        else:
+            ends = [road_at(c, r) for c in grid]
+            roads = tuple((ends[j], road_at(mids[j], r), ends[j + 1]) for j in range(n))
+        for q0, qm, q1 in roads:
+            a1, b1, c1, e1 = acc(zc, vz, ph, vp, zf, vf, zr, vr, uf, ur, q0[0], q0[1], q0[2], q0[3])
+            a2, b2, c2, e2 = acc(
+                zc + half * vz,
+                vz + half * a1,
+                ph + half * vp,
+                vp + half * b1,
+                zf + half * vf,
+                vf + half * c1,
+                zr + half * vr,
+                vr + half * e1,
+                uf,
+                ur,
+                qm[0],
+                qm[1],
+                qm[2],
+                qm[3],
+            )
+            vz2 = vz + half * a1
+            vp2 = vp + half * b1
+            vf2 = vf + half * c1
+            vr2 = vr + half * e1
+            vz3 = vz + half * a2
+            vp3 = vp + half * b2
+            vf3 = vf + half * c2
+            vr3 = vr + half * e2
+            a3, b3, c3, e3 = acc(
+                zc + half * vz2,
+                vz3,
+                ph + half * vp2,
+                vp3,
+                zf + half * vf2,
+                vf3,
+                zr + half * vr2,
+                vr3,
+                uf,
+                ur,
+                qm[0],
+                qm[1],
+                qm[2],
+                qm[3],
+            )
+            vz4 = vz + dt * a3
+            vp4 = vp + dt * b3
+            vf4 = vf + dt * c3
+            vr4 = vr + dt * e3
+            a4, b4, c4, e4 = acc(
+                zc + dt * vz3,
+                vz4,
+                ph + dt * vp3,
+                vp4,
+                zf + dt * vf3,
+                vf4,
+                zr + dt * vr3,
+                vr4,
+                uf,
+                ur,
+                q1[0],
+                q1[1],
+                q1[2],
+                q1[3],
+            )
+            zc += sixth * (vz + 2.0 * (vz2 + vz3) + vz4)
+            ph += sixth * (vp + 2.0 * (vp2 + vp3) + vp4)
+            zf += sixth * (vf + 2.0 * (vf2 + vf3) + vf4)
+            zr += sixth * (vr + 2.0 * (vr2 + vr3) + vr4)
+            vz += sixth * (a1 + 2.0 * (a2 + a3) + a4)
+            vp += sixth * (b1 + 2.0 * (b2 + b3) + b4)
+            vf += sixth * (c1 + 2.0 * (c2 + c3) + c4)
+            vr += sixth * (e1 + 2.0 * (e2 + e3) + e4)
+        return (zc, vz, ph, vp, zf, vf, zr, vr)
+
+    return step
+
+
+def _as_floats(values: Sequence[float] | FloatArray, size: int, what: str) -> list[float]:
+    out = values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+    if len(out) != size:
+        raise ValueError(f"{what}: expected {size} values, got {len(out)}")
+    return out
+
+
+class HalfCarPlant:
+    """The 8-state half-car of MODEL.md sections 1-3 (exact geometry, optional cubic spring and
+    asymmetric damper, actuator saturation).  Array-in / array-out API for analysis and tests;
+    :class:`PlantRunner` is the fast stepping loop built on the same equations.
+    """
+
+    def __init__(self, vehicle: VehicleParams) -> None:
+        self.vehicle = vehicle
+        self.u_max = vehicle.u_max
+        self._acc = _make_accelerations(vehicle)
+
+    def saturate(self, u: float) -> float:
+        """``u`` clipped to ``[-u_max, u_max]`` [N]; NaN raises ``ValueError``."""
+        if u != u:
+            raise ValueError("actuator command is NaN")
+        lim = self.u_max
+        return lim if u > lim else -lim if u < -lim else float(u)
+
+    def derivatives(
+        self, x: Sequence[float] | FloatArray, u_f: float, u_r: float, road4: Sequence[float] | FloatArray
+    ) -> FloatArray:
+        """dx/dt (8,) at state ``x`` with commanded forces ``u_f, u_r`` [N] (saturated here) on ``road4``."""
+        zc, vz, ph, vp, zf, vf, zr, vr = _as_floats(x, 8, "state")
+        rf, rr, vrf, vrr = _as_floats(road4, 4, "road4")
+        az, ap, af, ar = self._acc(
+            zc, vz, ph, vp, zf, vf, zr, vr, self.saturate(u_f), self.saturate(u_r), rf, rr, vrf, vrr
+        )
+        return np.array([vz, az, vp, ap, vf, af, vr, ar], dtype=np.float64)
+
+    def travel(self, x: Sequence[float] | FloatArray) -> tuple[float, float, float, float]:
+        """Suspension travel and rate ``(d_f, d_r, d_f_dot, d_r_dot)`` [m, m/s], positive = extension."""
+        zc, vz, ph, vp, zf, vf, zr, vr = _as_floats(x, 8, "state")
+        v = self.vehicle
+        sp, cp = math.sin(ph), math.cos(ph)
+        return (zc + v.a * sp - zf, zc - v.b * sp - zr, vz + v.a * cp * vp - vf, vz - v.b * cp * vp - vr)
+
+    def suspension_forces(self, x: Sequence[float] | FloatArray) -> tuple[float, float, float, float]:
+        """Spring and damper forces ``(F_sf, F_df, F_sr, F_dr)`` [N], tension positive."""
+        v = self.vehicle
+        df, dr, dfd, drd = self.travel(x)
+        cf = v.c_f if (dfd > 0.0 or not v.damper_asymmetric) else v.c_f_comp
+        cr = v.c_r if (drd > 0.0 or not v.damper_asymmetric) else v.c_r_comp
+        return (v.k_f * df + v.k_nf * df**3, cf * dfd, v.k_r * dr + v.k_nr * dr**3, cr * drd)
+
+    def tyre_forces(self, x: Sequence[float] | FloatArray, road4: Sequence[float] | FloatArray) -> tuple[float, float]:
+        """Dynamic tyre forces ``(F_tf, F_tr)`` [N], positive = tyre unloading (MODEL.md section 2)."""
+        _, _, _, _, zf, vf, zr, vr = _as_floats(x, 8, "state")
+        rf, rr, vrf, vrr = _as_floats(road4, 4, "road4")
+        v = self.vehicle
+        return (v.k_tf * (zf - rf) + v.c_tf * (vf - vrf), v.k_tr * (zr - rr) + v.c_tr * (vr - vrr))
+
+    def energy(self, x: Sequence[float] | FloatArray, road4: Sequence[float] | FloatArray) -> float:
+        """Mechanical energy E [J] of MODEL.md section 3 (kinetic + suspension springs + tyre springs).
+
+        Gravity is absent because the state is a deviation from static equilibrium.
+        """
+        _, vz, _, vp, zf, vf, zr, vr = _as_floats(x, 8, "state")
+        rf, rr, _, _ = _as_floats(road4, 4, "road4")
+        v = self.vehicle
+        df, dr, _, _ = self.travel(x)
+        return (
+            0.5 * (v.M * vz * vz + v.I * vp * vp + v.m_f * vf * vf + v.m_r * vr * vr)
+            + 0.5 * v.k_f * df**2
+            + 0.25 * v.k_nf * df**4
+            + 0.5 * v.k_r * dr**2
+            + 0.25 * v.k_nr * dr**4
+            + 0.5 * v.k_tf * (zf - rf) ** 2
+            + 0.5 * v.k_tr * (zr - rr) ** 2
+        )
+
+    def power_terms(
+        self, x: Sequence[float] | FloatArray, u_f: float, u_r: float, road4: Sequence[float] | FloatArray
+    ) -> PowerTerms:
+        """The power flows of MODEL.md section 3 [W] at state ``x`` with (saturated) command and road."""
+        _, _, _, _, _, vf, _, vr = _as_floats(x, 8, "state")
+        _, _, vrf, vrr = _as_floats(road4, 4, "road4")
+        v = self.vehicle
+        uf, ur = self.saturate(u_f), self.saturate(u_r)
+        _, _, dfd, drd = self.travel(x)
+        _, fdf, _, fdr = self.suspension_forces(x)
+        ftf, ftr = self.tyre_forces(x, road4)
+        return PowerTerms(
+            p_act=uf * dfd + ur * drd,
+            p_damp=fdf * dfd + fdr * drd,
+            p_tyre_damp=v.c_tf * (vf - vrf) ** 2 + v.c_tr * (vr - vrr) ** 2,
+            p_road=-(ftf * vrf + ftr * vrr),
+        )
+
+
+class PlantRunner:
+    """The plant node's whole logic: the state, the held command, and the fixed-step RK4 integration.
+
+    Shared by the offline closed loop (:mod:`halfcar_ros.core.simulation`) and the plant node.
+    Usage per step k::
+
+        row = runner.state_row(road_row_k)     # STATE row at t_k (command of the previous step)
+        runner.advance(u_cmd_k, road_row_k)    # integrate [t_k, t_(k+1)] with u_cmd_k held
+
+    ``road_row_k`` is the ROAD row of step k (:meth:`halfcar_ros.core.roads.RoadProfile.row`): road
+    value and rate at t_k and at t_(k+1).  Inside the step the road is the cubic Hermite polynomial
+    through those (exact for a cubic road; error <= h^4 max|z''''|/384 otherwise), sampled at the RK4
+    stage times of each of the ``sim.substeps`` substeps.
+    """
+
+    def __init__(self, params: Params) -> None:
+        self.params = params
+        self.plant = HalfCarPlant(params.vehicle)
+        self.h = params.sim.dt
+        self.substeps = params.sim.substeps
+        self._acc = _make_accelerations(params.vehicle)
+        self._step = _make_stepper(params.vehicle, self.h, self.substeps)
+        self._umax = params.vehicle.u_max
+        self._a = params.vehicle.a
+        self._b = params.vehicle.b
+        v = params.vehicle
+        self._tyre = (v.k_tf, v.c_tf, v.k_tr, v.c_tr)
+        init = params.initial.as_tuple()
+        self._x: State8 = (init[0], init[1], init[2], init[3], init[4], init[5], init[6], init[7])
+        self._k = 0
+        self._uf = 0.0
+        self._ur = 0.0
+
+    @property
+    def k(self) -> int:
+        """Current step index (the state is x(t_k))."""
+        return self._k
+
+    @property
+    def t(self) -> float:
+        """Current time t_k = k h [s]."""
+        return self._k * self.h
+
+    @property
+    def x(self) -> FloatArray:
+        """Current state (8,), MODEL.md order (a copy)."""
+        return np.array(self._x, dtype=np.float64)
+
+    @property
+    def u_applied(self) -> tuple[float, float]:
+        """The saturated command held over the previous step (0, 0 before the first advance) [N]."""
+        return (self._uf, self._ur)
+
+    def state_row(
+        self, road_row: Sequence[float] | FloatArray, command_age: float = 0.0, passive_fallback: float = 0.0
+    ) -> FloatArray:
+        """The STATE row at t_k (field order of :data:`halfcar_ros.topics.STATE`).
+
+        ``road_row`` is the ROAD row of step k; its road at t_k (``z_rf, z_rr, z_rf_dot, z_rr_dot``)
+        enters the tyre forces and accelerations and is copied into the row.  ``u_f, u_r`` are the
+        applied command of the previous step (see the module's timing convention);
+        ``command_age`` [s] and ``passive_fallback`` (1.0 when the plant fell back to u = 0) are
+        the node's and are copied.
+        """
+        r = road_row.tolist() if isinstance(road_row, np.ndarray) else [float(v) for v in road_row]
+        zc, vz, ph, vp, zf, vf, zr, vr = self._x
+        uf, ur = self._uf, self._ur
+        rf, rr, vrf, vrr = r[2], r[3], r[4], r[5]
+        az, ap, _, _ = self._acc(zc, vz, ph, vp, zf, vf, zr, vr, uf, ur, rf, rr, vrf, vrr)
+        sp = math.sin(ph)
+        cp = math.cos(ph)
+        a, b = self._a, self._b
+        ktf, ctf, ktr, ctr = self._tyre
+        k = self._k
+        return np.array(
+            (
+                k * self.h,
+                float(k),
+                zc,
+                vz,
+                ph,
+                vp,
+                zf,
+                vf,
+                zr,
+                vr,
+                zc + a * sp - zf,
+                zc - b * sp - zr,
+                vz + a * cp * vp - vf,
+                vz - b * cp * vp - vr,
+                az,
+                ap,
+                ktf * (zf - rf) + ctf * (vf - vrf),
+                ktr * (zr - rr) + ctr * (vr - vrr),
+                uf,
+                ur,
+                rf,
+                rr,
+                vrf,
+                vrr,
+                float(command_age),
+                float(passive_fallback),
+            ),
+            dtype=np.float64,
+        )
+
+    def advance(self, u_cmd: Sequence[float] | FloatArray, road_row: Sequence[float] | FloatArray) -> None:
+        """Integrate step k -> k+1 with ``u_cmd = (u_f, u_r)`` [N] saturated to ±u_max and held.
+
+        ``road_row`` must be the ROAD row of step k (its ``k`` field is checked: ``ValueError``
+        otherwise).  A NaN command raises ``ValueError`` and leaves the plant unchanged.
+        """
+        if isinstance(u_cmd, np.ndarray):
+            uf, ur = u_cmd.tolist()
+        else:
+            uf, ur = float(u_cmd[0]), float(u_cmd[1])
+        r = road_row.tolist() if isinstance(road_row, np.ndarray) else [float(v) for v in road_row]
+        if len(r) != ROAD.size:
+            raise ValueError(f"road row: expected {ROAD.size} values, got {len(r)}")
+        if r[1] != self._k:
+            raise ValueError(f"road row is for step {r[1]:g} but the plant is at step {self._k}")
+        if uf != uf or ur != ur:
+            raise ValueError(f"actuator command at step {self._k} is NaN: ({uf}, {ur})")
+        lim = self._umax
+        uf = lim if uf > lim else -lim if uf < -lim else uf
+        ur = lim if ur > lim else -lim if ur < -lim else ur
+        self._x = self._step(self._x, uf, ur, r)
+        self._uf = uf
+        self._ur = ur
+        self._k += 1

@@ -1,0 +1,403 @@
+"""Road profiles under the front and rear tyre (MODEL.md section 8), as functions of time.
+
+``make_road(params)`` builds a :class:`RoadProfile` from ``params.road`` (and the wheelbase
+``a + b`` of ``params.vehicle``).  All heights in m, rates in m/s, time in s, distance in m.
+
+* ``sine``: the seed road ``z(t) = A sin(2 pi f t)`` (defaults A = 0.03 m, f = 5 Hz: 0.03 sin(10 pi t)).
+* ``bump``: ``z(t) = A/2 (1 - cos(2 pi V (t - t_0)/L))`` for ``t_0 <= t <= t_0 + L/V``, else 0
+  (value and rate are continuous; the curvature jumps at both ends).
+* ``iso8608``: ISO 8608 class A..H, displacement PSD ``G_d(n) = G_d(n_0) (n/n_0)^-2``,
+  ``n_0 = 0.1`` cycles/m, synthesised as ``h(x) = sum_i sqrt(2 G_d(n_i) dn_i) cos(2 pi n_i x + psi_i)``.
+  The ``iso_n_count`` components split ``[iso_n_min, iso_n_max]`` into geometric (log-equal) bands;
+  ``n_i`` is the band's geometric centre and ``dn_i`` its width, which makes ``G_d(n_i) dn_i`` the
+  exact integral of ``G_d`` over the band for the ``n^-2`` law (and avoids the period ``1/dn`` of
+  an equally spaced synthesis).  Phases ``psi_i`` are uniform on [0, 2 pi) from
+  ``numpy.random.default_rng(iso_seed)``: the same seed gives the same road.  Driven at ``x = V t``.
+  So that the road starts level (the plant starts at static equilibrium), ``h`` is faded in over
+  the first ``iso_fade_length`` metres by ``w(x) = (1 - cos(pi x/X))/2`` (C1; 0 disables the fade).
+  :meth:`IsoRoad.height` is the raw, untapered profile.
+* ``csv``: a measured profile, two columns (time [s] or distance [m] per ``csv_abscissa``, height
+  [m]), comma, semicolon or whitespace separated, one optional header line, ``#`` comments and
+  blank lines ignored.  Between the points the height is the C1 cubic Hermite spline whose knot
+  slopes are the three-point (non-uniform) finite differences ``(h_0 s_1 + h_1 s_0)/(h_0 + h_1)``
+  of the adjacent secant slopes ``s_0, s_1`` over intervals ``h_0, h_1`` (exact for quadratics;
+  one-sided secants at the ends); the rate is that spline's exact derivative.  Before the first
+  and after the last point the height is held (rate 0).  The file should start at height 0, as the
+  plant starts on a level road.  Bad files raise :class:`ParamError` naming the file and the line.
+* ``flat``: zero.
+
+Rear wheel: with ``road.rear_delay`` it meets the front wheel's road ``tau = (a + b)/V`` later,
+``z_rr(t) = z_rf(t - tau)``; without it the same instant (``tau = 0``).
+
+Before the road starts (``t < 0``, in particular ``t < tau`` for the delayed rear wheel) the road
+is 0.  For the seed sine this makes a kink at the rear wheel at ``t = tau`` (the rate jumps from 0
+to ``2 pi f A``), so an RK4 plant loses its fourth order over that one step (MODEL.md section 3).
+
+One-sided limits: where the rate jumps (the sine's start, a CSV profile's ends), :meth:`sample`
+gives the right limit (the road ahead); :meth:`row` gives, for step k, the right limit at t_k and
+the left limit at t_(k+1), so that the plant's Hermite interpolation over [t_k, t_(k+1)] sees the
+road of that step only.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from halfcar_ros.core.params import ParamError, Params, RoadParams
+from halfcar_ros.topics import ROAD
+
+FloatArray = npt.NDArray[np.float64]
+
+#: ISO 8608 class means G_d(n_0) [m^3] at n_0 = 0.1 cycles/m, classes A..H.
+ISO_GD_N0: dict[str, float] = {
+    "A": 16e-6,
+    "B": 64e-6,
+    "C": 256e-6,
+    "D": 1024e-6,
+    "E": 4096e-6,
+    "F": 16384e-6,
+    "G": 65536e-6,
+    "H": 262144e-6,
+}
+ISO_N0 = 0.1  #: reference spatial frequency [cycles/m]
+
+_CHUNK = 2048  # rows cached per evaluation by RoadProfile.row
+
+
+class RoadProfile:
+    """A road under both tyres.  Subclasses define the front road ``_front(t, left)`` for t >= 0.
+
+    ``delay`` is the rear wheel's delay ``tau`` [s].
+    """
+
+    kind = "road"
+
+    def __init__(self, delay: float) -> None:
+        if not delay >= 0.0:
+            raise ValueError(f"rear delay must be >= 0, got {delay}")
+        self.delay = float(delay)
+        self._cache_dt = -1.0
+        self._cache_k0 = -1
+        self._cache: FloatArray = np.empty((0, ROAD.size))
+
+    def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
+        """Front road height [m] and rate [m/s] at times ``t`` (only t >= 0 is used)."""
+        raise NotImplementedError
+
+    def front(self, t: FloatArray | float, left: bool = False) -> tuple[FloatArray, FloatArray]:
+        """Front road (height, rate) at ``t``; 0 before the road starts (t < 0).
+
+        ``left=True`` gives the left limits (where the rate jumps), else the right limits.
+        """
+        tt = np.asarray(t, dtype=np.float64)
+        z, zd = self._front(np.maximum(tt, 0.0), left)
+        started = tt > 0.0 if left else tt >= 0.0
+        return np.where(started, z, 0.0), np.where(started, zd, 0.0)
+
+    def sample(self, t: FloatArray | float, left: bool = False) -> FloatArray:
+        """``road4 = (z_rf, z_rr, z_rf_dot, z_rr_dot)`` at ``t`` [m, m, m/s, m/s]: shape ``(4,) + shape(t)``.
+
+        Exact (no interpolation); the right limit at a jump of the rate unless ``left``.
+        """
+        tt = np.asarray(t, dtype=np.float64)
+        zf, vf = self.front(tt, left)
+        if self.delay == 0.0:
+            zr, vr = zf, vf
+        else:
+            zr, vr = self.front(tt - self.delay, left)
+        out: FloatArray = np.stack([zf, zr, vf, vr]).astype(np.float64)
+        return out
+
+    def rows(self, n: int, dt: float, k0: int = 0) -> FloatArray:
+        """ROAD rows of steps ``k0 .. k0+n-1`` at step ``dt`` [s]: (n, ROAD.size), field order of ROAD.
+
+        Row k: ``t_k = k dt``, ``k``, the road at t_k (right limit) and at t_(k+1) (left limit).
+        """
+        k = np.arange(k0, k0 + n, dtype=np.float64)
+        t0 = k * dt
+        t1 = (k + 1.0) * dt
+        out = np.empty((n, ROAD.size), dtype=np.float64)
+        out[:, 0] = t0
+        out[:, 1] = k
+        out[:, 2:6] = self.sample(t0).T
+        out[:, 6:10] = self.sample(t1, left=True).T
+        return out
+
+    def row(self, k: int, dt: float) -> FloatArray:
+        """The ROAD row of step ``k`` (see :meth:`rows`); computed in cached chunks, so cheap per call."""
+        i = k - self._cache_k0
+        if dt != self._cache_dt or i < 0 or i >= self._cache.shape[0]:
+            self._cache = self.rows(_CHUNK, dt, k)
+            self._cache_k0 = k
+            self._cache_dt = dt
+            i = 0
+        out: FloatArray = self._cache[i].copy()
+        return out
+
+
+class FlatRoad(RoadProfile):
+    """Level road, z = 0."""
+
+    kind = "flat"
+
+    def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
+        return np.zeros_like(t), np.zeros_like(t)
+
+
+class SineRoad(RoadProfile):
+    """The seed road ``z(t) = A sin(2 pi f t)`` for t >= 0 (0 before)."""
+
+    kind = "sine"
+
+    def __init__(self, amplitude: float, frequency: float, delay: float) -> None:
+        super().__init__(delay)
+        self.amplitude = float(amplitude)
+        self.frequency = float(frequency)
+
+    def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
+        w = 2.0 * math.pi * self.frequency
+        return self.amplitude * np.sin(w * t), self.amplitude * w * np.cos(w * t)
+
+
+class BumpRoad(RoadProfile):
+    """One-cosine bump of height A, length L [m] at speed V [m/s], met by the front wheel at t_0 [s]."""
+
+    kind = "bump"
+
+    def __init__(self, height: float, length: float, speed: float, start: float, delay: float) -> None:
+        super().__init__(delay)
+        self.height = float(height)
+        self.length = float(length)
+        self.speed = float(speed)
+        self.start = float(start)
+
+    @property
+    def duration(self) -> float:
+        """Time the wheel spends on the bump, L/V [s]."""
+        return self.length / self.speed
+
+    def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
+        w = 2.0 * math.pi * self.speed / self.length
+        s = t - self.start
+        on = (s >= 0.0) & (s <= self.duration)
+        z = 0.5 * self.height * (1.0 - np.cos(w * s))
+        zd = 0.5 * self.height * w * np.sin(w * s)
+        return np.where(on, z, 0.0), np.where(on, zd, 0.0)
+
+
+class IsoRoad(RoadProfile):
+    """ISO 8608 random road (sum of sinusoids, seeded phases), see the module docstring."""
+
+    kind = "iso8608"
+
+    def __init__(
+        self,
+        road_class: str,
+        seed: int,
+        n_min: float,
+        n_max: float,
+        count: int,
+        speed: float,
+        delay: float,
+        fade_length: float = 0.0,
+    ) -> None:
+        super().__init__(delay)
+        if road_class not in ISO_GD_N0:
+            raise ValueError(f"ISO 8608 class must be one of A..H, got {road_class!r}")
+        if not 0.0 < n_min < n_max or count < 1:
+            raise ValueError(f"need 0 < n_min < n_max and count >= 1, got {n_min}, {n_max}, {count}")
+        self.road_class = road_class
+        self.seed = int(seed)
+        self.speed = float(speed)
+        self.fade_length = float(fade_length)
+        edges = np.geomspace(n_min, n_max, count + 1)
+        #: spatial frequencies n_i [cycles/m] (geometric band centres) and band widths dn_i
+        self.n = np.sqrt(edges[:-1] * edges[1:])
+        self.dn = np.diff(edges)
+        #: G_d(n_i) [m^3]
+        self.gd = ISO_GD_N0[road_class] * (self.n / ISO_N0) ** -2.0
+        self.amplitude = np.sqrt(2.0 * self.gd * self.dn)
+        self.phase = np.random.default_rng(self.seed).uniform(0.0, 2.0 * math.pi, count)
+
+    def height(self, x: FloatArray | float, block: int = 4096) -> FloatArray:
+        """Raw (untapered) profile ``h(x)`` [m] at distances ``x`` [m]."""
+        return self._profile(np.asarray(x, dtype=np.float64), block)[0]
+
+    def _profile(self, x: FloatArray, block: int = 4096) -> tuple[FloatArray, FloatArray]:
+        """h(x) [m] and dh/dx [-], summed in blocks of points to bound memory."""
+        flat = x.reshape(-1)
+        h = np.empty_like(flat)
+        dh = np.empty_like(flat)
+        k = 2.0 * math.pi * self.n
+        for i in range(0, flat.size, block):
+            arg = np.multiply.outer(flat[i : i + block], k) + self.phase
+            h[i : i + block] = np.cos(arg) @ self.amplitude
+            dh[i : i + block] = -(np.sin(arg) @ (self.amplitude * k))
+        return h.reshape(x.shape), dh.reshape(x.shape)
+
+    def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
+        x = self.speed * t
+        h, dh = self._profile(x)
+        if self.fade_length <= 0.0:
+            return h, self.speed * dh
+        xf = self.fade_length
+        inside = x < xf
+        w = np.where(inside, 0.5 * (1.0 - np.cos(math.pi * x / xf)), 1.0)
+        dw = np.where(inside, 0.5 * math.pi / xf * np.sin(math.pi * x / xf), 0.0)
+        return w * h, self.speed * (dw * h + w * dh)
+
+
+class CsvRoad(RoadProfile):
+    """Measured profile from a CSV file (see the module docstring for the format and the interpolation)."""
+
+    kind = "csv"
+
+    def __init__(self, path: str | Path, abscissa: str, speed: float, delay: float) -> None:
+        super().__init__(delay)
+        if abscissa not in ("time", "distance"):
+            raise ValueError(f"abscissa must be 'time' or 'distance', got {abscissa!r}")
+        self.path = str(path)
+        self.abscissa = abscissa
+        self.speed = float(speed)
+        x, y = read_profile_csv(path, abscissa)
+        #: knot times [s] and heights [m]
+        self.t_knots = x / self.speed if abscissa == "distance" else x
+        self.z_knots = y
+        self.slopes = _three_point_slopes(self.t_knots, y)
+
+    def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
+        tk, zk, mk = self.t_knots, self.z_knots, self.slopes
+        tc = np.clip(t, tk[0], tk[-1])
+        i = np.clip(np.searchsorted(tk, tc, side="right") - 1, 0, tk.size - 2)
+        hseg = tk[i + 1] - tk[i]
+        s = (tc - tk[i]) / hseg
+        s2 = s * s
+        s3 = s2 * s
+        z = (
+            (2 * s3 - 3 * s2 + 1) * zk[i]
+            + (-2 * s3 + 3 * s2) * zk[i + 1]
+            + hseg * ((s3 - 2 * s2 + s) * mk[i] + (s3 - s2) * mk[i + 1])
+        )
+        zd = (
+            (6 * s2 - 6 * s) * (zk[i] - zk[i + 1]) / hseg
+            + (3 * s2 - 4 * s + 1) * mk[i]
+            + (3 * s2 - 2 * s) * mk[i + 1]
+        )
+        inside = (t > tk[0]) & (t < tk[-1]) if left else (t >= tk[0]) & (t < tk[-1])
+        if left:
+            inside |= t == tk[-1]
+        return z, np.where(inside, zd, 0.0)
+
+
+def _three_point_slopes(x: FloatArray, y: FloatArray) -> FloatArray:
+    """Knot slopes: interior (h0 s1 + h1 s0)/(h0 + h1), ends the one-sided secant."""
+    hh = np.diff(x)
+    sec = np.diff(y) / hh
+    m = np.empty_like(y)
+    m[0] = sec[0]
+    m[-1] = sec[-1]
+    if y.size > 2:
+        h0, h1 = hh[:-1], hh[1:]
+        m[1:-1] = (h0 * sec[1:] + h1 * sec[:-1]) / (h0 + h1)
+    return m
+
+
+_SPLIT = re.compile(r"[,;\s]+")
+
+
+def read_profile_csv(path: str | Path, abscissa: str = "time") -> tuple[FloatArray, FloatArray]:
+    """Read a two-column road CSV: (abscissa [s or m], height [m]) as float arrays.
+
+    Raises :class:`ParamError` with ``source = path`` and a message that starts with the line
+    number: a missing or unreadable file, no data, a non-numeric or non-finite value, a wrong
+    number of columns, fewer than two points, or an abscissa that does not increase strictly.
+    """
+    source = str(path)
+    file = Path(path)
+    if not file.is_file():
+        raise ParamError(source, "", "CSV road file not found" if not file.exists() else "CSV road path is not a file")
+    try:
+        text = file.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ParamError(source, "", "CSV road file is not a text (UTF-8) file") from None
+    except OSError as exc:
+        raise ParamError(source, "", f"cannot read CSV road file: {exc.strerror}") from None
+    unit = "s" if abscissa == "time" else "m"
+    xs: list[float] = []
+    ys: list[float] = []
+    lines: list[int] = []
+    first_content = True
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        cells = [c for c in _SPLIT.split(line) if c]
+        is_first = first_content
+        first_content = False
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            if is_first:
+                continue  # header line
+            bad = next(c for c in cells if not _is_float(c))
+            raise ParamError(
+                source, "", f"line {number}: '{bad}' is not a number; expected two numeric columns '{abscissa},height'"
+            ) from None
+        if len(values) != 2:
+            raise ParamError(
+                source, "", f"line {number}: expected 2 columns '{abscissa},height', got {len(values)}: '{line}'"
+            )
+        if not all(math.isfinite(v) for v in values):
+            raise ParamError(source, "", f"line {number}: non-finite value in '{line}'; allowed: finite numbers")
+        if xs and not values[0] > xs[-1]:
+            raise ParamError(
+                source,
+                "",
+                f"line {number}: {abscissa} {values[0]:g} {unit} is not greater than {xs[-1]:g} {unit} on line "
+                f"{lines[-1]}; the first column must increase strictly",
+            )
+        xs.append(values[0])
+        ys.append(values[1])
+        lines.append(number)
+    if not xs:
+        raise ParamError(source, "", "line 1: no data rows; expected lines of two numbers '{abscissa},height'")
+    if len(xs) < 2:
+        raise ParamError(source, "", f"line {lines[0]}: only one data row; at least 2 are needed")
+    return np.array(xs, dtype=np.float64), np.array(ys, dtype=np.float64)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def rear_delay(params: Params) -> float:
+    """The rear wheel's delay tau [s]: (a + b)/V with ``road.rear_delay``, else 0."""
+    return (params.vehicle.a + params.vehicle.b) / params.road.speed if params.road.rear_delay else 0.0
+
+
+def make_road(params: Params) -> RoadProfile:
+    """The :class:`RoadProfile` described by ``params.road`` (type sine, bump, iso8608, csv or flat)."""
+    r: RoadParams = params.road
+    tau = rear_delay(params)
+    if r.type == "sine":
+        return SineRoad(r.sine_amplitude, r.sine_frequency, tau)
+    if r.type == "bump":
+        return BumpRoad(r.bump_height, r.bump_length, r.speed, r.bump_start, tau)
+    if r.type == "iso8608":
+        return IsoRoad(
+            r.iso_class, r.iso_seed, r.iso_n_min, r.iso_n_max, r.iso_n_count, r.speed, tau, r.iso_fade_length
+        )
+    if r.type == "csv":
+        return CsvRoad(r.csv_path, r.csv_abscissa, r.speed, tau)
+    if r.type == "flat":
+        return FlatRoad(tau)
+    raise ParamError(params.source, "road.type", f"got '{r.type}'; allowed: sine, bump, iso8608, csv, flat")
