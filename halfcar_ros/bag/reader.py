@@ -1,0 +1,429 @@
+"""Fast loading of rosbag2 MCAP bags into numpy: every message of a topic decoded at once.
+
+``load_bag(path)`` returns a :class:`Bag` with, per topic, ``{field: 1-D float64 array}`` keyed by
+the field names of the layout label the messages carry (``layout.dim[0].label``), so a bag is read
+without knowing the layouts in advance.  ``/clock`` (``rosgraph_msgs/msg/Clock``) becomes
+``{"t": seconds, "sec": int32, "nanosec": uint32}``.
+
+How it is fast: the MCAP file is memory-mapped; for each chunk the MessageIndex records give the
+offset of every message of a channel, and numpy gathers the records' lengths, log times and data
+bytes of all of them in one fancy-indexing operation over a sliding-window view of the chunk.  All
+messages of a ``Float64MultiArray`` topic share one CDR prefix (header, layout, data length); it is
+compared once for all rows (skipping the alignment padding, which rclpy's serializer does not
+zero), and the float64 payload is one ``view``.  Messages whose layout differs fall back to the
+general one-message decoder :func:`halfcar_ros.topics.decode_float64_multi_array`; chunks without
+message indexes (other writers) are parsed record by record.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from numpy.lib.stride_tricks import as_strided
+
+from halfcar_ros.bag.mcap_io import (
+    MESSAGE_DATA_OFFSET,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    OP_METADATA,
+    OP_SCHEMA,
+    Channel,
+    McapFormatError,
+    Schema,
+    iter_chunk_records,
+    parse_channel,
+    parse_chunk,
+    parse_message,
+    parse_message_index,
+    parse_metadata,
+    parse_schema,
+    scan,
+)
+from halfcar_ros.bag.metadata import (
+    KEY_PARAMS,
+    MCAP_CUSTOM_DATA_RECORD,
+    QosProfile,
+    load_metadata_text,
+    parse_qos,
+)
+from halfcar_ros.bag.writer import BagError
+from halfcar_ros.topics import (
+    CLOCK_TYPE,
+    FLOAT64_MULTI_ARRAY,
+    TopicLayout,
+    decode_float64_multi_array,
+    layout_for_label,
+)
+
+U8Array = npt.NDArray[np.uint8]
+PROVISIONAL_MARK = "# PROVISIONAL"
+
+
+@dataclass
+class Bag:
+    """A loaded bag.  ``topics[name][field]`` is a 1-D array; ``rows[name]`` the (n, size) array."""
+
+    path: Path
+    metadata: dict[str, Any]  # the rosbag2_bagfile_information map ({} for a bare .mcap file)
+    custom_data: dict[str, str]
+    topics: dict[str, dict[str, npt.NDArray[Any]]] = field(default_factory=dict)
+    rows: dict[str, npt.NDArray[np.float64]] = field(default_factory=dict)
+    layouts: dict[str, TopicLayout] = field(default_factory=dict)
+    timestamps: dict[str, npt.NDArray[np.int64]] = field(default_factory=dict)  # log time [ns]
+    msgtypes: dict[str, str] = field(default_factory=dict)
+    qos: dict[str, list[QosProfile]] = field(default_factory=dict)
+    skipped: dict[str, str] = field(default_factory=dict)  # topics not decoded, and why
+
+    @property
+    def message_count(self) -> int:
+        return int(sum(len(t) for t in self.timestamps.values()))
+
+    @property
+    def params_yaml(self) -> str | None:
+        """The run's parameters as a params-file text, if the recorder stored them."""
+        return self.custom_data.get(KEY_PARAMS)
+
+    def field(self, topic: str, name: str) -> npt.NDArray[Any]:
+        try:
+            return self.topics[topic][name]
+        except KeyError:
+            known = ", ".join(self.topics.get(topic, {})) or "none"
+            raise KeyError(f"{self.path}: topic {topic} has no field {name!r} (fields: {known})") from None
+
+
+# ----------------------------------------------------------------------------------------- files
+
+
+def bag_files(path: str | os.PathLike[str]) -> tuple[Path, dict[str, Any], list[Path]]:
+    """(bag dir, metadata map, MCAP files) of a bag directory, or of a single ``.mcap`` file."""
+    p = Path(path)
+    if p.is_file():
+        return p.parent, {}, [p]
+    if not p.is_dir():
+        raise BagError(p, "no such bag (neither a bag directory nor an .mcap file)")
+    meta_path = p / "metadata.yaml"
+    if not meta_path.is_file():
+        raise BagError(p, "no metadata.yaml: not a complete rosbag2 bag (a crashed recording? run bag_repair)")
+    text = meta_path.read_text(encoding="utf-8")
+    if text.startswith(PROVISIONAL_MARK):
+        raise BagError(p, "metadata.yaml is provisional: the recording did not finish; run bag_repair on it")
+    try:
+        info = load_metadata_text(text, str(meta_path))
+    except ValueError as exc:
+        raise BagError(p, str(exc)) from None
+    if info.get("storage_identifier") != "mcap":
+        raise BagError(p, f"storage {info.get('storage_identifier')!r} is not supported (only mcap)")
+    files = [p / Path(f).name for f in info.get("relative_file_paths") or []]
+    missing = [str(f) for f in files if not f.is_file()]
+    if not files or missing:
+        raise BagError(p, f"bag files missing: {', '.join(missing) or 'none listed'}")
+    return p, info, files
+
+
+@dataclass
+class _ChannelData:
+    groups: list[tuple[U8Array, npt.NDArray[np.int64]]] = field(default_factory=list)  # (chunk bytes, offsets)
+    singles: list[tuple[int, bytes]] = field(default_factory=list)  # (log time, data) parsed one by one
+
+
+@dataclass
+class _McapContent:
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    data: dict[int, _ChannelData] = field(default_factory=dict)
+    complete: bool = True
+
+
+def _read_mcap(buf: memoryview, source: Path, allow_incomplete: bool) -> _McapContent:
+    try:
+        result = scan(buf)
+    except McapFormatError as exc:
+        raise BagError(source, str(exc)) from None
+    if not result.has_footer and not allow_incomplete:
+        raise BagError(source, "MCAP file has no footer (the recording was cut short); run bag_repair on the bag")
+    out = _McapContent(complete=result.has_footer)
+    pending: tuple[U8Array, memoryview] | None = None  # current chunk: (array, records), until its indexes end
+    indexed = False
+
+    def finish_chunk() -> None:
+        if pending is not None and not indexed:
+            _parse_chunk_slow(pending[1], out)
+
+    for opcode, start, end in result.records:
+        content = buf[start:end]
+        if opcode == OP_CHUNK:
+            finish_chunk()
+            chunk = parse_chunk(content)
+            try:
+                records = chunk.decompressed()
+            except McapFormatError as exc:
+                raise BagError(source, str(exc)) from None
+            arr = np.frombuffer(records, dtype=np.uint8)
+            pending = (arr, memoryview(records))
+            indexed = False
+            # schemas / channels inside chunks (other writers) must be known before the indexes
+            _collect_definitions(memoryview(records), out)
+        elif opcode == OP_MESSAGE_INDEX and pending is not None:
+            cid, pairs = parse_message_index(content)
+            if len(pairs) == 0:
+                continue
+            if cid not in out.channels:
+                raise BagError(source, f"message index of unknown channel {cid}")
+            offsets = np.frombuffer(pairs, dtype="<u8").reshape(-1, 2)[:, 1].astype(np.int64)
+            out.data.setdefault(cid, _ChannelData()).groups.append((pending[0], offsets))
+            indexed = True
+        else:
+            if opcode not in (OP_MESSAGE_INDEX,):
+                finish_chunk()
+                pending = None
+            if opcode == OP_SCHEMA:
+                s = parse_schema(content)
+                out.schemas[s.id] = s
+            elif opcode == OP_CHANNEL:
+                c = parse_channel(content)
+                out.channels[c.id] = c
+            elif opcode == OP_METADATA:
+                name, values = parse_metadata(content)
+                out.metadata[name] = values
+            elif opcode == OP_MESSAGE:
+                cid, _seq, log_time, _pub, data = parse_message(content)
+                out.data.setdefault(cid, _ChannelData()).singles.append((log_time, bytes(data)))
+    finish_chunk()
+    return out
+
+
+def _collect_definitions(records: memoryview, out: _McapContent) -> None:
+    """Schemas and channels stored inside a chunk (cheap check: only if the chunk starts with one)."""
+    if len(records) == 0 or records[0] not in (OP_SCHEMA, OP_CHANNEL):
+        return
+    for opcode, start, end in iter_chunk_records(records):
+        if opcode == OP_SCHEMA:
+            s = parse_schema(records[start:end])
+            out.schemas[s.id] = s
+        elif opcode == OP_CHANNEL:
+            c = parse_channel(records[start:end])
+            out.channels[c.id] = c
+        else:
+            break
+
+
+def _parse_chunk_slow(records: memoryview, out: _McapContent) -> None:
+    for opcode, start, end in iter_chunk_records(records):
+        content = records[start:end]
+        if opcode == OP_MESSAGE:
+            cid, _seq, log_time, _pub, data = parse_message(content)
+            out.data.setdefault(cid, _ChannelData()).singles.append((log_time, bytes(data)))
+        elif opcode == OP_SCHEMA:
+            s = parse_schema(content)
+            out.schemas[s.id] = s
+        elif opcode == OP_CHANNEL:
+            c = parse_channel(content)
+            out.channels[c.id] = c
+
+
+# ---------------------------------------------------------------------------------------- decode
+
+
+def _gather(arr: U8Array, offsets: npt.NDArray[np.int64], at: int, width: int) -> U8Array:
+    """Bytes [off+at, off+at+width) of every offset, as an (n, width) array (one fancy index)."""
+    if width == 0:
+        return np.empty((len(offsets), 0), dtype=np.uint8)
+    n = arr.shape[0] - width + 1
+    if n <= 0:
+        raise ValueError("message record extends past its chunk")
+    windows = as_strided(arr, shape=(n, width), strides=(arr.strides[0], arr.strides[0]), writeable=False)
+    return np.ascontiguousarray(windows[offsets + at])
+
+
+@dataclass
+class _Frames:
+    """The messages of one channel: log times, and their data as fixed-width rows or as blobs."""
+
+    times: npt.NDArray[np.int64]
+    frame: U8Array | None  # (n, width) if every message has the same length
+    blobs: list[bytes] | None  # otherwise
+
+
+def _channel_frames(cd: _ChannelData) -> _Frames:
+    times: list[npt.NDArray[np.int64]] = []
+    frames: list[U8Array] = []
+    blobs: list[bytes] = []
+    uniform = True
+    width: int | None = None
+    for arr, offsets in cd.groups:
+        lengths = _gather(arr, offsets, 1, 8).view("<u8")[:, 0].astype(np.int64) - 22
+        times.append(_gather(arr, offsets, 15, 8).view("<u8")[:, 0].astype(np.int64))
+        if uniform and (lengths == lengths[0]).all() and (width is None or width == int(lengths[0])):
+            width = int(lengths[0])
+            frames.append(_gather(arr, offsets, MESSAGE_DATA_OFFSET, width))
+        else:
+            if uniform:
+                blobs = [bytes(r) for f in frames for r in f]
+                uniform = False
+            for off, n in zip(offsets.tolist(), lengths.tolist(), strict=True):
+                blobs.append(arr[off + MESSAGE_DATA_OFFSET : off + MESSAGE_DATA_OFFSET + n].tobytes())
+    if cd.singles:
+        times.append(np.array([t for t, _ in cd.singles], dtype=np.int64))
+        if uniform and all(len(b) == (width if width is not None else len(cd.singles[0][1])) for _, b in cd.singles):
+            width = len(cd.singles[0][1])
+            frames.append(np.frombuffer(b"".join(b for _, b in cd.singles), dtype=np.uint8).reshape(-1, width))
+        else:
+            if uniform:
+                blobs = [bytes(r) for f in frames for r in f]
+                uniform = False
+            blobs.extend(b for _, b in cd.singles)
+    t = np.concatenate(times) if times else np.empty(0, dtype=np.int64)
+    order = None
+    if t.size > 1 and (np.diff(t) < 0).any():
+        order = np.argsort(t, kind="stable")
+        t = t[order]
+    if uniform:
+        frame = np.concatenate(frames) if frames else np.empty((0, width or 0), dtype=np.uint8)
+        return _Frames(t, frame[order] if order is not None else frame, None)
+    if order is not None:
+        blobs = [blobs[i] for i in order.tolist()]
+    return _Frames(t, None, blobs)
+
+
+def _decode_float64_multi_array(topic: str, fr: _Frames) -> tuple[TopicLayout, npt.NDArray[np.float64]]:
+    if fr.frame is not None and len(fr.frame):
+        label, _ = decode_float64_multi_array(fr.frame[0].tobytes())
+        layout = layout_for_label(topic, label)
+        prefix = np.frombuffer(layout.cdr_prefix, dtype=np.uint8)
+        mask = layout.cdr_prefix_mask
+        width = prefix.size + 8 * layout.size
+        if fr.frame.shape[1] == width and (fr.frame[:, : prefix.size][:, mask] == prefix[mask]).all():
+            data = np.ascontiguousarray(fr.frame[:, prefix.size :]).view("<f8")
+            return layout, data.astype(np.float64, copy=False).reshape(-1, layout.size)
+    blobs = fr.blobs if fr.blobs is not None else [r.tobytes() for r in (fr.frame if fr.frame is not None else [])]
+    if not blobs:
+        return TopicLayout(topic, ("t", "k"), "empty topic"), np.empty((0, 2))
+    label0, first = decode_float64_multi_array(blobs[0])
+    layout = layout_for_label(topic, label0)
+    rows = np.empty((len(blobs), layout.size), dtype=np.float64)
+    for i, blob in enumerate(blobs):
+        label, data = decode_float64_multi_array(blob)
+        if label != label0 or data.shape != (layout.size,):
+            raise ValueError(f"{topic}: message {i} has layout '{label}' ({data.size} values), expected '{label0}'")
+        rows[i] = data
+    return layout, rows
+
+
+def _decode_clock(fr: _Frames) -> dict[str, npt.NDArray[Any]]:
+    if fr.frame is not None and (fr.frame.shape[1] >= 12 or len(fr.frame) == 0):
+        f = fr.frame
+        sec = np.ascontiguousarray(f[:, 4:8]).view("<i4")[:, 0] if len(f) else np.empty(0, np.int32)
+        nsec = np.ascontiguousarray(f[:, 8:12]).view("<u4")[:, 0] if len(f) else np.empty(0, np.uint32)
+    else:
+        blobs = fr.blobs or []
+        sec = np.array([int.from_bytes(b[4:8], "little", signed=True) for b in blobs], dtype=np.int32)
+        nsec = np.array([int.from_bytes(b[8:12], "little") for b in blobs], dtype=np.uint32)
+    return {"t": sec.astype(np.float64) + nsec.astype(np.float64) * 1e-9, "sec": sec, "nanosec": nsec}
+
+
+# ------------------------------------------------------------------------------------------ API
+
+
+def load_bag(path: str | os.PathLike[str], topics: list[str] | None = None, allow_incomplete: bool = False) -> Bag:
+    """Load a bag directory (or one ``.mcap`` file) into numpy arrays per topic and field.
+
+    ``topics`` restricts decoding to those topics.  A bag whose recording was cut short raises
+    :class:`BagError` (run ``bag_repair``) unless ``allow_incomplete`` (then only the complete
+    chunks are read; the metadata may be provisional).
+    """
+    try:
+        bag_dir, info, files = bag_files(path)
+    except BagError:
+        if not allow_incomplete:
+            raise
+        p = Path(path)
+        bag_dir, info, files = p, {}, sorted(p.glob("*.mcap"))
+        if not files:
+            raise
+    custom = dict(info.get("custom_data") or {})
+    bag = Bag(bag_dir, info, custom)
+    for file in files:
+        with open(file, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size == 0:
+                raise BagError(file, "empty MCAP file")
+            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        try:
+            _load_file(bag, memoryview(mm), file, topics, allow_incomplete)
+        finally:
+            try:
+                mm.close()
+            except BufferError:  # arrays still refer to it: leave it to the garbage collector
+                pass
+    return bag
+
+
+def _load_file(bag: Bag, buf: memoryview, file: Path, wanted: list[str] | None, allow_incomplete: bool) -> None:
+    content = _read_mcap(buf, file, allow_incomplete)
+    if not bag.custom_data and MCAP_CUSTOM_DATA_RECORD in content.metadata:
+        bag.custom_data = dict(content.metadata[MCAP_CUSTOM_DATA_RECORD])
+    for cid, ch in content.channels.items():
+        schema = content.schemas.get(ch.schema_id)
+        msgtype = schema.name if schema is not None else ""
+        topic = ch.topic
+        if wanted is not None and topic not in wanted:
+            continue
+        bag.msgtypes[topic] = msgtype
+        try:
+            bag.qos[topic] = parse_qos(ch.metadata.get("offered_qos_profiles", ""))
+        except ValueError:
+            bag.qos[topic] = []
+        if topic in bag.timestamps:
+            raise BagError(file, f"topic {topic} appears on two channels or files (not supported)")
+        if ch.message_encoding != "cdr":
+            bag.skipped[topic] = f"message encoding {ch.message_encoding!r} is not cdr"
+            continue
+        fr = _channel_frames(content.data.get(cid, _ChannelData()))
+        bag.timestamps[topic] = fr.times
+        try:
+            if msgtype == FLOAT64_MULTI_ARRAY:
+                layout, rows = _decode_float64_multi_array(topic, fr)
+                bag.layouts[topic] = layout
+                bag.rows[topic] = rows
+                bag.topics[topic] = {name: rows[:, i] for i, name in enumerate(layout.fields)}
+            elif msgtype == CLOCK_TYPE:
+                bag.topics[topic] = _decode_clock(fr)
+            else:
+                bag.skipped[topic] = f"type {msgtype} is not decoded by this loader"
+        except ValueError as exc:
+            raise BagError(file, str(exc)) from None
+
+
+def iter_raw_messages(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log time [ns], CDR bytes) of every message of a complete bag, in log-time order.
+
+    For a player: the bytes go straight to an rclpy publisher of the serialized message.
+    """
+    _bag_dir, _info, files = bag_files(path)
+    entries: list[tuple[int, int, str, bytes]] = []
+    serial = 0
+    for file in files:
+        data = file.read_bytes()
+        content = _read_mcap(memoryview(data), file, allow_incomplete=False)
+        for cid, ch in content.channels.items():
+            fr = _channel_frames(content.data.get(cid, _ChannelData()))
+            if fr.frame is not None:
+                blobs = [r.tobytes() for r in fr.frame]
+            else:
+                blobs = fr.blobs or []
+            for t, b in zip(fr.times.tolist(), blobs, strict=True):
+                entries.append((t, serial, ch.topic, b))
+                serial += 1
+    entries.sort(key=lambda e: (e[0], e[1]))
+    for t, _s, topic, b in entries:
+        yield topic, t, b
