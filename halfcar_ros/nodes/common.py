@@ -1,0 +1,822 @@
+"""Shared code of the halfcar_ros nodes: parameters, messages, QoS, the run loops and ``main``.
+
+The nodes are thin rclpy shells over the core (``halfcar_ros.core``); everything they share lives
+here:
+
+* **Parameters.** Every node declares every parameter of :data:`halfcar_ros.core.params.SCHEMA`
+  with a ``ParameterDescriptor`` (description with the unit and what is allowed, a
+  ``FloatingPointRange``/``IntegerRange`` where the schema has bounds, ``read_only``) and builds a
+  validated core :class:`~halfcar_ros.core.params.Params` from their values with
+  ``params_from_mapping``.  A few node-local parameters that are not part of the physics
+  (:data:`NODE_LOCAL`) are declared by their node only.
+* **Messages.** Topics are ``std_msgs/msg/Float64MultiArray`` in the layouts of
+  :mod:`halfcar_ros.topics`.  The nodes publish and subscribe *serialized* CDR bytes
+  (``publish(bytes)``, ``raw=True`` subscriptions): encoding a row is one ``bytes`` concatenation
+  and decoding one ``numpy.frombuffer``, which keeps the Python cost per message at a few
+  microseconds.  Every received message is validated (:func:`decode_checked`): the layout label,
+  the number of values and that every value is finite; a rejected message is counted by reason.
+* **QoS** (:func:`qos_for`).  lockstep: RELIABLE, TRANSIENT_LOCAL, KEEP_LAST
+  :data:`LOCKSTEP_DEPTH` -- nothing is dropped, and a reader that matches late still receives what
+  was published before (the road rows published ahead, the first state); realtime: RELIABLE,
+  VOLATILE, KEEP_LAST :data:`REALTIME_DEPTH` (a restarted node must not receive stale history).
+  A recorder that requests RELIABLE + VOLATILE is compatible with both.
+* **Flow control** (:class:`AckWindow`): in lockstep every publisher waits, every
+  :data:`ACK_WINDOW` messages, until all reliable readers have acknowledged what it sent, so no
+  reader (the recorder included) can fall more than ``ACK_WINDOW`` < ``LOCKSTEP_DEPTH`` messages
+  behind and lose one from the writer's history.
+* **main()** (:func:`run_node`): pre-validates ``--params-file`` and ``-p name:=value`` with the
+  core loader *before* ``rclpy.init`` (a bad value gives exit code 2 and one line naming the file,
+  the parameter and what is allowed, never rclpy's traceback), drives an ``EventsExecutor`` with
+  ``spin_once`` in its own loop (lockstep) or a precise wall-clock loop (:class:`RateLoop`,
+  realtime), turns SIGINT/SIGTERM into a clean stop (exit 0, summary printed) and logs one
+  start-up and one shutdown summary line.  With the environment variable
+  ``HALFCAR_SUMMARY_DIR`` set, the summary is also written to ``<dir>/<node>.summary.json``
+  (``run_graph`` uses that).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import gc
+import json
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from halfcar_ros.core.params import (
+    ROS_BUILTIN_PARAMETERS,
+    SCHEMA,
+    SPECS,
+    ParamError,
+    Params,
+    ParamSpec,
+    ParamValue,
+    params_from_mapping,
+    read_params_file,
+)
+from halfcar_ros.topics import FloatArray, TopicLayout
+
+#: Exit codes: bad input (parameters, files) as argparse uses; a run that failed.
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+#: lockstep QoS history depth (messages kept by each writer for late or slow readers).
+LOCKSTEP_DEPTH = 1000
+#: realtime QoS history depth.
+REALTIME_DEPTH = 100
+#: lockstep flow control: wait for every reader's acknowledgements every this many messages.
+ACK_WINDOW = 200
+#: lockstep: how long the plant waits for its peers (subscribers, the first road row, a command
+#: publisher) before step 0; process start-up and discovery on a loaded machine take seconds.
+STARTUP_TIMEOUT_S = 60.0
+#: how long a node waits at the end of a run for its last messages to be acknowledged.
+FINAL_ACK_TIMEOUT_S = 5.0
+#: Topic of the status events (std_msgs/String, one JSON object per event).
+STATUS_TOPIC = "/halfcar/status"
+SUMMARY_DIR_ENV = "HALFCAR_SUMMARY_DIR"
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameters
+# ---------------------------------------------------------------------------------------------
+#: Node-local parameters, declared by their node only (they are not physics and not in SCHEMA).
+NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
+    "controller": (
+        ParamSpec(
+            "algorithm",
+            "",
+            "",
+            "alias of controller.algorithm (passive, conventional, composite); empty: use controller.algorithm",
+            choices=("", "passive", "conventional", "composite"),
+        ),
+    ),
+    "plant_simulator": (
+        ParamSpec(
+            "wait_for_subscribers",
+            2,
+            "",
+            "lockstep: number of /halfcar/state subscribers (controller, power_monitor, recorder...) "
+            "to wait for before step 0",
+            low=0,
+            high=1000,
+        ),
+    ),
+}
+
+
+def node_specs(node_name: str) -> tuple[ParamSpec, ...]:
+    """Every parameter the node declares: the whole SCHEMA plus its node-local ones."""
+    return SCHEMA + NODE_LOCAL.get(node_name, ())
+
+
+def descriptor_for(spec: ParamSpec) -> Any:
+    """The rclpy ``ParameterDescriptor`` of a schema parameter (units, allowed values, ranges)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+
+    types = {
+        bool: ParameterType.PARAMETER_BOOL,
+        int: ParameterType.PARAMETER_INTEGER,
+        float: ParameterType.PARAMETER_DOUBLE,
+        str: ParameterType.PARAMETER_STRING,
+    }
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    desc = ParameterDescriptor(
+        name=spec.name,
+        type=types[spec.kind],
+        description=f"{spec.description}{unit}; allowed: {spec.allowed()}",
+        read_only=spec.read_only,
+    )
+    if spec.choices is not None:
+        desc.additional_constraints = "one of: " + ", ".join(repr(c) for c in spec.choices)
+    if spec.kind is float and (spec.low is not None or spec.high is not None):
+        # ROS ranges are closed; open bounds (e.g. "> 0") are enforced by the core check.
+        big = sys.float_info.max
+        desc.floating_point_range = [
+            FloatingPointRange(
+                from_value=float(spec.low) if spec.low is not None else -big,
+                to_value=float(spec.high) if spec.high is not None else big,
+                step=0.0,
+            )
+        ]
+    if spec.kind is int and (spec.low is not None or spec.high is not None):
+        desc.integer_range = [
+            IntegerRange(
+                from_value=int(spec.low) if spec.low is not None else -(2**63),
+                to_value=int(spec.high) if spec.high is not None else 2**63 - 1,
+                step=1,
+            )
+        ]
+    return desc
+
+
+def declare_parameters(node: Any, node_name: str) -> None:
+    """Declare every parameter of ``node_name`` on the rclpy ``node`` with its descriptor."""
+    for spec in node_specs(node_name):
+        node.declare_parameter(spec.name, spec.default, descriptor_for(spec))
+
+
+def params_from_node(node: Any, source: str, base_dir: Path | None = None) -> tuple[Params, dict[str, ParamValue]]:
+    """The node's validated core ``Params`` and its node-local values (``{name: value}``)."""
+    values: dict[str, object] = {spec.name: node.get_parameter(spec.name).value for spec in SCHEMA}
+    local: dict[str, ParamValue] = {}
+    for spec in NODE_LOCAL.get(node.get_name(), ()):
+        local[spec.name] = spec.check(node.get_parameter(spec.name).value, source)
+    _apply_aliases(values, local)
+    return params_from_mapping(values, source, base_dir=base_dir), local
+
+
+def _apply_aliases(values: dict[str, object], local: Mapping[str, object]) -> None:
+    algorithm = local.get("algorithm")
+    if isinstance(algorithm, str) and algorithm:
+        values["controller.algorithm"] = algorithm
+
+
+@dataclass
+class RosArgs:
+    """What this package reads from ``--ros-args``: params files and ``-p name:=value`` overrides."""
+
+    params_files: list[str] = field(default_factory=list)
+    overrides: dict[str, object] = field(default_factory=dict)
+
+
+def parse_ros_args(argv: Sequence[str]) -> RosArgs:
+    """Find ``--params-file FILE`` and ``-p|--param name:=value`` inside ``--ros-args`` sections.
+
+    Values are parsed as YAML, as rcl does (``3`` is an integer, ``3.0`` a double).
+    """
+    out = RosArgs()
+    in_ros = False
+    i = 0
+    args = list(argv)
+    while i < len(args):
+        arg = args[i]
+        if arg == "--ros-args":
+            in_ros = True
+        elif arg == "--":
+            in_ros = False
+        elif in_ros and arg == "--params-file" and i + 1 < len(args):
+            out.params_files.append(args[i + 1])
+            i += 1
+        elif in_ros and arg in ("-p", "--param") and i + 1 < len(args):
+            name, sep, text = args[i + 1].partition(":=")
+            if not sep:
+                raise ParamError("<command line>", args[i + 1], "expected -p name:=value")
+            try:
+                out.overrides[name] = yaml.safe_load(text) if text != "" else ""
+            except yaml.YAMLError:
+                out.overrides[name] = text
+            i += 1
+        i += 1
+    return out
+
+
+def prevalidate(node_name: str, ros_args: RosArgs) -> Params:
+    """Validate the params files and overrides as rclpy will apply them; raise ``ParamError``.
+
+    Files are merged in order (``/**`` then the node's own section of each), ``-p`` overrides win.
+    Each value is checked against its spec naming the file (or the command line) it came from.  A
+    relative ``road.csv_path`` is resolved against the directory of the file that sets it.
+    """
+    cli = "<command line -p>"
+    merged: dict[str, tuple[object, str]] = {}
+    for path in ros_args.params_files:
+        for name, value in read_params_file(path, node=node_name).items():
+            if name not in ROS_BUILTIN_PARAMETERS:
+                merged[name] = (value, path)
+    for name, value in ros_args.overrides.items():
+        if name not in ROS_BUILTIN_PARAMETERS:
+            merged[name] = (value, cli)
+    local_specs = {spec.name: spec for spec in NODE_LOCAL.get(node_name, ())}
+    flat: dict[str, object] = {}
+    local: dict[str, object] = {}
+    for name, (value, src) in merged.items():
+        if name in local_specs:
+            local[name] = local_specs[name].check(value, src)
+        elif name in SPECS:
+            flat[name] = SPECS[name].check(value, src)
+        else:
+            params_from_mapping({name: value}, src)  # raises: unknown parameter, with the closest name
+    base_dir: Path | None = None
+    csv = merged.get("road.csv_path")
+    if csv is not None and csv[1] != cli:
+        base_dir = Path(csv[1]).resolve().parent
+    source = ros_args.params_files[-1] if ros_args.params_files else (cli if ros_args.overrides else "<defaults>")
+    _apply_aliases(flat, local)
+    return params_from_mapping(flat, source, base_dir=base_dir)
+
+
+# ---------------------------------------------------------------------------------------------
+# Messages
+# ---------------------------------------------------------------------------------------------
+class MessageRejectedError(ValueError):
+    """A received message that is not valid; ``reason`` is a short counter key."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+def encode_row(layout: TopicLayout, row: FloatArray | Sequence[float]) -> bytes:
+    """Serialized CDR bytes of one ``Float64MultiArray`` message of ``layout`` (publish with ``publish(bytes)``)."""
+    return layout.encode(row)
+
+
+def decode_checked(layout: TopicLayout, blob: bytes) -> FloatArray:
+    """Decode a serialized message of ``layout``; raise :class:`MessageRejectedError` unless it is valid.
+
+    Valid: ``layout.dim[0].label`` equals the layout's label, exactly ``layout.size`` values, all
+    finite.  The fast path compares the CDR prefix (label, sizes) byte for byte.
+    """
+    prefix = layout.cdr_prefix
+    width = len(prefix) + 8 * layout.size
+    if len(blob) == width and _prefix_matches(layout, blob):
+        row = np.frombuffer(blob, dtype="<f8", offset=len(prefix)).astype(np.float64)
+    else:
+        from halfcar_ros.topics import decode_float64_multi_array
+
+        try:
+            label, row = decode_float64_multi_array(bytes(blob))
+        except (ValueError, UnicodeDecodeError, IndexError) as exc:
+            raise MessageRejectedError("malformed", f"{layout.name}: {exc}") from None
+        if label != layout.label:
+            shown = label if len(label) < 60 else label[:57] + "..."
+            raise MessageRejectedError(
+                "wrong_label", f"{layout.name}: layout label '{shown}', expected '{layout.label}'"
+            )
+        if row.shape != (layout.size,):
+            raise MessageRejectedError("wrong_length", f"{layout.name}: {row.size} values, expected {layout.size}")
+    if not np.isfinite(row).all():
+        bad = [layout.fields[i] for i in np.flatnonzero(~np.isfinite(row))]
+        raise MessageRejectedError("non_finite", f"{layout.name}: non-finite value in {', '.join(bad)}")
+    return row
+
+
+def _prefix_matches(layout: TopicLayout, blob: bytes) -> bool:
+    prefix = np.frombuffer(layout.cdr_prefix, dtype=np.uint8)
+    head = np.frombuffer(blob, dtype=np.uint8, count=prefix.size)
+    mask = layout.cdr_prefix_mask
+    return bool((head[mask] == prefix[mask]).all())
+
+
+def row_to_msg(layout: TopicLayout, row: FloatArray | Sequence[float]) -> Any:
+    """A ``std_msgs/msg/Float64MultiArray`` message object of ``layout`` (for tests and tools)."""
+    import array
+
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=layout.label, size=layout.size, stride=layout.size)]
+    msg.layout.data_offset = 0
+    msg.data = array.array("d", np.asarray(row, dtype=np.float64).tobytes())
+    return msg
+
+
+def msg_to_row(layout: TopicLayout, msg: Any) -> FloatArray:
+    """Validate a ``Float64MultiArray`` message object and return its values (raise :class:`MessageRejectedError`)."""
+    dims = msg.layout.dim
+    if not dims or dims[0].label != layout.label:
+        raise MessageRejectedError("wrong_label", f"{layout.name}: layout label '{dims[0].label if dims else ''}'")
+    row = np.array(msg.data, dtype=np.float64)
+    if row.shape != (layout.size,):
+        raise MessageRejectedError("wrong_length", f"{layout.name}: {row.size} values, expected {layout.size}")
+    if not np.isfinite(row).all():
+        raise MessageRejectedError("non_finite", f"{layout.name}: non-finite value")
+    return row
+
+
+# ---------------------------------------------------------------------------------------------
+# QoS and flow control
+# ---------------------------------------------------------------------------------------------
+def qos_for(mode: str) -> Any:
+    """The QoS of every /halfcar/* topic and /clock in ``mode`` (see the module docstring)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    if mode == "lockstep":
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=LOCKSTEP_DEPTH,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=REALTIME_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+class AckWindow:
+    """lockstep flow control for one publisher: every ``window`` messages wait for all acknowledgements."""
+
+    def __init__(self, publisher: Any, enabled: bool, window: int = ACK_WINDOW, timeout_s: float = 10.0) -> None:
+        self.publisher = publisher
+        self.enabled = enabled
+        self.window = window
+        self.timeout_s = timeout_s
+        self.count = 0
+        self.stalls = 0
+
+    def publish(self, blob: bytes) -> None:
+        self.publisher.publish(blob)
+        self.count += 1
+        if self.enabled and self.count % self.window == 0:
+            self.wait(self.timeout_s)
+
+    def wait(self, timeout_s: float) -> bool:
+        from rclpy.duration import Duration
+
+        ok = bool(self.publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
+        if not ok:
+            self.stalls += 1
+        return ok
+
+
+# ---------------------------------------------------------------------------------------------
+# The node base class
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class Counters:
+    """What a node reports at shutdown."""
+
+    msgs_in: int = 0
+    msgs_out: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+    deadline_misses: int = 0
+
+    def reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+
+def make_node_class() -> type:
+    """The rclpy ``Node`` subclass shared by the nodes (built lazily so this module imports without rclpy)."""
+    global _HalfcarNode
+    if _HalfcarNode is not None:
+        return _HalfcarNode
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    class HalfcarNode(Node):  # type: ignore[misc]
+        """Base of the four nodes: parameters, counters, status events, summary, done/exit code."""
+
+        NODE_NAME = "halfcar"
+        #: lockstep: follow the plant's /clock (every node but the plant).
+        USE_SIM_TIME_IN_LOCKSTEP = True
+        #: realtime: busy-wait this long before each tick of the RateLoop (0: sleep only).
+        BUSY_WAIT_S = 0.0
+
+        def __init__(
+            self,
+            *,
+            context: Any = None,
+            params_source: str | None = None,
+            base_dir: Path | None = None,
+            parameter_overrides: list[Any] | None = None,
+        ) -> None:
+            super().__init__(self.NODE_NAME, context=context, parameter_overrides=parameter_overrides)
+            declare_parameters(self, self.NODE_NAME)
+            self.params, self.local_params = params_from_node(
+                self, params_source or f"node '{self.NODE_NAME}' parameters", base_dir
+            )
+            self.mode = self.params.sim.mode
+            self.lockstep = self.mode == "lockstep"
+            self.h = self.params.sim.dt
+            self.n_steps = self.params.sim.steps
+            self.qos = qos_for(self.mode)
+            self.counters = Counters()
+            self.done = False
+            self.exit_code = EXIT_OK
+            self.error: str | None = None
+            self.wall_started = time.monotonic()
+            self.wall_finished: float | None = None
+            self.extra: dict[str, Any] = {}
+            self._ack_windows: list[AckWindow] = []
+            self._status = self.create_publisher(String, STATUS_TOPIC, 100)
+            self._status_sent = 0
+            self._last_k: dict[str, int] = {}
+            self.rate_loop: RateLoop | None = None
+            if self.lockstep and self.USE_SIM_TIME_IN_LOCKSTEP:
+                from rclpy.parameter import Parameter
+
+                self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+
+        # -- helpers -------------------------------------------------------------------------
+        def publisher(self, topic: str, msg_type: Any = None) -> AckWindow:
+            """A publisher of serialized ``Float64MultiArray`` bytes with lockstep flow control."""
+            if msg_type is None:
+                from std_msgs.msg import Float64MultiArray
+
+                msg_type = Float64MultiArray
+            pub = self.create_publisher(msg_type, topic, self.qos)
+            window = AckWindow(pub, enabled=self.lockstep)
+            self._ack_windows.append(window)
+            return window
+
+        def subscribe(self, layout: TopicLayout, callback: Callable[[FloatArray], None]) -> Any:
+            """A raw subscription whose messages are validated, counted, and handed on as rows."""
+            from std_msgs.msg import Float64MultiArray
+
+            def on_message(blob: bytes) -> None:
+                self.counters.msgs_in += 1
+                try:
+                    row = decode_checked(layout, blob)
+                except MessageRejectedError as exc:
+                    self.reject(exc.reason, exc.detail)
+                    return
+                callback(row)
+
+            return self.create_subscription(Float64MultiArray, layout.name, on_message, self.qos, raw=True)
+
+        def accept_index(self, layout: TopicLayout, row: FloatArray) -> int | None:
+            """The step index of a valid row, or None (rejected) if it is out of order or repeated.
+
+            Indices must increase; in lockstep they must increase by exactly one (first 0), and
+            never exceed the run's N.
+            """
+            k_value = float(row[1])
+            k = int(k_value)
+            if k != k_value or k < 0 or k > self.n_steps:
+                self.reject("bad_index", f"{layout.name}: step index {k_value:g} is not in 0..{self.n_steps}")
+                return None
+            last = self._last_k.get(layout.name, -1)
+            if k == last:
+                self.reject("repeated", f"{layout.name}: step {k} received twice")
+                return None
+            if k < last or (self.lockstep and k != last + 1):
+                self.reject("out_of_order", f"{layout.name}: step {k} after step {last}")
+                return None
+            self._last_k[layout.name] = k
+            return k
+
+        def reject(self, reason: str, detail: str) -> None:
+            """Count a rejected message, warn (rate limited) and publish a status event."""
+            self.counters.reject(reason)
+            n = self.counters.rejected[reason]
+            if n <= 3 or n % 1000 == 0:
+                self.get_logger().warning(f"rejected message ({reason}, #{n}): {detail}")
+                self.status("rejected", reason=reason, count=n, detail=detail)
+
+        def status(self, event: str, **fields: Any) -> None:
+            """Publish one status event (JSON) on /halfcar/status."""
+            from std_msgs.msg import String
+
+            if self._status_sent > 10000:
+                return
+            self._status_sent += 1
+            body = {"node": self.get_name(), "event": event, **fields}
+            with contextlib.suppress(Exception):
+                self._status.publish(String(data=json.dumps(body, default=float)))
+
+        def fail(self, message: str) -> None:
+            """End the run with an error (exit code 1)."""
+            if self.done:
+                return
+            self.error = message
+            self.exit_code = EXIT_FAILED
+            self.get_logger().error(message)
+            self.status("error", message=message)
+            self.finish()
+
+        def finish(self) -> None:
+            """Mark the node done (the run loop stops and shuts down)."""
+            if not self.done:
+                self.done = True
+                self.wall_finished = time.monotonic()
+
+        def flush(self, timeout_s: float = FINAL_ACK_TIMEOUT_S) -> bool:
+            """Wait until every reliable reader has acknowledged everything published."""
+            deadline = time.monotonic() + timeout_s
+            ok = True
+            for window in self._ack_windows:
+                ok = window.wait(max(0.0, deadline - time.monotonic())) and ok
+            return ok
+
+        # -- to be specialised ---------------------------------------------------------------
+        def tick(self) -> bool:
+            """realtime: one period of the node's wall-clock loop; False: not counted (not started)."""
+            return False
+
+        def tick_rate_hz(self) -> float | None:
+            """realtime: the rate of :meth:`tick`, or None for a purely event-driven node."""
+            return None
+
+        def startup_text(self) -> str:
+            p = self.params
+            return (
+                f"start: mode {self.mode}, rate {p.sim.rate_hz:g} Hz (h = {self.h * 1e3:g} ms), "
+                f"duration {p.sim.duration:g} s ({self.n_steps} steps), params {p.source}"
+            )
+
+        def summary(self) -> dict[str, Any]:
+            end = self.wall_finished if self.wall_finished is not None else time.monotonic()
+            out: dict[str, Any] = {
+                "node": self.get_name(),
+                "mode": self.mode,
+                "exit_code": self.exit_code,
+                "error": self.error,
+                "steps": self.n_steps,
+                "msgs_in": self.counters.msgs_in,
+                "msgs_out": self.counters.msgs_out,
+                "rejected": self.counters.rejected_total,
+                "rejected_by_reason": dict(self.counters.rejected),
+                "deadline_misses": self.counters.deadline_misses,
+                "ack_stalls": sum(w.stalls for w in self._ack_windows),
+                "wall_time_s": round(end - self.wall_started, 6),
+                **self.extra,
+            }
+            if self.rate_loop is not None:
+                report = self.rate_loop.stats.report(self.rate_loop.period)
+                out.update({key: value for key, value in report.items() if key != "deadline_misses"})
+            return out
+
+        def summary_text(self) -> str:
+            s = self.summary()
+            text = (
+                f"summary: steps {s.get('steps_done', s['steps'])}, msgs in {s['msgs_in']}, "
+                f"out {s['msgs_out']}, rejected {s['rejected']}, deadline misses {s['deadline_misses']}"
+            )
+            if s["rejected"]:
+                text += f" {s['rejected_by_reason']}"
+            for key in self.summary_keys():
+                if key in s:
+                    value = s[key]
+                    text += f", {key} {value:.6g}" if isinstance(value, float) else f", {key} {value}"
+            if s["error"]:
+                text += f"; error: {s['error']}"
+            return text
+
+        def summary_keys(self) -> tuple[str, ...]:
+            return ()
+
+    _HalfcarNode = HalfcarNode
+    return HalfcarNode
+
+
+_HalfcarNode: type | None = None
+
+
+# ---------------------------------------------------------------------------------------------
+# Run loops
+# ---------------------------------------------------------------------------------------------
+def _set_timer_slack(ns: int = 1) -> None:
+    """Make sleeps wake up on time (Linux default timer slack is 50 us)."""
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(29, ns, 0, 0, 0)  # PR_SET_TIMERSLACK
+
+
+@dataclass
+class LoopStats:
+    """Timing of a :class:`RateLoop`: per-tick lateness and period error [s]."""
+
+    starts: list[float] = field(default_factory=list)
+    lateness: list[float] = field(default_factory=list)
+    deadline_misses: int = 0
+
+    def report(self, period: float) -> dict[str, float]:
+        if len(self.starts) < 2:
+            return {"ticks": float(len(self.starts))}
+        starts = np.asarray(self.starts)
+        err = np.abs(np.diff(starts) - period)
+        late = np.asarray(self.lateness)
+        return {
+            "ticks": float(len(starts)),
+            "period_error_p50_ms": float(np.percentile(err, 50) * 1e3),
+            "period_error_p99_ms": float(np.percentile(err, 99) * 1e3),
+            "period_error_max_ms": float(err.max() * 1e3),
+            "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
+            "lateness_max_ms": float(late.max() * 1e3),
+            "deadline_misses": float(self.deadline_misses),
+            "deadline_miss_fraction": float(self.deadline_misses / len(starts)),
+        }
+
+
+class RateLoop:
+    """A precise wall-clock loop at ``rate_hz`` that services an executor while it waits.
+
+    rclpy timers at 1 kHz jitter by several hundred microseconds (the executor's wait, Python
+    callback dispatch, 50 us timer slack).  This loop instead keeps an absolute schedule
+    ``t0 + i h`` on ``time.perf_counter``: until ``busy_s`` before each tick it handles incoming
+    messages with ``executor.spin_once(timeout)``; the last ``busy_s`` it busy-waits; then it calls
+    ``tick()``.  Timer slack is set to 1 ns and the garbage collector is frozen at start.
+
+    Tick i is *late* by ``start_i - (t0 + i h)``; its deadline is the start of the next period, so a
+    tick whose work ends after ``t0 + (i + 1) h`` is a deadline miss.  A late loop does not skip
+    ticks (simulated time must keep pace with wall time): it runs them back to back, each a miss.
+    """
+
+    def __init__(self, rate_hz: float, busy_s: float = 0.0003, record: bool = True) -> None:
+        self.period = 1.0 / rate_hz
+        self.busy_s = min(busy_s, self.period / 2)
+        self.stats = LoopStats()
+        self.record = record
+
+    def run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
+        _set_timer_slack()
+        gc.collect()
+        gc.freeze()
+        period = self.period
+        t0 = time.perf_counter() + period
+        i = 0
+        perf = time.perf_counter
+        while not should_stop():
+            due = t0 + i * period
+            while True:
+                remaining = due - perf() - self.busy_s
+                if remaining <= 0.0:
+                    break
+                executor.spin_once(timeout_sec=remaining)
+                if should_stop():
+                    return
+            while perf() < due:
+                pass
+            start = perf()
+            counted = tick()
+            end = perf()
+            if counted:
+                if self.record:
+                    self.stats.starts.append(start)
+                    self.stats.lateness.append(start - due)
+                if end > due + period:
+                    self.stats.deadline_misses += 1
+            i += 1
+
+
+def spin_events(executor: Any, should_stop: Callable[[], bool], timeout_s: float = 0.05) -> None:
+    """Handle events until ``should_stop()``; ``spin_once`` in our own loop (EventsExecutor)."""
+    while not should_stop():
+        executor.spin_once(timeout_sec=timeout_s)
+
+
+def make_executor(context: Any) -> Any:
+    """The executor of every node here: rclpy's EventsExecutor (3-6x faster than SingleThreaded)."""
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)
+
+
+# ---------------------------------------------------------------------------------------------
+# main()
+# ---------------------------------------------------------------------------------------------
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def usage(node_name: str, doc: str) -> str:
+    first = (doc or "").strip().splitlines()[0] if doc else node_name
+    return (
+        f"usage: ros2 run halfcar_ros {node_name} [--ros-args --params-file FILE] [-p name:=value ...]\n"
+        f"  {first}\n"
+        f"  Parameters: every name of README 'Parameters' (dotted, e.g. sim.mode); see config/halfcar.yaml."
+    )
+
+
+def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | None = None, doc: str = "") -> int:
+    """``main()`` of a node: validate parameters, spin, stop cleanly; return the exit code."""
+    args = list(sys.argv if argv is None else argv)
+    prog = node_name
+    own = args[1 : args.index("--ros-args")] if "--ros-args" in args else args[1:]
+    if "-h" in own or "--help" in own:
+        print(usage(node_name, doc))
+        return EXIT_OK
+    try:
+        ros_args = parse_ros_args(args)
+        params = prevalidate(node_name, ros_args)
+    except ParamError as exc:
+        print(f"{prog}: error: {_one_line(str(exc))}", file=sys.stderr, flush=True)
+        return EXIT_BAD_INPUT
+
+    import rclpy
+    from rclpy.exceptions import ParameterException
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = {"flag": False}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop["flag"] = True
+
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = None
+    executor = None
+    code = EXIT_OK
+    try:
+        try:
+            source = ros_args.params_files[-1] if ros_args.params_files else None
+            base_dir = Path(source).resolve().parent if source else None
+            node = factory(context=context, params_source=source, base_dir=base_dir)
+        except (ParamError, ParameterException) as exc:
+            print(f"{prog}: error: {_one_line(str(exc))}", file=sys.stderr, flush=True)
+            return EXIT_BAD_INPUT
+        executor = make_executor(context)
+        executor.add_node(node)
+        node.get_logger().info(node.startup_text())
+        if params.sim.mode == "realtime" and node.tick_rate_hz() is not None:
+            loop = RateLoop(node.tick_rate_hz(), busy_s=node.BUSY_WAIT_S)
+            node.rate_loop = loop
+            loop.run(executor, node.tick, lambda: stop["flag"] or node.done)
+            node.counters.deadline_misses = loop.stats.deadline_misses
+        else:
+            spin_events(executor, lambda: stop["flag"] or node.done)
+        if stop["flag"] and not node.done:
+            node.extra["stopped_by_signal"] = True
+            node.finish()
+        node.flush()
+        code = node.exit_code
+        node.get_logger().info(node.summary_text())
+        write_summary(node.summary())
+    except KeyboardInterrupt:  # a second Ctrl-C during shutdown
+        code = EXIT_OK
+    finally:
+        with contextlib.suppress(Exception):
+            if executor is not None:
+                executor.shutdown()
+        with contextlib.suppress(Exception):
+            if node is not None:
+                node.destroy_node()
+        with contextlib.suppress(Exception):
+            rclpy.shutdown(context=context)
+    return code
+
+
+def write_summary(summary: Mapping[str, Any]) -> None:
+    """Write ``<HALFCAR_SUMMARY_DIR>/<node>.summary.json`` if that environment variable is set."""
+    folder = os.environ.get(SUMMARY_DIR_ENV)
+    if not folder:
+        return
+    path = Path(folder) / f"{summary['node']}.summary.json"
+    with contextlib.suppress(OSError):
+        path.write_text(json.dumps(summary, indent=1, default=_json_default) + "\n", encoding="utf-8")
+
+
+def _json_default(value: object) -> object:
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return str(value)
+
+
+def flat_overrides(values: Mapping[str, ParamValue]) -> list[Any]:
+    """rclpy ``Parameter`` objects for ``parameter_overrides`` (in-process tests)."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter(name, value=value) for name, value in values.items()]

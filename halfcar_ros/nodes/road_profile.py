@@ -1,0 +1,93 @@
+"""road_profile node: publishes ``/halfcar/road`` (the road of each step) for the configured road.
+
+``ros2 run halfcar_ros road_profile --ros-args --params-file config/halfcar.yaml``
+
+The road (seed sine, bump, ISO 8608 class, CSV, flat; ``road.*`` parameters) is the core's
+``make_road(params)``; row k (:data:`halfcar_ros.topics.ROAD`) holds the road under both tyres at
+t_k and t_(k+1).  The node stays :data:`LEAD` rows ahead of the plant, paced by the plant's
+``/halfcar/state`` step index (the plant needs row k before it can publish state k):
+
+* lockstep: rows 0 .. LEAD-1 at start, then row k + LEAD on state k (TRANSIENT_LOCAL QoS, so the
+  rows published before the plant matched are delivered when it does);
+* realtime: on a wall-clock loop at ``sim.rate_hz`` it publishes every row up to
+  (latest state k) + LEAD.
+
+It exits (code 0) when it has seen the final state (k = N).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from halfcar_ros.core.roads import make_road
+from halfcar_ros.nodes.common import make_node_class, run_node
+from halfcar_ros.topics import ROAD, STATE, FloatArray
+
+HalfcarNode = make_node_class()
+
+#: Rows published ahead of the plant's step (well below the QoS depth).
+LEAD = 50
+
+
+class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
+    """Publishes the ROAD rows of the run, :data:`LEAD` steps ahead of the plant."""
+
+    NODE_NAME = "road_profile"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.road = make_road(self.params)
+        self.pub = self.publisher(ROAD.name)
+        self.next_k = 0
+        self.latest_state_k = -1
+        self.sub = self.subscribe(STATE, self.on_state)
+        if self.lockstep:
+            self.publish_until(LEAD - 1)
+
+    def publish_until(self, k_max: int) -> None:
+        """Publish every row not yet published up to ``min(k_max, N)``."""
+        k_max = min(k_max, self.n_steps)
+        while self.next_k <= k_max:
+            self.pub.publish(ROAD.encode(self.road.row(self.next_k, self.h)))
+            self.counters.msgs_out += 1
+            self.next_k += 1
+
+    def on_state(self, row: FloatArray) -> None:
+        k = self.accept_index(STATE, row)
+        if k is None:
+            return
+        self.latest_state_k = k
+        if self.lockstep:
+            self.publish_until(k + LEAD)
+        if k >= self.n_steps:
+            self.finish()
+
+    def tick(self) -> bool:
+        self.publish_until(self.latest_state_k + LEAD)
+        return True
+
+    def tick_rate_hz(self) -> float | None:
+        return self.params.sim.rate_hz
+
+    def startup_text(self) -> str:
+        r = self.params.road
+        return (
+            super().startup_text()
+            + f"; road {r.type}, speed {r.speed:g} m/s, rear delay {'on' if r.rear_delay else 'off'}, lead {LEAD} rows"
+        )
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = super().summary()
+        out["rows_published"] = self.next_k
+        out["steps_done"] = self.latest_state_k
+        return out
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    sys.exit(run_node(RoadProfileNode.NODE_NAME, RoadProfileNode, argv, __doc__ or ""))
+
+
+if __name__ == "__main__":
+    main()
