@@ -59,11 +59,11 @@
       k_2: 10.0
       k_3: 10.0
       k_4: 10.0
-      gamma_1: 1.0e-07
-      gamma_2: 1.0e-07
-      kappa_1: 1.0
-      kappa_2: 1.0
-      forgetting: 0.0
+      gamma_1: 1.0e-05
+      gamma_2: 1.0e-05
+      kappa_1: 500.0
+      kappa_2: 500.0
+      forgetting: 0.1
       regression: increment
       filter_tau: 0.02
       M_min: 900.0

@@ -1,0 +1,406 @@
+"""Controllers of the half-car: passive, conventional and composite adaptive backstepping.
+
+MODEL.md sections 5 and 6 (seed eqs. 14-28, 41-51, 90), discretised for the sampled-data loop.
+
+Use ``make_controller(params)`` and call ``Controller.step(state_row)`` once per step with the
+``/halfcar/state`` row of step k (layout ``topics.STATE``).  It returns the command for step k,
+``u_cmd = [u_f, u_r]`` [N] (held by the plant over [t_k, t_(k+1)], positive pushes the body up
+and the wheel down), and the ``/halfcar/controller_state`` row (layout ``topics.CONTROLLER_STATE``).
+
+What the controller knows
+-------------------------
+Springs, dampers and geometry (``params.vehicle``: k, k_n, c, c_comp, asymmetric flag, a, b,
+u_max) -- its "known model" -- and the measured state row: z_c, z_c_dot, phi, phi_dot, the travel
+d_f, d_r and its rate, the accelerations (accelerometer regression only) and the command the plant
+actually applied over the previous step (the row's u_f, u_r).  It does not know M and I, only
+their bounds and initial estimates (``controller.*``).  It estimates ``theta_1 = 1/M`` and
+``theta_2 = 1/I``.
+
+Control-oriented model (constant arms a, b, as in the seed)::
+
+    F_f = k_f d_f + k_nf d_f^3 + c_f d_f_dot      (c_f_comp for d_f_dot <= 0 if asymmetric), F_r alike
+    F_z = F_f + F_r                  F_phi = a F_f - b F_r
+    z_c_ddot = theta_1 (u_1 - F_z)   phi_ddot = theta_2 (u_2 - F_phi)
+    u_1 = u_f + u_r                  u_2 = a u_f - b u_r
+
+The heave equation is exact for the plant of MODEL section 3.  The pitch equation of the plant
+has ``cos(phi)`` moment arms: ``phi_ddot = theta_2 cos(phi) (u_2 - F_phi)``.  The controller
+treats ``cos(phi)`` as model error: in the regression it makes the data fit
+``theta_2 * <cos(phi)>`` (the average of cos(phi) over the excitation, weighted by ``p^2``)
+instead of ``theta_2``, a relative bias of about ``<phi^2>/2`` (5e-5 at 0.01 rad; a 2 % bias
+would need |phi| of about 0.2 rad all the time), negligible in every scenario here.
+
+Backstepping per channel (MODEL section 6; ``2 sigmoid(2e) - 1 = tanh(e)``)::
+
+    e_1 = q - q_d
+    alpha = q_d_dot - k_1 tanh(e_1)
+    e_2 = q_dot - alpha
+    alpha_dot = q_d_ddot - k_1 (1 - tanh(e_1)^2) (q_dot - q_d_dot)
+    u = F + (alpha_dot - e_1 - k_2 tanh(e_2)) / theta_hat                    (eq. 22)
+
+(heave: q = z_c, gains k_1, k_2; pitch: q = phi, gains k_3, k_4).  The channel inputs are
+allocated to the corners (``allocation.allocate``) and each corner is clipped to ``+-u_max``.  The
+published ``u_1, u_2`` are those of the clipped command; ``saturated = 1`` when a corner was clipped.
+With ``theta_hat = theta`` and no clipping the closed loop has ``e_1_dot = e_2 - k_1 tanh(e_1)``,
+``e_2_dot = -e_1 - k_2 tanh(e_2)``; linearised, the poles are the roots of
+``s^2 + (k_1 + k_2) s + 1 + k_1 k_2``.
+
+The reference (``trajectory``) is the quartic of eq. 90 from the state measured at the first call
+of ``step`` to rest at ``controller.T_r``, for heave and pitch.
+
+Adaptive laws, in discrete time (period h = ``sim.dt``)
+------------------------------------------------------
+At step k, with the errors of step k, the estimate is updated first and the command of step k is
+computed with the new estimate.  The gradient term uses ``p_k = u_applied[k-1] - F[k]`` (the
+applied input of the row minus the force at t_k, i.e. p just before t_k; 0 - F[0] at k = 0).
+
+* conventional (eqs. 23-25): ``theta_new = Proj(theta + h gamma p e_2)``;
+* composite (eq. 28): ``theta_hat_dot = Proj(gamma (p e_2 - kappa W))``, ``W = P theta_hat - Q``,
+  stepped semi-implicitly in ``W`` (backward Euler on the stiff regression term, explicit on the
+  gradient term): ``theta_new = Proj((theta + h gamma (p e_2 + kappa Q)) / (1 + h gamma kappa P))``.
+  This is unconditionally stable in ``h gamma kappa P`` (explicit Euler would overshoot once
+  ``h gamma kappa P > 2``) and equals the continuous law to O(h).
+
+``Proj`` is the discrete form of eq. 25: the stepped value is clipped to
+``[1/M_max, 1/M_min]`` (resp. ``[1/I_max, 1/I_min]``).  An estimate at a bound with an update that
+points outward stays there (eq. 25's "0"); inside, an update that would cross the bound stops at
+it.  A non-finite update (NaN from non-finite measurements) leaves the estimate unchanged, so the
+estimate is inside its bounds after every step for any input whatsoever.
+
+Regression data ``(p_r, y)`` of ``y = theta p_r``, accumulated as ``P = e^(-l h) P + h p_r^2``,
+``Q = e^(-l h) Q + h p_r y`` (``l`` = ``controller.forgetting``; rectangle rule on the samples).
+Three forms (``controller.regression``), each consistent with the sampled-data loop to O(h^2):
+
+* ``increment`` (default): ``y_k = (q_dot[k] - q_dot[k-1]) / h`` and
+  ``p_r,k = u_applied[k-1] - (F[k-1] + F[k]) / 2``.  The velocity increment over a step is exactly
+  ``theta * integral (u - F) dt / h`` with the command held, and the trapezoid gives the
+  integral of the fast-changing damper force to O(h^2) relative error (from k = 1 on).
+* ``filtered`` (the seed's filtered form, needs no accelerometer): the same first-order filter
+  ``1/(k_f s + 1)`` (``controller.filter_tau``), discretised exactly for step-constant input
+  (``lambda = exp(-h/k_f)``), applied to both increment data: ``y_f = lambda y_f + (1 - lambda) y_k``,
+  ``p_f = lambda p_f + (1 - lambda) p_r,k``; ``y_f = theta p_f`` holds because the filter is linear.
+  This equals the continuous ``k_f x_f' = q_dot - x_f``, ``y = (q_dot - x_f)/k_f`` driven by the
+  per-step mean acceleration.  (A naive Euler of the continuous filters fed with ``u[k] - F[k]``
+  pairs the command with the force at the start of the step: its error, about ``h F_dot / 2``, is
+  of the size of ``p`` itself once the body is held still, and the fit is swamped.)
+* ``accelerometer`` (the seed's literal ``P = int sigma sigma^T``): ``y = z_c_ddot`` (resp.
+  ``phi_ddot``) of the state row, which the plant evaluates at t_k with the command held over the
+  previous step, against ``p_r = u_applied[k-1] - F[k]``: the model at the sample instant, exact
+  for heave (from k = 0 on).
+
+Then ``W = P theta_hat - Q = P theta_tilde`` (plus the data's model error) and the composite term
+pulls the estimate to the truth at the rate ``gamma kappa P``.
+
+Gains (defaults in ``params.SCHEMA``, the ``controller.*`` group) and why
+----------------------------------------------------------------------
+See :data:`GAIN_RATIONALE`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from halfcar_ros.core.params import ALGORITHMS, REGRESSIONS, Params
+from halfcar_ros.topics import CONTROLLER_STATE, STATE, FloatArray
+
+GAIN_RATIONALE = """\
+(filled in after tuning)
+"""
+
+# STATE field positions (the row is read once with tolist(); plain floats in the hot path).
+_T = STATE.index("t")
+_K = STATE.index("k")
+_ZC = STATE.index("z_c")
+_ZCD = STATE.index("z_c_dot")
+_PH = STATE.index("phi")
+_PHD = STATE.index("phi_dot")
+_DF = STATE.index("d_f")
+_DR = STATE.index("d_r")
+_DFD = STATE.index("d_f_dot")
+_DRD = STATE.index("d_r_dot")
+_ZCDD = STATE.index("z_c_ddot")
+_PHDD = STATE.index("phi_ddot")
+_UF = STATE.index("u_f")
+_UR = STATE.index("u_r")
+
+#: Order in which :meth:`Controller.step` assembles the CONTROLLER_STATE row.
+_CS_ORDER = (
+    "t", "k", "theta_1_hat", "theta_2_hat", "e_1", "e_2", "e_3", "e_4", "z_c_ref", "phi_ref",
+    "M_hat", "I_hat", "z_c_ref_dot", "phi_ref_dot", "u_1", "u_2", "F_z", "F_phi",
+    "P_1", "P_2", "W_1", "W_2", "saturated",
+)  # fmt: skip
+if CONTROLLER_STATE.fields[: len(_CS_ORDER)] != _CS_ORDER:  # pragma: no cover - layout guard
+    raise ImportError("topics.CONTROLLER_STATE changed; update controllers._CS_ORDER")
+_CS_PAD = (0.0,) * (CONTROLLER_STATE.size - len(_CS_ORDER))  # fields added later are published as 0
+
+_PASSIVE, _CONVENTIONAL, _COMPOSITE = (ALGORITHMS.index(a) for a in ("passive", "conventional", "composite"))
+_INCREMENT, _FILTERED, _ACCELEROMETER = (REGRESSIONS.index(r) for r in ("increment", "filtered", "accelerometer"))
+
+
+def project(theta: float, stepped: float, lo: float, hi: float) -> float:
+    """Discrete projection (eq. 25): ``stepped`` clipped to ``[lo, hi]``; NaN keeps ``theta``.
+
+    ``theta`` is the estimate before the step (assumed inside ``[lo, hi]``), ``stepped`` the
+    value after an unconstrained step.
+    """
+    if lo <= stepped <= hi:
+        return stepped
+    if stepped > hi:
+        return hi
+    if stepped < lo:
+        return lo
+    return theta
+
+
+def backstepping(
+    q: float, q_dot: float, q_d: float, q_d_dot: float, q_d_ddot: float, k_a: float, k_b: float
+) -> tuple[float, float, float]:
+    """One channel's errors and demanded acceleration: ``(e_1, e_2, v)`` with
+    ``v = alpha_dot - e_1 - k_b tanh(e_2)``, so that eq. 22 reads ``u = F + v / theta_hat``.
+
+    Reference implementation of what :meth:`Controller.step` does inline (MODEL section 6).
+    """
+    e_1 = q - q_d
+    th = math.tanh(e_1)
+    e_2 = q_dot - q_d_dot + k_a * th
+    alpha_dot = q_d_ddot - k_a * (1.0 - th * th) * (q_dot - q_d_dot)
+    return e_1, e_2, alpha_dot - e_1 - k_b * math.tanh(e_2)
+
+
+class Controller:
+    """Passive, conventional or composite adaptive backstepping controller (see the module docstring).
+
+    State between steps: the reference's start (set by the first row), the estimates, the
+    regression integrals and the previous sample (for the increment/filtered regressions).
+    The hot path (:meth:`step`) works on plain Python floats; :func:`backstepping`,
+    :func:`project`, :func:`halfcar_ros.core.trajectory.reference` and
+    :func:`halfcar_ros.core.allocation.allocate` are the same formulas, spelled out.
+    """
+
+    def __init__(self, params: Params) -> None:
+        c = params.controller
+        v = params.vehicle
+        self.params = params
+        self.algorithm = c.algorithm
+        self.regression = c.regression
+        self._mode = ALGORITHMS.index(c.algorithm)
+        self._reg = REGRESSIONS.index(c.regression)
+        self.h = params.sim.dt
+        self.k_1, self.k_2, self.k_3, self.k_4 = c.k_1, c.k_2, c.k_3, c.k_4
+        self.gamma_1, self.gamma_2 = c.gamma_1, c.gamma_2
+        self.kappa_1, self.kappa_2 = c.kappa_1, c.kappa_2
+        self.T_r = c.T_r
+        #: Bounds of theta_1 = 1/M [1/kg] and theta_2 = 1/I [1/(kg m^2)].
+        self.theta_1_bounds = (1.0 / c.M_max, 1.0 / c.M_min)
+        self.theta_2_bounds = (1.0 / c.I_max, 1.0 / c.I_min)
+        self._theta_0 = (1.0 / c.M_hat_0, 1.0 / c.I_hat_0)
+        #: Per-step decay of P, Q (forgetting) and the filtered regression's pole.
+        self.decay = math.exp(-c.forgetting * self.h)
+        self.filter_pole = math.exp(-self.h / c.filter_tau)
+        # the known model and the constants of the hot path, unpacked in one go by step()
+        self._model = (
+            v.k_f, v.k_r, v.k_nf, v.k_nr, v.c_f, v.c_r, v.c_f_comp, v.c_r_comp, v.damper_asymmetric,
+            v.a, v.b, 1.0 / (v.a + v.b), v.u_max,
+        )  # fmt: skip
+        self._gains = (
+            c.k_1, c.k_2, c.k_3, c.k_4, self.h,
+            self.h * c.gamma_1, self.h * c.gamma_2, c.kappa_1, c.kappa_2,
+            *self.theta_1_bounds, *self.theta_2_bounds, self.decay, self.filter_pole,
+        )  # fmt: skip
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next ``step`` starts a new reference from its row."""
+        self.theta_1_hat, self.theta_2_hat = self._theta_0
+        self.P_1 = self.Q_1 = self.P_2 = self.Q_2 = 0.0
+        self._pf_1 = self._yf_1 = self._pf_2 = self._yf_2 = 0.0
+        self._ref: tuple[float, float, float, float, float] | None = None  # t_0, z_c(0), c_z, phi(0), c_phi
+        self._prev: tuple[float, float, float, float] | None = None  # z_c_dot, phi_dot, F_z, F_phi at k-1
+
+    @property
+    def M_hat(self) -> float:
+        """Current mass estimate 1/theta_1_hat [kg]."""
+        return 1.0 / self.theta_1_hat
+
+    @property
+    def I_hat(self) -> float:
+        """Current inertia estimate 1/theta_2_hat [kg m^2]."""
+        return 1.0 / self.theta_2_hat
+
+    def suspension_forces(self, d_f: float, d_r: float, d_f_dot: float, d_r_dot: float) -> tuple[float, float]:
+        """Front and rear spring + damper force [N] (tension positive) of the controller's known model."""
+        kf, kr, knf, knr, cf, cr, cfc, crc, asym = self._model[:9]
+        if asym:
+            cf = cf if d_f_dot > 0.0 else cfc
+            cr = cr if d_r_dot > 0.0 else crc
+        return kf * d_f + knf * d_f**3 + cf * d_f_dot, kr * d_r + knr * d_r**3 + cr * d_r_dot
+
+    def step(self, state_row: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Command ``[u_f, u_r]`` [N] for the step of ``state_row`` and its CONTROLLER_STATE row.
+
+        ``state_row`` is a STATE row (``topics.STATE`` order).  Both returned arrays are new.
+        """
+        s = state_row.tolist()
+        t = s[_T]
+        zc = s[_ZC]
+        zcd = s[_ZCD]
+        ph = s[_PH]
+        phd = s[_PHD]
+        kf, kr, knf, knr, cf, cr, cfc, crc, asym, a, b, inv_ab, umax = self._model
+        k1, k2, k3, k4, h, hg1, hg2, kap1, kap2, lo1, hi1, lo2, hi2, dec, lam = self._gains
+
+        # known suspension model -> F_z, F_phi (MODEL section 5)
+        df = s[_DF]
+        dr = s[_DR]
+        dfd = s[_DFD]
+        drd = s[_DRD]
+        if asym:
+            if dfd <= 0.0:
+                cf = cfc
+            if drd <= 0.0:
+                cr = crc
+        Ff = (kf + knf * df * df) * df + cf * dfd
+        Fr = (kr + knr * dr * dr) * dr + cr * drd
+        Fz = Ff + Fr
+        Fphi = a * Ff - b * Fr
+
+        # reference (eq. 90, see trajectory.reference), started at the first row
+        ref = self._ref
+        if ref is None:
+            T = self.T_r
+            ref = self._ref = (t, zc, 3.0 * zc + zcd * T, ph, 3.0 * ph + phd * T)
+        T = self.T_r
+        tau = t - ref[0]
+        if tau < T:
+            if tau < 0.0:
+                tau = 0.0
+            iT = 1.0 / T
+            sr = tau * iT
+            r = 1.0 - sr
+            r2 = r * r
+            g = ref[1] + ref[2] * sr
+            zd = r2 * r * g
+            zdd = r2 * (ref[2] * r - 3.0 * g) * iT
+            zddd = 6.0 * r * (g - ref[2] * r) * iT * iT
+            g = ref[3] + ref[4] * sr
+            pd = r2 * r * g
+            pdd = r2 * (ref[4] * r - 3.0 * g) * iT
+            pddd = 6.0 * r * (g - ref[4] * r) * iT * iT
+        else:
+            zd = zdd = zddd = pd = pdd = pddd = 0.0
+
+        # errors (MODEL section 6)
+        e1 = zc - zd
+        th1 = math.tanh(e1)
+        e2 = zcd - zdd + k1 * th1
+        e3 = ph - pd
+        th3 = math.tanh(e3)
+        e4 = phd - pdd + k3 * th3
+
+        mode = self._mode
+        theta1 = self.theta_1_hat
+        theta2 = self.theta_2_hat
+        P1 = P2 = W1 = W2 = 0.0
+        if mode:
+            uf = s[_UF]
+            ur = s[_UR]
+            u1a = uf + ur
+            u2a = a * uf - b * ur
+            p1 = u1a - Fz  # p just before t_k: applied input of the previous step, force at t_k
+            p2 = u2a - Fphi
+            if mode == _CONVENTIONAL:
+                n1 = theta1 + hg1 * p1 * e2
+                n2 = theta2 + hg2 * p2 * e4
+            else:
+                # regression data (pr, y) of y = theta pr
+                reg = self._reg
+                prev = self._prev
+                self._prev = (zcd, phd, Fz, Fphi)
+                P1 = self.P_1
+                Q1 = self.Q_1
+                P2 = self.P_2
+                Q2 = self.Q_2
+                if reg == _ACCELEROMETER or prev is not None:
+                    if reg == _ACCELEROMETER:
+                        pr1 = p1
+                        pr2 = p2
+                        y1 = s[_ZCDD]
+                        y2 = s[_PHDD]
+                    else:
+                        pr1 = u1a - 0.5 * (prev[2] + Fz)  # type: ignore[index]
+                        pr2 = u2a - 0.5 * (prev[3] + Fphi)  # type: ignore[index]
+                        y1 = (zcd - prev[0]) / h  # type: ignore[index]
+                        y2 = (phd - prev[1]) / h  # type: ignore[index]
+                        if reg == _FILTERED:
+                            pr1 = self._pf_1 = lam * self._pf_1 + (1.0 - lam) * pr1
+                            y1 = self._yf_1 = lam * self._yf_1 + (1.0 - lam) * y1
+                            pr2 = self._pf_2 = lam * self._pf_2 + (1.0 - lam) * pr2
+                            y2 = self._yf_2 = lam * self._yf_2 + (1.0 - lam) * y2
+                    pp = h * pr1 * pr1
+                    py = h * pr1 * y1
+                    # skip non-finite samples (x - x == 0 only for finite x): they cannot poison P, Q
+                    if pp - pp == 0.0 and py - py == 0.0:
+                        P1 = self.P_1 = dec * P1 + pp
+                        Q1 = self.Q_1 = dec * Q1 + py
+                    pp = h * pr2 * pr2
+                    py = h * pr2 * y2
+                    if pp - pp == 0.0 and py - py == 0.0:
+                        P2 = self.P_2 = dec * P2 + pp
+                        Q2 = self.Q_2 = dec * Q2 + py
+                # eq. 28, semi-implicit in W = P theta - Q
+                n1 = (theta1 + hg1 * (p1 * e2 + kap1 * Q1)) / (1.0 + hg1 * kap1 * P1)
+                n2 = (theta2 + hg2 * (p2 * e4 + kap2 * Q2)) / (1.0 + hg2 * kap2 * P2)
+            # projection (eq. 25, see project()): clip; NaN keeps the old value
+            if lo1 <= n1 <= hi1:
+                theta1 = n1
+            elif n1 > hi1:
+                theta1 = hi1
+            elif n1 < lo1:
+                theta1 = lo1
+            if lo2 <= n2 <= hi2:
+                theta2 = n2
+            elif n2 > hi2:
+                theta2 = hi2
+            elif n2 < lo2:
+                theta2 = lo2
+            self.theta_1_hat = theta1
+            self.theta_2_hat = theta2
+            if mode == _COMPOSITE:
+                W1 = P1 * theta1 - Q1
+                W2 = P2 * theta2 - Q2
+
+            # control law (eq. 22) per channel, allocation (eqs. 50-51), saturation (eq. 11)
+            u1 = Fz + (zddd - k1 * (1.0 - th1 * th1) * (zcd - zdd) - e1 - k2 * math.tanh(e2)) / theta1
+            u2 = Fphi + (pddd - k3 * (1.0 - th3 * th3) * (phd - pdd) - e3 - k4 * math.tanh(e4)) / theta2
+            uf = (b * u1 + u2) * inv_ab
+            ur = (a * u1 - u2) * inv_ab
+            sat = 0.0
+            if not -umax <= uf <= umax:
+                sat = 1.0
+                uf = umax if uf > umax else (-umax if uf < -umax else 0.0)
+            if not -umax <= ur <= umax:
+                sat = 1.0
+                ur = umax if ur > umax else (-umax if ur < -umax else 0.0)
+            if sat:
+                u1 = uf + ur
+                u2 = a * uf - b * ur
+        else:
+            uf = ur = u1 = u2 = sat = 0.0
+
+        u_cmd = np.empty(2)
+        u_cmd[0] = uf
+        u_cmd[1] = ur
+        return u_cmd, np.array(
+            (
+                t, s[_K], theta1, theta2, e1, e2, e3, e4, zd, pd,
+                1.0 / theta1, 1.0 / theta2, zdd, pdd, u1, u2, Fz, Fphi,
+                P1, P2, W1, W2, sat, *_CS_PAD,
+            )
+        )  # fmt: skip
+
+
+def make_controller(params: Params) -> Controller:
+    """The controller selected by ``params.controller.algorithm`` (passive, conventional, composite)."""
+    return Controller(params)
