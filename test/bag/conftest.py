@@ -1,0 +1,80 @@
+"""Shared fixtures of the bag tests: a reference data set written with BagWriter."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from halfcar_ros.bag.writer import BagWriter
+from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, encode_clock
+
+#: Floats whose exact bits must survive: signed zeros, extremes, subnormals, inf, NaN.
+SPECIAL = np.array(
+    [0.0, -0.0, 1e-310, -5e-324, np.finfo(float).max, -np.finfo(float).tiny, np.inf, -np.inf, np.nan, 1 / 3]
+)
+
+
+@dataclass
+class Reference:
+    path: Path
+    rows: dict[str, np.ndarray]  # topic -> (n, size)
+    stamps: dict[str, np.ndarray]  # topic -> log times [ns]
+    clock_t: np.ndarray
+    order: list[tuple[str, int]]  # (topic, index) in write order
+    custom_data: dict[str, str]
+
+
+def make_rows(n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    rows = {}
+    for name, layout in LAYOUTS.items():
+        r = rng.standard_normal((n, layout.size)) * 10.0 ** rng.integers(-8, 8, (n, layout.size))
+        r[:, 0] = np.arange(n) * 1e-3
+        r[:, 1] = np.arange(n)
+        flat = r[:, 2:].reshape(-1)
+        flat[: SPECIAL.size] = SPECIAL
+        rows[name] = r
+    return rows
+
+
+def write_reference(path: Path, n: int = 300, seed: int = 0, **writer_kw: object) -> Reference:
+    rows = make_rows(n, seed)
+    custom = {
+        "halfcar_ros.params": "/**:\n  ros__parameters:\n    vehicle:\n      M: 1100.0\n",
+        "halfcar_ros.controller": "composite",
+        "note": "unicode ✓, quotes ' \" and: colons",
+    }
+    order: list[tuple[str, int]] = []
+    stamps = {name: np.arange(n, dtype=np.int64) * 1_000_000 + 17 for name in rows}
+    clock_t = np.arange(n) * 1e-3 + 1234.5
+    with BagWriter(path, custom_data=custom, **writer_kw) as bag:  # type: ignore[arg-type]
+        bag.add_topic(CLOCK_TOPIC, CLOCK_TYPE)
+        for name in rows:
+            bag.add_topic(name, FLOAT64_MULTI_ARRAY)
+        blobs = {name: LAYOUTS[name].encode_many(rows[name]) for name in rows}
+        for k in range(n):
+            bag.write(CLOCK_TOPIC, int(stamps["/halfcar/state"][k]), encode_clock(float(clock_t[k])))
+            order.append((CLOCK_TOPIC, k))
+            for name in rows:
+                bag.write(name, int(stamps[name][k]), blobs[name][k])
+                order.append((name, k))
+    stamps[CLOCK_TOPIC] = stamps["/halfcar/state"].copy()
+    return Reference(path, rows, stamps, clock_t, order, custom)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Reference:
+    return write_reference(tmp_path_factory.mktemp("bag") / "ref", chunk_size=8192)
+
+
+def bits(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+
+@pytest.fixture
+def make_reference():
+    """``make_reference(path, n=..., **BagWriter options) -> Reference``."""
+    return write_reference
