@@ -419,10 +419,13 @@ def run_metrics(topics: Mapping[str, Mapping[str, FloatArray]], params: Params) 
         )
     # energy balance (MODEL section 3)
     bal = energy_balance(st, v)
-    out["energy_stored_change"] = _m(bal["E"][-1] - bal["E"][0], "J", "E(T) - E(0), stored mechanical energy change")
-    out["energy_road_work"] = _m(bal["W_road"][-1], "J", "work done by the road int P_road dt")
-    out["energy_damper_dissipated"] = _m(bal["W_damp"][-1], "J", "energy dissipated in the suspension dampers")
-    out["energy_tyre_dissipated"] = _m(bal["W_tyre_damp"][-1], "J", "energy dissipated in the tyre damping")
+    out["energy_balance_stored_change"] = _m(
+        bal["E"][-1] - bal["E"][0], "J", "E(T) - E(0), stored mechanical energy change"
+    )
+    out["energy_balance_actuator_net"] = _m(bal["W_act"][-1], "J", "work done by the actuators int P_act dt")
+    out["energy_balance_road_work"] = _m(bal["W_road"][-1], "J", "work done by the road int P_road dt")
+    out["energy_balance_damper_dissipated"] = _m(bal["W_damp"][-1], "J", "energy dissipated in the suspension dampers")
+    out["energy_balance_tyre_dissipated"] = _m(bal["W_tyre_damp"][-1], "J", "energy dissipated in the tyre damping")
     out["energy_balance_residual"] = _m(
         bal["residual"][-1], "J", "E(T)-E(0) - int(P_act - P_damp - P_tyre_damp + P_road) dt (sampled-data integration)"
     )

@@ -1,0 +1,314 @@
+"""The seed paper's abstract, claim by claim, checked against the metrics of the runs.
+
+Each claim has a decision rule stated in ``claims.md`` next to the numbers that decide it.  Common
+rule: "A lower than B" means lower by at least :data:`MARGIN` (1 %) of B, so that two runs that agree
+to round-off do not count as one being better.  Runs are grouped into scenarios (same vehicle,
+initial state, road and timing; the controller settings may differ) and each scenario is judged
+on its own; a claim whose runs are missing is "not decided".
+
+Claims (from the abstract of Su, Lin & Liu 2021):
+
+1. *ride*: both adaptive laws improve ride comfort and pitch over the passive suspension:
+   each adaptive run has a lower ISO 2631-1 weighted heave acceleration ``a_w``, a lower RMS pitch
+   acceleration and a lower RMS pitch angle than the passive run.
+2. *smooth*: the composite law is smoother and has lower peaks than the conventional one: lower
+   peak heave and pitch accelerations and lower RMS heave and pitch jerk (the "jitter").
+3. *road holding*: both adaptive laws keep the tyres on the road: peak dynamic tyre-load ratio
+   ``|F_t| / F_0`` below 1 at both axles.
+4. *power*: the composite law consumes less power than the conventional one: lower consumed
+   actuator energy ``int max(P_act, 0) dt``.
+5. *estimates*: the composite estimates converge: final ``|M_hat - M|/M`` and ``|I_hat - I|/I`` within
+   2 % (MODEL.md section 6's target).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from halfcar_ros.analysis.runs import Run
+from halfcar_ros.core.metrics import Metric
+
+#: Relative margin by which "lower" must be lower.
+MARGIN = 0.01
+#: Convergence band of the parameter estimates (relative error).
+ESTIMATE_BAND = 0.02
+
+HOLDS = "holds"
+FAILS = "does not hold"
+UNDECIDED = "not decided"
+
+Metrics = Mapping[str, Metric]
+
+
+@dataclass
+class Claim:
+    """One claim of the abstract, its rule, verdict and evidence in one scenario."""
+
+    key: str
+    statement: str
+    rule: str
+    verdict: str = UNDECIDED
+    rows: list[tuple[str, str, dict[str, float]]] = field(default_factory=list)  # (quantity, unit, run -> value)
+    checks: list[tuple[str, bool]] = field(default_factory=list)  # (comparison text, passed)
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "key": self.key,
+            "statement": self.statement,
+            "rule": self.rule,
+            "verdict": self.verdict,
+            "checks": [{"comparison": text, "passed": ok} for text, ok in self.checks],
+            "notes": list(self.notes),
+        }
+
+
+STATEMENTS: tuple[tuple[str, str, str], ...] = (
+    (
+        "ride",
+        "Both adaptive laws give better ride comfort and pitch than the passive suspension.",
+        "each adaptive run (conventional, composite) has a lower a_w (ISO 2631-1 W_k weighted heave "
+        "acceleration), RMS pitch acceleration and RMS pitch angle than the passive run",
+    ),
+    (
+        "smooth",
+        "The composite law is smoother, with lower peaks, than the conventional law.",
+        "composite has a lower peak heave acceleration, peak pitch acceleration, RMS heave jerk and RMS "
+        "pitch jerk than conventional",
+    ),
+    (
+        "road_holding",
+        "Both adaptive laws keep road holding (driving safety) under the road excitation.",
+        "for conventional and composite, the peak dynamic tyre-load ratio |F_t|/F_0 is below 1 at the "
+        "front and the rear axle",
+    ),
+    (
+        "power",
+        "The composite law consumes less power than the conventional law.",
+        "composite has a lower consumed actuator energy int max(P_act, 0) dt than conventional",
+    ),
+    (
+        "estimates",
+        "The composite law's parameter estimates converge.",
+        f"the composite run's final mass and inertia estimates are within {ESTIMATE_BAND:.0%} of the plant's truth",
+    ),
+)
+
+
+def _value(metrics: Metrics, name: str) -> float:
+    entry = metrics.get(name)
+    return float(entry["value"]) if entry is not None else math.nan
+
+
+def _lower(a: float, b: float) -> bool:
+    """``a`` lower than ``b`` by at least the margin (nan compares false)."""
+    return bool(a < b - MARGIN * abs(b))
+
+
+def _fmt(x: float) -> str:
+    return "n/a" if not math.isfinite(x) else f"{x:.4g}"
+
+
+def scenario_key(run: Run) -> str:
+    """Runs with the same key are compared with each other (controller settings excluded)."""
+    flat = {
+        k: v
+        for k, v in run.params.flat().items()
+        if not k.startswith("controller.") and k not in ("sim.mode", "sim.lockstep_timeout", "sim.command_timeout")
+    }
+    return json.dumps(flat, sort_keys=True, default=str)
+
+
+def scenario_label(runs: Sequence[Run]) -> str:
+    p = runs[0].params
+    road = p.road
+    if road.type == "sine":
+        what = f"sine road {road.sine_amplitude:g} m at {road.sine_frequency:g} Hz"
+    elif road.type == "bump":
+        what = f"bump {road.bump_height:g} m x {road.bump_length:g} m"
+    elif road.type == "iso8608":
+        what = f"ISO 8608 class {road.iso_class} (seed {road.iso_seed})"
+    else:
+        what = f"{road.type} road"
+    return (
+        f"{what}, V = {road.speed:g} m/s, z_c(0) = {p.initial.z_c:g} m, phi(0) = {p.initial.phi:g} rad, "
+        f"{p.sim.duration:g} s at {p.sim.rate_hz:g} Hz"
+    )
+
+
+def group_scenarios(runs: Sequence[Run]) -> list[list[Run]]:
+    groups: dict[str, list[Run]] = {}
+    for run in runs:
+        groups.setdefault(scenario_key(run), []).append(run)
+    return list(groups.values())
+
+
+def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]:
+    """The five claims in one scenario (``runs`` of one group; ``metrics`` by run name)."""
+    by_controller: dict[str, Run] = {}
+    duplicates: list[str] = []
+    for run in runs:
+        if run.controller in by_controller:
+            duplicates.append(run.name)
+        else:
+            by_controller[run.controller] = run
+    claims = [Claim(key, statement, rule) for key, statement, rule in STATEMENTS]
+    if duplicates:
+        for claim in claims:
+            claim.notes.append(
+                f"several runs of one controller; compared the first of each, not {', '.join(duplicates)}"
+            )
+
+    def m(controller: str, name: str) -> float:
+        run = by_controller.get(controller)
+        return _value(metrics[run.name], name) if run is not None else math.nan
+
+    def row(claim: Claim, quantity: str, unit: str, name: str, controllers: Sequence[str]) -> None:
+        claim.rows.append((quantity, unit, {c: m(c, name) for c in controllers if c in by_controller}))
+
+    def compare(claim: Claim, quantity: str, name: str, a: str, b: str) -> None:
+        va, vb = m(a, name), m(b, name)
+        ok = _lower(va, vb)
+        claim.checks.append((f"{quantity}: {a} {_fmt(va)} {'<' if ok else 'not <'} {b} {_fmt(vb)}", ok))
+
+    def decide(claim: Claim, needed: Sequence[str]) -> None:
+        missing = [c for c in needed if c not in by_controller]
+        if missing:
+            claim.verdict = UNDECIDED
+            claim.notes.append(f"needs a {' and a '.join(missing)} run in this scenario")
+            return
+        claim.verdict = HOLDS if claim.checks and all(ok for _, ok in claim.checks) else FAILS
+
+    adaptive = [c for c in ("conventional", "composite") if c in by_controller]
+    everyone = [c for c in ("passive", "conventional", "composite") if c in by_controller]
+
+    ride, smooth, holding, power, estimates = claims
+    # 1. ride comfort and pitch vs passive
+    ride_metrics = (
+        ("a_w heave", "m/s^2", "body_acc_weighted_rms"),
+        ("RMS pitch acceleration", "rad/s^2", "pitch_acc_rms"),
+        ("RMS pitch angle", "rad", "pitch_rms"),
+    )
+    for quantity, unit, name in ride_metrics:
+        row(ride, quantity, unit, name, everyone)
+    row(ride, "RMS heave acceleration", "m/s^2", "body_acc_rms", everyone)
+    if "passive" in by_controller:
+        for c in adaptive:
+            for quantity, _, name in ride_metrics:
+                compare(ride, quantity, name, c, "passive")
+    decide(ride, ["passive"] + ([] if adaptive else ["conventional or composite"]))
+
+    # 2. composite smoother, lower peaks than conventional
+    pair = [c for c in ("conventional", "composite") if c in by_controller]
+    smooth_metrics = (
+        ("peak heave acceleration", "m/s^2", "body_acc_peak"),
+        ("peak pitch acceleration", "rad/s^2", "pitch_acc_peak"),
+        ("RMS heave jerk", "m/s^3", "body_jerk_rms"),
+        ("RMS pitch jerk", "rad/s^3", "pitch_jerk_rms"),
+    )
+    for quantity, unit, name in smooth_metrics:
+        row(smooth, quantity, unit, name, pair)
+    for quantity, unit, name in (
+        ("peak front travel (info)", "m", "travel_peak_front"),
+        ("peak rear travel (info)", "m", "travel_peak_rear"),
+        ("peak u_f (info)", "N", "u_peak_front"),
+        ("peak u_r (info)", "N", "u_peak_rear"),
+    ):
+        row(smooth, quantity, unit, name, pair)
+    for quantity, _, name in smooth_metrics:
+        compare(smooth, quantity, name, "composite", "conventional")
+    decide(smooth, ["conventional", "composite"])
+
+    # 3. road holding
+    for c in adaptive:
+        for axle in ("front", "rear"):
+            v = m(c, f"tyre_load_ratio_peak_{axle}")
+            ok = bool(v < 1.0)
+            holding.checks.append((f"{c} {axle} peak |F_t|/F_0 = {_fmt(v)} {'<' if ok else 'not <'} 1", ok))
+    for axle in ("front", "rear"):
+        row(holding, f"peak tyre-load ratio, {axle}", "", f"tyre_load_ratio_peak_{axle}", everyone)
+    for axle in ("front", "rear"):
+        row(holding, f"peak travel / limit, {axle} (info)", "", f"travel_peak_ratio_{axle}", everyone)
+    decide(holding, [] if adaptive else ["conventional or composite"])
+    if len(adaptive) < 2 and adaptive:
+        holding.notes.append(f"only {adaptive[0]} was run; the claim is about both adaptive laws")
+        if holding.verdict == HOLDS:
+            holding.verdict = UNDECIDED
+
+    # 4. power
+    row(power, "consumed actuator energy", "J", "energy_act_consumed", everyone)
+    row(power, "net actuator energy (info)", "J", "energy_act_net", everyone)
+    row(power, "regenerable actuator energy (info)", "J", "energy_act_regen", everyone)
+    row(power, "int (u_f^2 + u_r^2) dt (info)", "N^2 s", "u_sq_integral", everyone)
+    row(power, "seed formula avg power, front (info)", "W", "power_paper_avg_front", everyone)
+    row(power, "seed formula avg power, rear (info)", "W", "power_paper_avg_rear", everyone)
+    compare(power, "consumed actuator energy", "energy_act_consumed", "composite", "conventional")
+    decide(power, ["conventional", "composite"])
+
+    # 5. estimates converge
+    for quantity, unit, name in (
+        ("final M_hat", "kg", "estimate_M_final"),
+        ("final I_hat", "kg m^2", "estimate_I_final"),
+        ("final relative error of M_hat", "", "estimate_M_rel_error"),
+        ("final relative error of I_hat", "", "estimate_I_rel_error"),
+        ("time to stay within 2 % (M)", "s", "estimate_M_converge_time"),
+        ("time to stay within 2 % (I)", "s", "estimate_I_converge_time"),
+    ):
+        row(estimates, quantity, unit, name, pair)
+    if "composite" in by_controller:
+        run = by_controller["composite"]
+        estimates.notes.append(f"truth: M = {run.params.vehicle.M:g} kg, I = {run.params.vehicle.I:g} kg m^2")
+        for label in ("M", "I"):
+            err = m("composite", f"estimate_{label}_rel_error")
+            ok = bool(abs(err) <= ESTIMATE_BAND)
+            estimates.checks.append(
+                (
+                    f"composite |{label}_hat - {label}|/{label} = {_fmt(abs(err))} "
+                    f"{'<=' if ok else '>'} {ESTIMATE_BAND}",
+                    ok,
+                )
+            )
+    decide(estimates, ["composite"])
+    return claims
+
+
+def render_markdown(scenarios: Sequence[tuple[str, Sequence[Run], Sequence[Claim]]]) -> str:
+    """``claims.md``: per scenario, per claim: verdict, rule, the comparisons and the numbers."""
+    lines = [
+        "# The paper's claims, checked",
+        "",
+        "Each claim of the abstract of Su, Lin & Liu (2021), judged on the runs analysed here. "
+        f'Decision rule common to all: "A lower than B" means lower by at least {MARGIN:.0%} of B '
+        "(runs that agree to round-off are not better than each other); any missing number counts as a failed "
+        "comparison. Rows marked (info) are shown but do not decide.",
+        "",
+    ]
+    for label, runs, claims in scenarios:
+        lines += [f"## Scenario: {label}", "", "Runs: " + ", ".join(f"`{r.name}` ({r.source})" for r in runs), ""]
+        for i, claim in enumerate(claims, 1):
+            lines += [
+                f"### {i}. {claim.statement} — **{claim.verdict}**",
+                "",
+                f"Decision rule: {claim.rule}.",
+                "",
+            ]
+            for text, ok in claim.checks:
+                lines.append(f"- [{'x' if ok else ' '}] {text}")
+            if claim.checks:
+                lines.append("")
+            controllers = [c for c in ("passive", "conventional", "composite") if any(c in r[2] for r in claim.rows)]
+            if claim.rows and controllers:
+                lines.append("| quantity | unit | " + " | ".join(controllers) + " |")
+                lines.append("|---|---|" + "---|" * len(controllers))
+                for quantity, unit, values in claim.rows:
+                    cells = [_fmt(values[c]) if c in values else "-" for c in controllers]
+                    lines.append(f"| {quantity} | {unit} | " + " | ".join(cells) + " |")
+                lines.append("")
+            for note in claim.notes:
+                lines.append(f"Note: {note}.")
+            if claim.notes:
+                lines.append("")
+    return "\n".join(lines).rstrip() + "\n"

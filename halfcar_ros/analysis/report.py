@@ -1,0 +1,125 @@
+"""The analysis of a set of runs: ``metrics.json``, ``metrics.md``, ``claims.md`` and the figures.
+
+:func:`analyze_runs` is the whole job of the ``analyze`` executable once the runs are loaded.
+
+``metrics.json``::
+
+    {"halfcar_ros_version": ..., "runs": {name: {"source", "controller", "mode", "version",
+      "scenario", "road": {road.* parameters}, "params": {every dotted parameter}, "notes": [...],
+      "metrics": {metric: {"value", "unit", "description"}}}},
+     "claims": [{"scenario", "claims": [{"key", "statement", "rule", "verdict", "checks", "notes"}]}],
+     "figures": [file names]}
+
+Undefined values (``nan``) are written as ``null`` (JSON has no NaN).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from halfcar_ros import __version__
+from halfcar_ros.analysis.claims import Claim, evaluate, group_scenarios, render_markdown, scenario_label
+from halfcar_ros.analysis.runs import Run
+from halfcar_ros.core.metrics import Metric, run_metrics
+
+#: Files the analysis writes (``--force`` overwrites exactly these and the figures).
+OUTPUT_FILES = ("metrics.json", "metrics.md", "claims.md")
+
+
+def _json_value(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _fmt(x: float) -> str:
+    if not math.isfinite(x):
+        return "n/a"
+    return f"{x:.4g}"
+
+
+def metrics_markdown(runs: Sequence[Run], metrics: dict[str, dict[str, Metric]]) -> str:
+    """``metrics.md``: one table, a row per metric, a column per run."""
+    names: list[str] = []
+    for run in runs:
+        for key in metrics[run.name]:
+            if key not in names:
+                names.append(key)
+    header = "| metric | unit | " + " | ".join(f"`{r.name}`" for r in runs) + " | description |"
+    lines = [
+        "# Metrics",
+        "",
+        "Runs: "
+        + "; ".join(f"`{r.name}`: controller {r.controller}, {scenario_label([r])}, from {r.source}" for r in runs),
+        "",
+        "n/a: undefined (a passive run has no estimates; a signal that never settles has no settling time).",
+        "",
+        header,
+        "|---|---|" + "---:|" * len(runs) + "---|",
+    ]
+    for name in names:
+        entry = next(metrics[r.name][name] for r in runs if name in metrics[r.name])
+        cells = [_fmt(metrics[r.name][name]["value"]) if name in metrics[r.name] else "-" for r in runs]
+        lines.append(f"| {name} | {entry['unit']} | " + " | ".join(cells) + f" | {entry['description']} |")
+    for run in runs:
+        for note in run.notes:
+            lines.append(f"\nNote ({run.name}): {note}.")
+    return "\n".join(lines) + "\n"
+
+
+def analyze_runs(
+    runs: Sequence[Run],
+    out_dir: Path,
+    figures: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, object]:
+    """Compute every metric, judge the claims, write the reports (and figures) into ``out_dir``.
+
+    Returns the ``metrics.json`` document.
+    """
+    say = progress or (lambda _text: None)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    metrics: dict[str, dict[str, Metric]] = {}
+    for run in runs:
+        say(f"metrics: {run.name}")
+        metrics[run.name] = run_metrics(run.topics, run.params)
+    scenarios: list[tuple[str, list[Run], list[Claim]]] = []
+    for group in group_scenarios(runs):
+        scenarios.append((scenario_label(group), group, evaluate(group, metrics)))
+    scenario_of = {run.name: label for label, group, _ in scenarios for run in group}
+    written_figures: list[str] = []
+    if figures:
+        from halfcar_ros.analysis.figures import write_figures
+
+        written_figures = [p.name for p in write_figures(runs, out_dir, say)]
+    doc: dict[str, object] = {
+        "halfcar_ros_version": __version__,
+        "runs": {
+            run.name: {
+                "source": run.source,
+                "controller": run.controller,
+                "mode": run.mode,
+                "version": run.version,
+                "scenario": scenario_of[run.name],
+                "road": {k.split(".", 1)[1]: v for k, v in run.params.flat().items() if k.startswith("road.")},
+                "params": run.params.flat(),
+                "notes": list(run.notes),
+                "metrics": {
+                    name: {"value": _json_value(m["value"]), "unit": m["unit"], "description": m["description"]}
+                    for name, m in metrics[run.name].items()
+                },
+            }
+            for run in runs
+        },
+        "claims": [
+            {"scenario": label, "runs": [r.name for r in group], "claims": [c.as_dict() for c in claims]}
+            for label, group, claims in scenarios
+        ],
+        "figures": written_figures,
+    }
+    say("writing metrics.json, metrics.md, claims.md")
+    (out_dir / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    (out_dir / "metrics.md").write_text(metrics_markdown(runs, metrics), encoding="utf-8")
+    (out_dir / "claims.md").write_text(render_markdown(scenarios), encoding="utf-8")
+    return doc

@@ -1,0 +1,143 @@
+"""A run to analyse: its topics as arrays, its parameters, controller and where it came from.
+
+Runs come from bags (:func:`load_run`, through :func:`halfcar_ros.bag.reader.load_bag`) or from
+memory (:func:`run_from_fields`, e.g. an offline :class:`~halfcar_ros.core.simulation.RunResult`
+or a synthetic run in a test).  Parameters are read from the bag's ``custom_data`` (the params-file
+YAML the recorder stored); a bag without them is analysed with the defaults, and the report says so.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from halfcar_ros.core.params import ParamError, Params, defaults, load_params
+
+Fields = dict[str, npt.NDArray[np.float64]]
+
+#: custom_data keys written by the recorder (halfcar_ros.bag.metadata), and the short forms.
+_PARAMS_KEYS = ("halfcar_ros.params", "params")
+_CONTROLLER_KEYS = ("halfcar_ros.controller", "controller")
+_MODE_KEYS = ("halfcar_ros.mode", "mode")
+_VERSION_KEYS = ("halfcar_ros.version", "version")
+
+
+@dataclass
+class Run:
+    """One run: ``topics[topic][field]`` arrays, its parameters and labels."""
+
+    name: str
+    source: str
+    params: Params
+    topics: dict[str, Fields]
+    controller: str
+    mode: str = ""
+    version: str = ""
+    notes: list[str] = field(default_factory=list)
+
+    def has(self, topic: str) -> bool:
+        return topic in self.topics and bool(self.topics[topic]) and next(iter(self.topics[topic].values())).size > 0
+
+
+def _first(mapping: Mapping[str, str], keys: tuple[str, ...]) -> str:
+    for key in keys:
+        if mapping.get(key):
+            return str(mapping[key])
+    return ""
+
+
+def params_from_yaml_text(text: str, source: str) -> tuple[Params, list[str]]:
+    """Validate a params-file text stored in a bag.  Returns (params, notes).
+
+    A CSV road whose file is not on this machine is analysed as recorded (the road samples are in the
+    bag); its parameters are then validated with ``road.type = flat`` and a note says so.
+    """
+    notes: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="halfcar_analyze_") as tmp:
+        path = Path(tmp) / "params.yaml"
+        path.write_text(text, encoding="utf-8")
+        try:
+            params = load_params(path)
+        except ParamError as exc:
+            if exc.param != "road.csv_path":
+                raise ParamError(source, exc.param, f"stored parameters invalid: {exc.message}") from None
+            params = load_params(path, overrides={"road.type": "flat", "road.csv_path": ""})
+            notes.append(f"road CSV file not found here ({exc.message}); road parameters shown as recorded")
+    return replace(params, source=source), notes
+
+
+def run_from_fields(
+    topics: Mapping[str, Mapping[str, Any]],
+    params: Params,
+    name: str | None = None,
+    source: str = "<memory>",
+    controller: str | None = None,
+    mode: str = "",
+) -> Run:
+    """A run from ``{topic: {field: array}}`` in memory."""
+    arrays: dict[str, Fields] = {
+        topic: {k: np.asarray(v, dtype=np.float64) for k, v in fields.items()} for topic, fields in topics.items()
+    }
+    algorithm = controller or params.controller.algorithm
+    return Run(
+        name=name or algorithm,
+        source=source,
+        params=params,
+        topics=arrays,
+        controller=algorithm,
+        mode=mode,
+    )
+
+
+def load_run(path: str | os.PathLike[str]) -> Run:
+    """Load a bag directory (or ``.mcap`` file) as a :class:`Run`.  Bag errors propagate (one-line messages)."""
+    from halfcar_ros.bag.reader import load_bag
+
+    bag = load_bag(path)
+    custom = dict(bag.custom_data)
+    notes: list[str] = []
+    text = _first(custom, _PARAMS_KEYS)
+    if text:
+        params, notes = params_from_yaml_text(text, f"{path} (custom_data)")
+    else:
+        params = defaults()
+        notes.append("the bag carries no parameters: analysed with the defaults")
+    controller = _first(custom, _CONTROLLER_KEYS) or params.controller.algorithm
+    if controller != params.controller.algorithm and controller in ("passive", "conventional", "composite"):
+        params = params.with_values(**{"controller.algorithm": controller})
+    topics: dict[str, Fields] = {
+        topic: {k: np.asarray(v, dtype=np.float64) for k, v in fields.items()} for topic, fields in bag.topics.items()
+    }
+    return Run(
+        name=controller,
+        source=str(path),
+        params=params,
+        topics=topics,
+        controller=controller,
+        mode=_first(custom, _MODE_KEYS),
+        version=_first(custom, _VERSION_KEYS),
+        notes=notes,
+    )
+
+
+def unique_names(runs: list[Run]) -> None:
+    """Give runs distinct names: the controller, then the bag's name, then a counter."""
+    counts: dict[str, int] = {}
+    for run in runs:
+        counts[run.controller] = counts.get(run.controller, 0) + 1
+    seen: set[str] = set()
+    for run in runs:
+        name = run.controller if counts[run.controller] == 1 else f"{run.controller} ({Path(run.source).name})"
+        base, i = name, 2
+        while name in seen:
+            name = f"{base} #{i}"
+            i += 1
+        seen.add(name)
+        run.name = name
