@@ -47,6 +47,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -84,72 +85,6 @@ class PowerTerms:
         return self.p_act - self.p_damp - self.p_tyre_damp + self.p_road
 
 
-def _make_accelerations(v: VehicleParams) -> AccelFn:
-    """The plant's equations of motion as a closure over the vehicle constants (hot path, floats only).
-
-    The command is used as given (saturate before calling).  This is the single definition of the
-    accelerations; every other method of this module calls it.
-    """
-    a = v.a
-    b = v.b
-    kf = v.k_f
-    kr = v.k_r
-    knf = v.k_nf
-    knr = v.k_nr
-    cf = v.c_f
-    cr = v.c_r
-    cfc = v.c_f_comp if v.damper_asymmetric else v.c_f
-    crc = v.c_r_comp if v.damper_asymmetric else v.c_r
-    ktf = v.k_tf
-    ktr = v.k_tr
-    ctf = v.c_tf
-    ctr = v.c_tr
-    inv_M = 1.0 / v.M
-    inv_I = 1.0 / v.I
-    inv_mf = 1.0 / v.m_f
-    inv_mr = 1.0 / v.m_r
-    sin = math.sin
-    cos = math.cos
-
-    def accelerations(
-        zc: float,
-        vz: float,
-        ph: float,
-        vp: float,
-        zf: float,
-        vf: float,
-        zr: float,
-        vr: float,
-        uf: float,
-        ur: float,
-        rf: float,
-        rr: float,
-        vrf: float,
-        vrr: float,
-    ) -> tuple[float, float, float, float]:
-        sp = sin(ph)
-        cp = cos(ph)
-        df = zc + a * sp - zf
-        dr = zc - b * sp - zr
-        acp = a * cp * vp
-        bcp = b * cp * vp
-        dfd = vz + acp - vf
-        drd = vz - bcp - vr
-        # net force of the suspension on the wheel (spring + damper - actuator), N
-        gf = df * (kf + knf * df * df) + (cf if dfd > 0.0 else cfc) * dfd - uf
-        gr = dr * (kr + knr * dr * dr) + (cr if drd > 0.0 else crc) * drd - ur
-        ftf = ktf * (zf - rf) + ctf * (vf - vrf)
-        ftr = ktr * (zr - rr) + ctr * (vr - vrr)
-        return (
-            -(gf + gr) * inv_M,
-            (b * gr - a * gf) * cp * inv_I,
-            (gf - ftf) * inv_mf,
-            (gr - ftr) * inv_mr,
-        )
-
-    return accelerations
-
-
 def _hermite_coefficients(s: float) -> tuple[float, float, float, float, float, float, float, float]:
     """Cubic Hermite basis on the unit interval at ``s``: value and d/ds weights of (y0, y1, m0, m1)."""
     s2 = s * s
@@ -182,123 +117,181 @@ def hermite_road(road_row: Sequence[float], s: float, h: float) -> tuple[float, 
     )
 
 
+_ACCEL_TEMPLATE = """\
+sp = sin({P})
+cp = cos({P})
+df = {Z} + {a} * sp - {F}
+dr = {Z} - {b} * sp - {R}
+cv = cp * {VP}
+dfd = {VZ} + {a} * cv - {VF}
+drd = {VZ} - {b} * cv - {VR}
+gf = {spring_f} + {damper_f} - uf
+gr = {spring_r} + {damper_r} - ur
+{AZ} = -(gf + gr) * {inv_M}
+{AP} = ({b} * gr - {a} * gf) * cp * {inv_I}
+{AF} = (gf - {k_tf} * ({F} - {RF}) - {c_tf} * ({VF} - {VRF})) * {inv_mf}
+{AR} = (gr - {k_tr} * ({R} - {RR}) - {c_tr} * ({VR} - {VRR})) * {inv_mr}
+"""
+
+
+def _accel_source(v: VehicleParams, **names: str) -> str:
+    """Python source of the equations of motion (MODEL.md section 3) for one evaluation.
+
+    This template is the single definition of the plant's accelerations: :func:`_make_accelerations`
+    and :func:`_make_stepper` both generate their code from it, with the vehicle constants as
+    literals (``repr`` of a float round-trips exactly) and the linear spring / symmetric damper
+    specialised when the cubic term is 0 / the damper symmetric, so the inner loop does only the
+    arithmetic it needs.  ``gf``, ``gr`` are the net forces of the suspension on the wheel
+    (spring + damper - actuator) [N].
+    """
+
+    def spring(k: float, kn: float, d: str) -> str:
+        return f"{k!r} * {d}" if kn == 0.0 else f"{d} * ({k!r} + {kn!r} * {d} * {d})"
+
+    def damper(c: float, c_comp: float, dd: str) -> str:
+        if not v.damper_asymmetric or c == c_comp:
+            return f"{c!r} * {dd}"
+        return f"({c!r} if {dd} > 0.0 else {c_comp!r}) * {dd}"
+
+    consts = {
+        "a": repr(v.a),
+        "b": repr(v.b),
+        "inv_M": repr(1.0 / v.M),
+        "inv_I": repr(1.0 / v.I),
+        "inv_mf": repr(1.0 / v.m_f),
+        "inv_mr": repr(1.0 / v.m_r),
+        "k_tf": repr(v.k_tf),
+        "k_tr": repr(v.k_tr),
+        "c_tf": repr(v.c_tf),
+        "c_tr": repr(v.c_tr),
+        "spring_f": spring(v.k_f, v.k_nf, "df"),
+        "spring_r": spring(v.k_r, v.k_nr, "dr"),
+        "damper_f": damper(v.c_f, v.c_f_comp, "dfd"),
+        "damper_r": damper(v.c_r, v.c_r_comp, "drd"),
+    }
+    return _ACCEL_TEMPLATE.format(**consts, **names)
+
+
+def _compile(source: str, name: str) -> Callable[..., Any]:
+    namespace: dict[str, Any] = {"sin": math.sin, "cos": math.cos}
+    exec(compile(source, f"<halfcar_ros.core.plant.{name}>", "exec"), namespace)  # generated code, see _accel_source
+    return cast(Callable[..., Any], namespace[name])
+
+
+def _indent(text: str, spaces: int) -> str:
+    pad = " " * spaces
+    return "".join(pad + line + "\n" for line in text.splitlines())
+
+
+def _make_accelerations(v: VehicleParams) -> AccelFn:
+    """``acc(z_c, z_c_dot, phi, phi_dot, z_f, z_f_dot, z_r, z_r_dot, u_f, u_r, z_rf, z_rr, z_rf_dot, z_rr_dot)
+    -> (z_c_ddot, phi_ddot, z_f_ddot, z_r_ddot)``, floats only; the command is used as given."""
+    body = _accel_source(
+        v, Z="zc", VZ="vz", P="ph", VP="vp", F="zf", VF="vf", R="zr", VR="vr",
+        RF="rf", RR="rr", VRF="vrf", VRR="vrr", AZ="az", AP="ap", AF="af", AR="ar",
+    )  # fmt: skip
+    source = (
+        "def accelerations(zc, vz, ph, vp, zf, vf, zr, vr, uf, ur, rf, rr, vrf, vrr):\n"
+        + _indent(body, 4)
+        + "    return (az, ap, af, ar)\n"
+    )
+    return cast(AccelFn, _compile(source, "accelerations"))
+
+
 def _make_stepper(v: VehicleParams, h: float, substeps: int) -> StepFn:
     """One plant step of length ``h``: ``substeps`` classical RK4 substeps, road by cubic Hermite.
 
     ``step(x, u_f, u_r, road)`` with ``road`` the 10 ROAD-row values (``t, k`` then the road at both
-    ends of the step); the command must already be saturated.  Floats only.
+    ends of the step); the command must already be saturated.  The four stages are inlined
+    (generated from :func:`_accel_source`); floats only.
     """
-    acc = _make_accelerations(v)
     n = substeps
     dt = h / n
-    half = 0.5 * dt
-    sixth = dt / 6.0
-    # Hermite weights at the RK4 stage times s = j/n (j = 0..n) and (j + 1/2)/n (j = 0..n-1).
-    grid = [_hermite_coefficients(j / n) for j in range(n + 1)]
-    mids = [_hermite_coefficients((j + 0.5) / n) for j in range(n)]
-    inv_h = 1.0 / h
-
-    def road_at(
-        c: tuple[float, float, float, float, float, float, float, float], r: Sequence[float]
-    ) -> tuple[float, float, float, float]:
-        h00, h01, h10, h11, d00, d01, d10, d11 = c
-        return (
-            h00 * r[2] + h01 * r[6] + h * (h10 * r[4] + h11 * r[8]),
-            h00 * r[3] + h01 * r[7] + h * (h10 * r[5] + h11 * r[9]),
-            (d00 * r[2] + d01 * r[6]) * inv_h + d10 * r[4] + d11 * r[8],
-            (d00 * r[3] + d01 * r[7]) * inv_h + d10 * r[5] + d11 * r[9],
+    half = repr(0.5 * dt)
+    full = repr(dt)
+    sixth = repr(dt / 6.0)
+    stages = []
+    pos = ("zc", "ph", "zf", "zr")
+    vel = ("vz", "vp", "vf", "vr")
+    # stage s: positions P{s}_*, velocities V{s}_*, accelerations A{s}_*, road of the stage
+    for s, (coef, road) in enumerate((("", "0"), (half, "m"), (half, "m"), (full, "1")), start=1):
+        lines = []
+        for p, q in zip(pos, vel, strict=True):
+            if s == 1:
+                lines.append(f"P1{p} = {p}\nV1{q} = {q}")
+            else:
+                lines.append(f"P{s}{p} = {p} + {coef} * V{s - 1}{q}\nV{s}{q} = {q} + {coef} * A{s - 1}{q}")
+        stages.append("\n".join(lines))
+        stages.append(
+            _accel_source(
+                v,
+                Z=f"P{s}zc",
+                VZ=f"V{s}vz",
+                P=f"P{s}ph",
+                VP=f"V{s}vp",
+                F=f"P{s}zf",
+                VF=f"V{s}vf",
+                R=f"P{s}zr",
+                VR=f"V{s}vr",
+                RF=f"rf{road}",
+                RR=f"rr{road}",
+                VRF=f"vrf{road}",
+                VRR=f"vrr{road}",
+                AZ=f"A{s}vz",
+                AP=f"A{s}vp",
+                AF=f"A{s}vf",
+                AR=f"A{s}vr",
+            )
         )
-
-    def step(x: State8, uf: float, ur: float, r: Sequence[float]) -> State8:
-        zc, vz, ph, vp, zf, vf, zr, vr = x
-        roads: tuple[tuple[Road4, Road4, Road4], ...]
-        if n == 1:
-            # ends exactly as given; the mid-step from the closed-form Hermite midpoint
-            q0 = (r[2], r[3], r[4], r[5])
-            q1 = (r[6], r[7], r[8], r[9])
-            qm = (
-                0.5 * (r[2] + r[6]) + 0.125 * h * (r[4] - r[8]),
-                0.5 * (r[3] + r[7]) + 0.125 * h * (r[5] - r[9]),
-                1.5 * (r[6] - r[2]) * inv_h - 0.25 * (r[4] + r[8]),
-                1.5 * (r[7] - r[3]) * inv_h - 0.25 * (r[5] + r[9]),
-            )
-            roads = ((q0, qm, q1),)
-        else:
-            ends = [road_at(c, r) for c in grid]
-            roads = tuple((ends[j], road_at(mids[j], r), ends[j + 1]) for j in range(n))
-        for q0, qm, q1 in roads:
-            a1, b1, c1, e1 = acc(zc, vz, ph, vp, zf, vf, zr, vr, uf, ur, q0[0], q0[1], q0[2], q0[3])
-            a2, b2, c2, e2 = acc(
-                zc + half * vz,
-                vz + half * a1,
-                ph + half * vp,
-                vp + half * b1,
-                zf + half * vf,
-                vf + half * c1,
-                zr + half * vr,
-                vr + half * e1,
-                uf,
-                ur,
-                qm[0],
-                qm[1],
-                qm[2],
-                qm[3],
-            )
-            vz2 = vz + half * a1
-            vp2 = vp + half * b1
-            vf2 = vf + half * c1
-            vr2 = vr + half * e1
-            vz3 = vz + half * a2
-            vp3 = vp + half * b2
-            vf3 = vf + half * c2
-            vr3 = vr + half * e2
-            a3, b3, c3, e3 = acc(
-                zc + half * vz2,
-                vz3,
-                ph + half * vp2,
-                vp3,
-                zf + half * vf2,
-                vf3,
-                zr + half * vr2,
-                vr3,
-                uf,
-                ur,
-                qm[0],
-                qm[1],
-                qm[2],
-                qm[3],
-            )
-            vz4 = vz + dt * a3
-            vp4 = vp + dt * b3
-            vf4 = vf + dt * c3
-            vr4 = vr + dt * e3
-            a4, b4, c4, e4 = acc(
-                zc + dt * vz3,
-                vz4,
-                ph + dt * vp3,
-                vp4,
-                zf + dt * vf3,
-                vf4,
-                zr + dt * vr3,
-                vr4,
-                uf,
-                ur,
-                q1[0],
-                q1[1],
-                q1[2],
-                q1[3],
-            )
-            zc += sixth * (vz + 2.0 * (vz2 + vz3) + vz4)
-            ph += sixth * (vp + 2.0 * (vp2 + vp3) + vp4)
-            zf += sixth * (vf + 2.0 * (vf2 + vf3) + vf4)
-            zr += sixth * (vr + 2.0 * (vr2 + vr3) + vr4)
-            vz += sixth * (a1 + 2.0 * (a2 + a3) + a4)
-            vp += sixth * (b1 + 2.0 * (b2 + b3) + b4)
-            vf += sixth * (c1 + 2.0 * (c2 + c3) + c4)
-            vr += sixth * (e1 + 2.0 * (e2 + e3) + e4)
-        return (zc, vz, ph, vp, zf, vf, zr, vr)
-
-    return step
+    update = "\n".join(
+        f"{p} += {sixth} * (V1{q} + 2.0 * (V2{q} + V3{q}) + V4{q})\n"
+        f"{q} += {sixth} * (A1{q} + 2.0 * (A2{q} + A3{q}) + A4{q})"
+        for p, q in zip(pos, vel, strict=True)
+    )
+    rk4 = "\n".join(stages) + "\n" + update
+    inv_h = repr(1.0 / h)
+    hh = repr(h)
+    eighth_h = repr(0.125 * h)
+    head = (
+        "def step(x, uf, ur, r):\n"
+        "    zc, vz, ph, vp, zf, vf, zr, vr = x\n"
+        "    t_, k_, rf0, rr0, vrf0, vrr0, rf1, rr1, vrf1, vrr1 = r\n"
+    )
+    if n == 1:
+        source = (
+            head
+            + f"    rfm = 0.5 * (rf0 + rf1) + {eighth_h} * (vrf0 - vrf1)\n"
+            + f"    rrm = 0.5 * (rr0 + rr1) + {eighth_h} * (vrr0 - vrr1)\n"
+            + f"    vrfm = 1.5 * (rf1 - rf0) * {inv_h} - 0.25 * (vrf0 + vrf1)\n"
+            + f"    vrrm = 1.5 * (rr1 - rr0) * {inv_h} - 0.25 * (vrr0 + vrr1)\n"
+            + _indent(rk4, 4)
+            + "    return (zc, vz, ph, vp, zf, vf, zr, vr)\n"
+        )
+        return cast(StepFn, _compile(source, "step"))
+    # general substeps: Hermite weights at the stage times j/n and (j + 1/2)/n, evaluated per step
+    fractions = [(j / n, (j + 0.5) / n, (j + 1) / n) for j in range(n)]
+    coeffs = [tuple(_hermite_coefficients(s) for s in trio) for trio in fractions]
+    road_eval = []
+    for tag, idx in (("0", 0), ("m", 1), ("1", 2)):
+        road_eval.append(
+            f"c = C[{idx}]\n"
+            f"rf{tag} = c[0] * RF0 + c[1] * RF1 + {hh} * (c[2] * VF0 + c[3] * VF1)\n"
+            f"rr{tag} = c[0] * RR0 + c[1] * RR1 + {hh} * (c[2] * VR0 + c[3] * VR1)\n"
+            f"vrf{tag} = (c[4] * RF0 + c[5] * RF1) * {inv_h} + c[6] * VF0 + c[7] * VF1\n"
+            f"vrr{tag} = (c[4] * RR0 + c[5] * RR1) * {inv_h} + c[6] * VR0 + c[7] * VR1"
+        )
+    source = (
+        "def make(COEFFS):\n"
+        "    def step(x, uf, ur, r):\n"
+        "        zc, vz, ph, vp, zf, vf, zr, vr = x\n"
+        "        t_, k_, RF0, RR0, VF0, VR0, RF1, RR1, VF1, VR1 = r\n"
+        "        for C in COEFFS:\n"
+        + _indent("\n".join(road_eval), 12)
+        + _indent(rk4, 12)
+        + "        return (zc, vz, ph, vp, zf, vf, zr, vr)\n"
+        "    return step\n"
+    )
+    return cast(StepFn, _compile(source, "make")(coeffs))
 
 
 def _as_floats(values: Sequence[float] | FloatArray, size: int, what: str) -> list[float]:

@@ -283,11 +283,7 @@ class CsvRoad(RoadProfile):
             + (-2 * s3 + 3 * s2) * zk[i + 1]
             + hseg * ((s3 - 2 * s2 + s) * mk[i] + (s3 - s2) * mk[i + 1])
         )
-        zd = (
-            (6 * s2 - 6 * s) * (zk[i] - zk[i + 1]) / hseg
-            + (3 * s2 - 4 * s + 1) * mk[i]
-            + (3 * s2 - 2 * s) * mk[i + 1]
-        )
+        zd = (6 * s2 - 6 * s) * (zk[i] - zk[i + 1]) / hseg + (3 * s2 - 4 * s + 1) * mk[i] + (3 * s2 - 2 * s) * mk[i + 1]
         inside = (t > tk[0]) & (t < tk[-1]) if left else (t >= tk[0]) & (t < tk[-1])
         if left:
             inside |= t == tk[-1]
