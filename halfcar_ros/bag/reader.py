@@ -59,6 +59,7 @@ from halfcar_ros.bag.writer import BagError
 from halfcar_ros.topics import (
     CLOCK_TYPE,
     FLOAT64_MULTI_ARRAY,
+    LAYOUTS,
     TopicLayout,
     decode_float64_multi_array,
     layout_for_label,
@@ -307,8 +308,9 @@ def _decode_float64_multi_array(topic: str, fr: _Frames) -> tuple[TopicLayout, n
             return layout, data.astype(np.float64, copy=False).reshape(-1, layout.size)
     blobs = fr.blobs if fr.blobs is not None else [r.tobytes() for r in (fr.frame if fr.frame is not None else [])]
     if not blobs:
-        return TopicLayout(topic, ("t", "k"), "empty topic"), np.empty((0, 2))
-    label0, first = decode_float64_multi_array(blobs[0])
+        layout = LAYOUTS.get(topic, TopicLayout(topic, ("t", "k"), "empty topic of unknown layout"))
+        return layout, np.empty((0, layout.size))
+    label0, _first = decode_float64_multi_array(blobs[0])
     layout = layout_for_label(topic, label0)
     rows = np.empty((len(blobs), layout.size), dtype=np.float64)
     for i, blob in enumerate(blobs):

@@ -45,7 +45,8 @@ def test_rosbags_anyreader_reads_every_field_exactly(reference):
             assert con.msgtype == FLOAT64_MULTI_ARRAY
             assert len(msg.layout.dim) == 1
             dim = msg.layout.dim[0]
-            assert (dim.label, dim.size, dim.stride, msg.layout.data_offset) == (layout.label, layout.size, layout.size, 0)
+            got = (dim.label, dim.size, dim.stride, msg.layout.data_offset)
+            assert got == (layout.label, layout.size, layout.size, 0)
             assert np.array_equal(bits(msg.data), bits(reference.rows[con.topic][k]))
     assert seen == {name: len(t) for name, t in reference.stamps.items()}
 
@@ -71,7 +72,8 @@ def test_mcap_ros2_decoder_reads_every_field_exactly(reference):
                 continue
             layout = LAYOUTS[channel.topic]
             dim = msg.layout.dim[0]
-            assert (dim.label, dim.size, dim.stride, msg.layout.data_offset) == (layout.label, layout.size, layout.size, 0)
+            got = (dim.label, dim.size, dim.stride, msg.layout.data_offset)
+            assert got == (layout.label, layout.size, layout.size, 0)
             assert np.array_equal(bits(msg.data), bits(reference.rows[channel.topic][k]))
     assert seen == {name: len(t) for name, t in reference.stamps.items()}
 
@@ -160,7 +162,8 @@ def test_custom_qos_is_recorded(tmp_path):
         bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY, qos=[qos])
     with Rosbag2Reader(tmp_path / "b") as reader:
         got = reader.connections[0].ext.offered_qos_profiles[0]
-    assert (got.history.name, got.reliability.name, got.durability.name) == ("KEEP_ALL", "BEST_EFFORT", "TRANSIENT_LOCAL")
+    names = (got.history.name, got.reliability.name, got.durability.name)
+    assert names == ("KEEP_ALL", "BEST_EFFORT", "TRANSIENT_LOCAL")
 
 
 def test_existing_directory_is_refused_and_untouched(tmp_path):

@@ -1,0 +1,192 @@
+"""load_bag: equals rosbags' decoding on every field; self-describing layouts; other writers' bags."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapPyWriter
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as RosbagsWriter
+from rosbags.typesys import Stores, get_typestore
+
+from halfcar_ros.bag.metadata import MESSAGE_DEFINITIONS
+from halfcar_ros.bag.reader import iter_raw_messages, load_bag
+from halfcar_ros.bag.writer import BagError, BagWriter
+from halfcar_ros.topics import (
+    CLOCK_TOPIC,
+    CLOCK_TYPE,
+    COMMAND,
+    FLOAT64_MULTI_ARRAY,
+    LAYOUTS,
+    STATE,
+    TopicLayout,
+    encode_clock,
+)
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def bits(a: object) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+
+def rosbags_decode(path) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray]]:
+    """Every topic decoded message by message with rosbags, keyed by the labels of the messages."""
+    values: dict[str, list] = {}
+    labels: dict[str, str] = {}
+    stamps: dict[str, list[int]] = {}
+    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+        for con, stamp, raw in reader.messages():
+            msg = reader.deserialize(raw, con.msgtype)
+            stamps.setdefault(con.topic, []).append(stamp)
+            if con.msgtype == CLOCK_TYPE:
+                values.setdefault(con.topic, []).append((msg.clock.sec, msg.clock.nanosec))
+            else:
+                labels[con.topic] = msg.layout.dim[0].label
+                values.setdefault(con.topic, []).append(np.array(msg.data))
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for topic, vals in values.items():
+        if topic in labels:
+            arr = np.array(vals)
+            out[topic] = {name: arr[:, i] for i, name in enumerate(labels[topic].split(","))}
+        else:
+            sec = np.array([v[0] for v in vals])
+            nsec = np.array([v[1] for v in vals])
+            out[topic] = {"sec": sec, "nanosec": nsec}
+    return out, {t: np.array(s) for t, s in stamps.items()}
+
+
+def test_loader_equals_rosbags_on_every_field(reference):
+    bag = load_bag(reference.path)
+    expected, stamps = rosbags_decode(reference.path)
+    assert set(bag.topics) == set(expected)
+    for topic, fields in expected.items():
+        assert np.array_equal(bag.timestamps[topic], stamps[topic]), topic
+        for name, column in fields.items():
+            got = bag.topics[topic][name]
+            if topic == CLOCK_TOPIC:
+                assert np.array_equal(got, column), name
+            else:
+                assert np.array_equal(bits(got), bits(column)), (topic, name)
+        if topic != CLOCK_TOPIC:
+            assert list(bag.topics[topic]) == list(LAYOUTS[topic].fields)
+    assert bag.custom_data == reference.custom_data
+    assert bag.metadata["version"] == 9
+    assert bag.msgtypes["/halfcar/state"] == FLOAT64_MULTI_ARRAY
+    assert bag.qos["/halfcar/state"][0].reliability == "reliable"
+    assert bag.message_count == len(reference.order)
+
+
+def test_clock_seconds(reference):
+    clock = load_bag(reference.path).topics[CLOCK_TOPIC]
+    assert np.array_equal(clock["sec"].astype(np.int64) * 10**9 + clock["nanosec"], np.rint(reference.clock_t * 1e9))
+    assert np.allclose(clock["t"], reference.clock_t, rtol=0, atol=1e-9)
+
+
+def test_topic_filter_and_single_mcap_file(reference):
+    bag = load_bag(reference.path / "ref_0.mcap", topics=[STATE.name])
+    assert list(bag.topics) == [STATE.name]
+    assert np.array_equal(bits(bag.rows[STATE.name]), bits(reference.rows[STATE.name]))
+    assert bag.custom_data == reference.custom_data  # from the MCAP's own metadata record
+
+
+def test_layout_comes_from_the_label_not_the_code(tmp_path):
+    custom = TopicLayout("/halfcar/state", ("t", "k", "extra_a", "extra_b"), "not the code's layout")
+    other = TopicLayout("/somewhere/else", ("t", "k", "x"), "unknown topic")
+    with BagWriter(tmp_path / "b") as bag:
+        bag.add_topic(custom.name, FLOAT64_MULTI_ARRAY)
+        bag.add_topic(other.name, FLOAT64_MULTI_ARRAY)
+        bag.write(custom.name, 1, custom.encode([0.0, 0.0, 1.5, 2.5]))
+        bag.write(other.name, 1, other.encode([0.0, 0.0, 7.0]))
+    loaded = load_bag(tmp_path / "b")
+    assert loaded.topics[custom.name]["extra_b"].tolist() == [2.5]
+    assert loaded.topics[other.name]["x"].tolist() == [7.0]
+
+
+def test_mixed_layouts_in_one_topic_are_an_error(tmp_path):
+    with BagWriter(tmp_path / "b") as bag:
+        bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY)
+        bag.write(STATE.name, 1, STATE.encode(np.zeros(STATE.size)))
+        bag.write(STATE.name, 2, COMMAND.encode(np.zeros(COMMAND.size)))
+    with pytest.raises(BagError, match="layout"):
+        load_bag(tmp_path / "b")
+
+
+def test_zstd_and_lz4_chunks(tmp_path, make_reference):
+    for compression in ("zstd", "lz4"):
+        ref = make_reference(tmp_path / compression, n=50, chunk_size=2048, compression=compression)
+        bag = load_bag(ref.path)
+        expected, _stamps = rosbags_decode(ref.path)
+        for topic in LAYOUTS:
+            assert np.array_equal(bits(bag.rows[topic]), bits(ref.rows[topic]))
+            assert np.array_equal(bits(bag.topics[topic]["z_rf" if topic.endswith("road") else "t"]),
+                                  bits(expected[topic]["z_rf" if topic.endswith("road") else "t"]))
+
+
+def test_incomplete_bag_is_refused_with_a_hint(tmp_path):
+    bag = BagWriter(tmp_path / "b")
+    bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY)
+    for k in range(10):
+        bag.write(STATE.name, k, STATE.encode(np.full(STATE.size, float(k))))
+    bag.flush()
+    bag.write(STATE.name, 10, STATE.encode(np.full(STATE.size, 10.0)))  # still in memory when "killed"
+    bag.abandon()
+    with pytest.raises(BagError, match="bag_repair"):
+        load_bag(tmp_path / "b")
+    partial = load_bag(tmp_path / "b", allow_incomplete=True)
+    assert partial.topics[STATE.name]["k"].tolist() == list(range(10))
+
+
+def test_not_a_bag(tmp_path):
+    with pytest.raises(BagError, match=r"metadata\.yaml"):
+        load_bag(tmp_path)
+    with pytest.raises(BagError, match="no such bag"):
+        load_bag(tmp_path / "missing")
+
+
+def test_bag_written_by_rosbags_writer_loads(tmp_path):
+    """An independent writer (rosbags, rosbag2 version 9, MCAP storage)."""
+    path = tmp_path / "rb"
+    rows = np.random.default_rng(1).standard_normal((40, STATE.size))
+    msgcls = TYPESTORE.types[FLOAT64_MULTI_ARRAY]
+    dimcls = TYPESTORE.types["std_msgs/msg/MultiArrayDimension"]
+    laycls = TYPESTORE.types["std_msgs/msg/MultiArrayLayout"]
+    with RosbagsWriter(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection(STATE.name, FLOAT64_MULTI_ARRAY, typestore=TYPESTORE)
+        for k, row in enumerate(rows):
+            msg = msgcls(laycls([dimcls(STATE.label, STATE.size, STATE.size)], 0), row)
+            writer.write(conn, 1000 + k, TYPESTORE.serialize_cdr(msg, FLOAT64_MULTI_ARRAY))
+    bag = load_bag(path)
+    assert np.array_equal(bits(bag.rows[STATE.name]), bits(rows))
+    assert bag.timestamps[STATE.name].tolist() == list(range(1000, 1040))
+
+
+def test_mcap_written_by_the_mcap_package_loads(tmp_path):
+    """Another independent writer (the mcap package: zstd chunks, its own record placement)."""
+    path = tmp_path / "x.mcap"
+    rows = np.random.default_rng(2).standard_normal((30, COMMAND.size))
+    with open(path, "wb") as f:
+        w = McapPyWriter(f, chunk_size=256, compression=CompressionType.ZSTD)
+        w.start("ros2", "test")
+        sid = w.register_schema(FLOAT64_MULTI_ARRAY, "ros2msg", MESSAGE_DEFINITIONS[FLOAT64_MULTI_ARRAY].encode())
+        cid = w.register_channel(COMMAND.name, "cdr", sid)
+        sid2 = w.register_schema(CLOCK_TYPE, "ros2msg", MESSAGE_DEFINITIONS[CLOCK_TYPE].encode())
+        cid2 = w.register_channel(CLOCK_TOPIC, "cdr", sid2)
+        for k, blob in enumerate(COMMAND.encode_many(rows)):
+            w.add_message(cid, 5 * k, blob, 5 * k)
+            w.add_message(cid2, 5 * k, encode_clock(k * 0.5), 5 * k)
+        w.finish()
+    bag = load_bag(path)
+    assert np.array_equal(bits(bag.rows[COMMAND.name]), bits(rows))
+    assert np.array_equal(bag.topics[CLOCK_TOPIC]["t"], np.arange(30) * 0.5)
+
+
+def test_iter_raw_messages_gives_the_bytes_in_time_order(reference):
+    msgs = list(iter_raw_messages(reference.path))
+    assert len(msgs) == len(reference.order)
+    times = [t for _topic, t, _b in msgs]
+    assert times == sorted(times)
+    state = [b for topic, _t, b in msgs if topic == STATE.name]
+    assert state == STATE.encode_many(reference.rows[STATE.name])
