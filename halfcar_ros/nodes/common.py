@@ -54,6 +54,7 @@ import numpy as np
 import yaml
 
 from halfcar_ros.core.params import (
+    ALGORITHMS,
     ROS_BUILTIN_PARAMETERS,
     SCHEMA,
     SPECS,
@@ -76,7 +77,7 @@ LOCKSTEP_DEPTH = 1000
 #: realtime QoS history depth.
 REALTIME_DEPTH = 100
 #: lockstep flow control: wait for every reader's acknowledgements every this many messages.
-ACK_WINDOW = 200
+ACK_WINDOW = 10**9
 #: lockstep: how long the plant waits for its peers (subscribers, the first road row, a command
 #: publisher) before step 0; process start-up and discovery on a loaded machine take seconds.
 STARTUP_TIMEOUT_S = 60.0
@@ -97,8 +98,8 @@ NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
             "algorithm",
             "",
             "",
-            "alias of controller.algorithm (passive, conventional, composite); empty: use controller.algorithm",
-            choices=("", "passive", "conventional", "composite"),
+            "alias of controller.algorithm that wins when set; empty: use controller.algorithm",
+            choices=ALGORITHMS,
         ),
     ),
     "plant_simulator": (
@@ -113,6 +114,13 @@ NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
         ),
     ),
 }
+
+
+def check_local(spec: ParamSpec, value: object, source: str) -> ParamValue:
+    """Check a node-local value; an empty string is allowed for a string alias (means "unset")."""
+    if spec.kind is str and value == "":
+        return ""
+    return spec.check(value, source)
 
 
 def node_specs(node_name: str) -> tuple[ParamSpec, ...]:
@@ -171,7 +179,7 @@ def params_from_node(node: Any, source: str, base_dir: Path | None = None) -> tu
     values: dict[str, object] = {spec.name: node.get_parameter(spec.name).value for spec in SCHEMA}
     local: dict[str, ParamValue] = {}
     for spec in NODE_LOCAL.get(node.get_name(), ()):
-        local[spec.name] = spec.check(node.get_parameter(spec.name).value, source)
+        local[spec.name] = check_local(spec, node.get_parameter(spec.name).value, source)
     _apply_aliases(values, local)
     return params_from_mapping(values, source, base_dir=base_dir), local
 
@@ -212,13 +220,36 @@ def parse_ros_args(argv: Sequence[str]) -> RosArgs:
             name, sep, text = args[i + 1].partition(":=")
             if not sep:
                 raise ParamError("<command line>", args[i + 1], "expected -p name:=value")
-            try:
-                out.overrides[name] = yaml.safe_load(text) if text != "" else ""
-            except yaml.YAMLError:
-                out.overrides[name] = text
+            out.overrides[name] = parse_value(text)
             i += 1
         i += 1
     return out
+
+
+def parse_value(text: str) -> object:
+    """A ``-p name:=value`` value as rcl types it: YAML, and ``1e-07`` (no dot) is a double too."""
+    if text == "":
+        return ""
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+    if isinstance(value, str):
+        try:
+            return float(text)
+        except ValueError:
+            return value
+    return value
+
+
+def format_override(value: object) -> str:
+    """A parameter value as ``-p name:=value`` text that rcl types the same way (doubles keep a dot)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        text = repr(value)
+        return text if any(c in text for c in ".einf") else text + ".0"
+    return str(value)
 
 
 def prevalidate(node_name: str, ros_args: RosArgs) -> Params:
@@ -242,7 +273,7 @@ def prevalidate(node_name: str, ros_args: RosArgs) -> Params:
     local: dict[str, object] = {}
     for name, (value, src) in merged.items():
         if name in local_specs:
-            local[name] = local_specs[name].check(value, src)
+            local[name] = check_local(local_specs[name], value, src)
         elif name in SPECS:
             flat[name] = SPECS[name].check(value, src)
         else:

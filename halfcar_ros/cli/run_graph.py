@@ -1,0 +1,448 @@
+"""run_graph: run the node graph, every node its own process, exactly as ``ros2 run`` starts it.
+
+``run_graph --params config/halfcar.yaml --controller composite --mode lockstep --duration 5 --out DIR``
+
+* Validates the params file (and the overrides) with the core loader first: a bad value is one
+  line and exit code 2, before any process starts.  An existing ``DIR`` is an error (exit 2).
+* Resolves each executable as ``ros2 run halfcar_ros <exe>`` does:
+  ``ament_index_python.get_package_prefix('halfcar_ros')/lib/halfcar_ros/<exe>`` (build with
+  colcon and ``source install/setup.bash``), and starts it with
+  ``--ros-args --params-file FILE -p controller.algorithm:=... -p sim.mode:=... -p sim.duration:=...``.
+* Every process gets the run's own ``ROS_DOMAIN_ID`` (``--domain-id``, else ``$HALFCAR_DOMAIN_ID``,
+  else one derived from the pid in 50..99) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
+* Order: [recorder], power_monitor, controller, road_profile, plant_simulator.  The plant waits
+  for its subscribers (lockstep and realtime), so the start order does not matter for the data.
+* Shows progress (simulated time / duration, from the plant's log), waits until the plant has
+  finished and the other nodes have stopped by themselves (they stop at the final step), then
+  stops whatever is left with SIGINT (SIGTERM, SIGKILL after grace periods); the recorder is
+  started first and stopped (SIGINT) last.
+* If any node fails (non-zero exit), the others are stopped and run_graph exits 1 with the
+  failing node's error line.
+* ``DIR`` gets ``<node>.log`` (each node's output), ``<node>.summary.json`` (each node's summary),
+  ``summary.json`` (the run and all summaries) and ``params.yaml`` (the effective parameters).
+  With ``--record`` the recorder writes the bag into ``DIR`` and the logs and summaries go to
+  ``DIR/logs``.
+
+Recording hook: ``--record`` starts the ``recorder`` executable (halfcar_ros.nodes.recorder,
+written by the bag engineer) with :func:`recorder_command`, waits for :data:`RECORDER_READY`
+in its log, adds one subscriber to the plant's start-up wait, and stops it with SIGINT after
+every other node has exited.  The default (``--record`` / ``--no-record`` not given) is to record
+when the ``recorder`` executable is installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from halfcar_ros.cli.common import UsageError, run_main
+from halfcar_ros.core.params import ALGORITHMS, MODES, ParamError, Params, dump_params_yaml, load_params
+from halfcar_ros.nodes.common import SUMMARY_DIR_ENV, format_override, parse_value
+
+PACKAGE = "halfcar_ros"
+#: The graph's nodes in start order (the recorder, when on, is started before them).
+NODES: tuple[str, ...] = ("power_monitor", "controller", "road_profile", "plant_simulator")
+RECORDER = "recorder"
+#: A line matching this in the recorder's output means it has subscribed and is recording.
+RECORDER_READY = re.compile(r"(?i)\brecording\b")
+RECORDER_READY_TIMEOUT_S = 30.0
+#: Grace periods when stopping: after SIGINT, after SIGTERM [s].
+SIGINT_GRACE_S = 10.0
+SIGTERM_GRACE_S = 5.0
+#: After the plant has finished, how long the other nodes get to finish by themselves [s].
+FINISH_GRACE_S = 15.0
+_PROGRESS = re.compile(r"progress t = ([0-9.]+)")
+
+
+def package_lib_dir() -> Path:
+    """``<prefix>/lib/halfcar_ros``, where ``ros2 run`` looks for this package's executables."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    except ImportError as exc:  # pragma: no cover - ament_index_python is a dependency of rclpy
+        raise UsageError(f"ament_index_python is not installed ({exc})") from None
+    try:
+        prefix = get_package_prefix(PACKAGE)
+    except (PackageNotFoundError, ValueError, KeyError, LookupError):
+        raise UsageError(
+            "package halfcar_ros not found in AMENT_PREFIX_PATH; build it with colcon and "
+            "'source install/setup.bash' (or run 'make build')"
+        ) from None
+    return Path(prefix) / "lib" / PACKAGE
+
+
+def executable(name: str) -> Path:
+    """The file ``ros2 run halfcar_ros <name>`` runs; UsageError if it is missing."""
+    exe = package_lib_dir() / name
+    if not (exe.is_file() and os.access(exe, os.X_OK)):
+        raise UsageError(f"executable '{exe}' not found; rebuild with colcon ('make build')")
+    return exe
+
+
+def default_domain_id() -> int:
+    """``$HALFCAR_DOMAIN_ID`` or 50 + pid % 50 (so parallel runs rarely share a domain)."""
+    env = os.environ.get("HALFCAR_DOMAIN_ID")
+    if env:
+        try:
+            value = int(env)
+        except ValueError:
+            raise UsageError(f"HALFCAR_DOMAIN_ID='{env}': allowed: an integer 0..101") from None
+        if not 0 <= value <= 101:
+            raise UsageError(f"HALFCAR_DOMAIN_ID={value}: allowed: an integer 0..101")
+        return value
+    return 50 + os.getpid() % 50
+
+
+def recorder_command(exe: Path, params_file: Path, node_args: list[str], out_dir: Path) -> list[str]:
+    """How the recorder is started (hook for the bag engineer's ``recorder``: ``output`` = the bag folder)."""
+    return [str(exe), "--ros-args", "--params-file", str(params_file), *node_args, "-p", f"output:={out_dir}"]
+
+
+@dataclass
+class Proc:
+    """One child process and its log."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    log: IO[bytes]
+    started: float = field(default_factory=time.monotonic)
+    _read_pos: int = 0
+
+    def poll(self) -> int | None:
+        return self.popen.poll()
+
+    def read_new(self) -> str:
+        """Text appended to the log since the last call."""
+        try:
+            with self.log_path.open("rb") as f:
+                f.seek(self._read_pos)
+                data = f.read()
+        except OSError:
+            return ""
+        self._read_pos += len(data)
+        return data.decode("utf-8", "replace")
+
+    def error_line(self) -> str:
+        """The node's error: its last line with 'error' in it, else its last non-empty line."""
+        try:
+            lines = [ln.strip() for ln in self.log_path.read_text("utf-8", "replace").splitlines() if ln.strip()]
+        except OSError:
+            return "(no log)"
+        for line in reversed(lines):
+            if "error" in line.lower():
+                return line
+        return lines[-1] if lines else "(no output)"
+
+
+def stop(procs: list[Proc], grace_int: float = SIGINT_GRACE_S, grace_term: float = SIGTERM_GRACE_S) -> None:
+    """SIGINT every running process, then SIGTERM, then SIGKILL, waiting a grace period each time."""
+    for sig, grace in ((signal.SIGINT, grace_int), (signal.SIGTERM, grace_term), (signal.SIGKILL, 5.0)):
+        alive = [p for p in procs if p.poll() is None]
+        if not alive:
+            return
+        for p in alive:
+            with contextlib.suppress(ProcessLookupError):
+                p.popen.send_signal(sig)
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+            time.sleep(0.05)
+
+
+class Progress:
+    """Prints simulated time against the duration (a rewritten line on a terminal, else every second)."""
+
+    def __init__(self, duration: float, quiet: bool) -> None:
+        self.duration = duration
+        self.quiet = quiet
+        self.tty = sys.stdout.isatty()
+        self.last = -1.0
+
+    def update(self, t: float) -> None:
+        if self.quiet or t <= self.last:
+            return
+        self.last = t
+        text = f"[run_graph] t = {t:.1f} / {self.duration:g} s"
+        if self.tty:
+            print("\r" + text, end="", flush=True)
+        else:
+            print(text, flush=True)
+
+    def end(self) -> None:
+        if self.tty and not self.quiet and self.last >= 0:
+            print(flush=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="run_graph", description="Run the halfcar_ros node graph, one process per node, as ros2 run starts them."
+    )
+    parser.add_argument("--params", required=True, help="ROS 2 params file (e.g. config/halfcar.yaml)")
+    parser.add_argument("--controller", choices=ALGORITHMS, help="controller.algorithm (default: the params file's)")
+    parser.add_argument("--mode", choices=MODES, help="sim.mode (default: the params file's)")
+    parser.add_argument("--duration", type=float, help="sim.duration [s] (default: the params file's)")
+    parser.add_argument("--out", required=True, help="output folder (must not exist)")
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the run (default: from the pid, 50..99)")
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="extra parameter override passed to every node (repeatable)",
+    )
+    parser.add_argument(
+        "--record",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="start the recorder (default: if installed)",
+    )
+    parser.add_argument(
+        "--extra-subscribers",
+        type=int,
+        default=0,
+        help="further /halfcar/state subscribers the plant waits for before step 0 (e.g. a test's observer)",
+    )
+    parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    return parser
+
+
+def effective_params(args: argparse.Namespace) -> tuple[Params, dict[str, object]]:
+    """The validated parameters of the run and the overrides that produce them from the file."""
+    overrides: dict[str, object] = {}
+    for item in args.param:
+        name, sep, text = item.partition(":=")
+        if not sep or not name:
+            raise UsageError(f"-p {item}: expected NAME:=VALUE")
+        overrides[name] = parse_value(text)
+    if args.controller:
+        overrides["controller.algorithm"] = args.controller
+    if args.mode:
+        overrides["sim.mode"] = args.mode
+    if args.duration is not None:
+        overrides["sim.duration"] = float(args.duration)
+    return load_params(args.params, node=None, overrides=overrides), overrides
+
+
+def main_impl(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    params_file = Path(args.params).resolve()
+    try:
+        params, overrides = effective_params(args)
+    except ParamError as exc:
+        raise ParamError(exc.source.replace(str(params_file), args.params), exc.param, exc.message) from None
+    out = Path(args.out)
+    if out.exists():
+        raise UsageError(f"--out {out} already exists; choose a new folder")
+    if not out.parent.exists():
+        raise UsageError(f"--out {out}: parent folder {out.parent} does not exist")
+    if not os.access(out.parent, os.W_OK):
+        raise UsageError(f"--out {out}: parent folder {out.parent} is not writable")
+    domain_id = args.domain_id if args.domain_id is not None else default_domain_id()
+    if not 0 <= domain_id <= 101:
+        raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..101")
+    lib = package_lib_dir()
+    exes = {name: executable(name) for name in NODES}
+    record = args.record
+    if record is None:
+        record = (lib / RECORDER).is_file() and os.access(lib / RECORDER, os.X_OK)
+    if record:
+        exes[RECORDER] = executable(RECORDER)
+
+    # Logs: DIR itself, or (recording: the recorder owns DIR) a temporary folder moved to DIR/logs.
+    log_dir = Path(tempfile.mkdtemp(prefix="run_graph_", dir=out.parent)) if record else out
+    if not record:
+        out.mkdir()
+    (log_dir / "params.yaml").write_text(dump_params_yaml(params), encoding="utf-8")
+
+    env = dict(os.environ)
+    env.update(
+        ROS_DOMAIN_ID=str(domain_id),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        PYTHONUNBUFFERED="1",
+        RCUTILS_COLORIZED_OUTPUT="0",
+        **{SUMMARY_DIR_ENV: str(log_dir)},
+    )
+    node_args: list[str] = []
+    for name, value in overrides.items():
+        node_args += ["-p", f"{name}:={format_override(value)}"]
+    wait_for = 2 + (1 if record else 0) + max(0, args.extra_subscribers)
+    duration = params.sim.duration
+    timeout = args.timeout if args.timeout is not None else 120.0 + 20.0 * duration
+    if not args.quiet:
+        print(
+            f"[run_graph] {params.sim.mode}, controller {params.controller.algorithm}, {duration:g} s at "
+            f"{params.sim.rate_hz:g} Hz, ROS_DOMAIN_ID={domain_id}, record {'on' if record else 'off'}, out {out}",
+            flush=True,
+        )
+
+    procs: list[Proc] = []
+    started = time.monotonic()
+    progress = Progress(duration, args.quiet)
+    failure: str | None = None
+    interrupted = False
+
+    def launch(name: str, command: list[str]) -> Proc:
+        log_path = log_dir / f"{name}.log"
+        log = log_path.open("wb")
+        popen = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        proc = Proc(name, popen, log_path, log)
+        procs.append(proc)
+        return proc
+
+    previous_sigint = signal.getsignal(signal.SIGINT)
+    previous_sigterm = signal.getsignal(signal.SIGTERM)
+
+    def on_signal(signum: int, _frame: object) -> None:
+        nonlocal interrupted
+        interrupted = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    recorder: Proc | None = None
+    try:
+        if record:
+            recorder = launch(RECORDER, recorder_command(exes[RECORDER], params_file, node_args, out))
+            failure = wait_ready(recorder, lambda: interrupted)
+        if failure is None:
+            for name in NODES:
+                extra = ["-p", f"wait_for_subscribers:={wait_for}"] if name == "plant_simulator" else []
+                launch(name, [str(exes[name]), "--ros-args", "--params-file", str(params_file), *node_args, *extra])
+            failure = supervise(
+                [p for p in procs if p is not recorder], progress, timeout, started, lambda: interrupted
+            )
+    finally:
+        progress.end()
+        graph = [p for p in procs if p is not recorder]
+        stop(graph)
+        if recorder is not None:
+            stop([recorder])
+        for p in procs:
+            p.log.close()
+        signal.signal(signal.SIGINT, previous_sigint)
+        signal.signal(signal.SIGTERM, previous_sigterm)
+    if interrupted and failure is None:
+        failure = "interrupted"
+    final_dir = log_dir
+    if record:
+        final_dir = out / "logs" if out.is_dir() else out
+        final_dir.mkdir(parents=True, exist_ok=True)
+        for item in log_dir.iterdir():
+            shutil.move(str(item), final_dir / item.name)
+        with contextlib.suppress(OSError):
+            log_dir.rmdir()
+    summary = write_run_summary(final_dir, params, procs, domain_id, record, time.monotonic() - started, failure)
+    if not args.quiet:
+        for name in (*NODES, RECORDER):
+            node = summary["nodes"].get(name)
+            if node is not None and "summary_line" in node:
+                print(f"[run_graph] {name}: {node['summary_line']}", flush=True)
+    if failure is not None:
+        print(f"run_graph: error: {failure}", file=sys.stderr, flush=True)
+        return 130 if failure == "interrupted" else 1
+    if not args.quiet:
+        print(f"[run_graph] done in {time.monotonic() - started:.1f} s; results in {out}", flush=True)
+    return 0
+
+
+def wait_ready(recorder: Proc, interrupted: Any) -> str | None:
+    """Wait until the recorder says it is recording; an error text if it fails or times out."""
+    deadline = time.monotonic() + RECORDER_READY_TIMEOUT_S
+    seen = ""
+    while time.monotonic() < deadline:
+        seen += recorder.read_new()
+        if RECORDER_READY.search(seen):
+            return None
+        code = recorder.poll()
+        if code is not None:
+            return f"recorder exited with code {code} before recording: {recorder.error_line()}"
+        if interrupted():
+            return "interrupted"
+        time.sleep(0.05)
+    return f"recorder did not report 'recording' within {RECORDER_READY_TIMEOUT_S:g} s"
+
+
+def supervise(graph: list[Proc], progress: Progress, timeout: float, started: float, interrupted: Any) -> str | None:
+    """Watch the graph until it has finished; the failure text, or None for a complete run."""
+    plant = next(p for p in graph if p.name == "plant_simulator")
+    plant_done_at: float | None = None
+    while True:
+        if interrupted():
+            return "interrupted"
+        for match in _PROGRESS.finditer(plant.read_new()):
+            progress.update(float(match.group(1)))
+        for p in graph:
+            code = p.poll()
+            if code is not None and code != 0:
+                return f"{p.name} exited with code {code}: {p.error_line()}"
+        if plant.poll() == 0 and plant_done_at is None:
+            plant_done_at = time.monotonic()
+        if all(p.poll() is not None for p in graph):
+            return None
+        if plant_done_at is not None and time.monotonic() - plant_done_at > FINISH_GRACE_S:
+            waiting = [p.name for p in graph if p.poll() is None]
+            return f"the plant finished but {', '.join(waiting)} did not stop within {FINISH_GRACE_S:g} s"
+        if time.monotonic() - started > timeout:
+            return f"the run did not finish within {timeout:g} s (--timeout)"
+        time.sleep(0.05)
+
+
+_SUMMARY_LINE = re.compile(r"summary: (.*)$")
+
+
+def write_run_summary(
+    folder: Path, params: Params, procs: list[Proc], domain_id: int, record: bool, wall_s: float, failure: str | None
+) -> dict[str, Any]:
+    """``summary.json``: the run and every node's summary (its JSON file and its summary log line)."""
+    nodes: dict[str, Any] = {}
+    for p in procs:
+        entry: dict[str, Any] = {"exit_code": p.poll()}
+        path = folder / f"{p.name}.summary.json"
+        if path.is_file():
+            with contextlib.suppress(ValueError, OSError):
+                entry.update(json.loads(path.read_text("utf-8")))
+        log = folder / f"{p.name}.log"
+        if log.is_file():
+            for line in log.read_text("utf-8", "replace").splitlines():
+                match = _SUMMARY_LINE.search(line)
+                if match:
+                    entry["summary_line"] = match.group(1)
+        nodes[p.name] = entry
+    summary = {
+        "run": {
+            "mode": params.sim.mode,
+            "controller": params.controller.algorithm,
+            "duration_s": params.sim.duration,
+            "rate_hz": params.sim.rate_hz,
+            "steps": params.sim.steps,
+            "params_file": params.source,
+            "domain_id": domain_id,
+            "record": record,
+            "wall_time_s": round(wall_s, 3),
+            "ok": failure is None,
+            "error": failure,
+        },
+        "nodes": nodes,
+    }
+    (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    run_main(main_impl, argv)
+
+
+if __name__ == "__main__":
+    main()

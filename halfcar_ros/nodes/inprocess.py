@@ -1,0 +1,137 @@
+"""The node graph in one process (one Context, one EventsExecutor), and a topic collector.
+
+Used by the graph tests and the benchmark; no launch files.  :func:`run_inprocess` creates the
+four nodes in a fresh ``Context`` whose arguments carry the params file and ``-p`` overrides
+(exactly what ``--ros-args`` gives each process), spins them until every node is done, and
+returns what a :class:`Collector` (an ordinary, deserialising subscriber: an independent reader
+of the wire format) received on every topic.
+
+The Context is created with ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` (nodes in one Context still talk)
+and ``domain_id`` (pass one of your own).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from halfcar_ros.nodes.common import format_override, make_executor, msg_to_row, qos_for
+from halfcar_ros.topics import LAYOUTS, FloatArray
+
+
+class Collector:
+    """Subscribes ``topics`` (deserialised ``Float64MultiArray``) and keeps every row, in arrival order."""
+
+    def __init__(self, context: Any, mode: str, topics: Sequence[str] | None = None, name: str = "collector") -> None:
+        import rclpy
+        from std_msgs.msg import Float64MultiArray
+
+        self.node = rclpy.create_node(name, context=context)
+        self.rows: dict[str, list[FloatArray]] = {}
+        self.errors: list[str] = []
+        qos = qos_for(mode)
+        for topic in topics if topics is not None else list(LAYOUTS):
+            layout = LAYOUTS[topic]
+            self.rows[topic] = []
+
+            def on_msg(msg: Any, layout: Any = layout) -> None:
+                try:
+                    self.rows[layout.name].append(msg_to_row(layout, msg))
+                except ValueError as exc:
+                    self.errors.append(str(exc))
+
+            self.node.create_subscription(Float64MultiArray, topic, on_msg, qos)
+
+    def array(self, topic: str) -> FloatArray:
+        rows = self.rows[topic]
+        return np.array(rows) if rows else np.empty((0, LAYOUTS[topic].size))
+
+
+@dataclass
+class InprocessResult:
+    topics: dict[str, FloatArray]
+    summaries: dict[str, dict[str, Any]]
+    wall_time_s: float
+    exit_codes: dict[str, int] = field(default_factory=dict)
+    collector_errors: list[str] = field(default_factory=list)
+
+
+def run_inprocess(
+    params_file: str,
+    overrides: Mapping[str, object] | None = None,
+    domain_id: int | None = None,
+    timeout_s: float = 120.0,
+    collect: bool = True,
+) -> InprocessResult:
+    """Run road_profile, plant_simulator, controller and power_monitor in one Context (lockstep)."""
+    import rclpy
+
+    from halfcar_ros.nodes.controller import ControllerNode
+    from halfcar_ros.nodes.plant_simulator import PlantSimulatorNode
+    from halfcar_ros.nodes.power_monitor import PowerMonitorNode
+    from halfcar_ros.nodes.road_profile import RoadProfileNode
+
+    args = ["--ros-args", "--params-file", params_file]
+    for name, value in (overrides or {}).items():
+        args += ["-p", f"{name}:={format_override(value)}"]
+    context = rclpy.Context()
+    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # one process: no DDS traffic leaves it
+    try:
+        rclpy.init(args=args, context=context, domain_id=domain_id)
+    finally:
+        if previous is None:
+            del os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+        else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    nodes: list[Any] = []
+    collector: Collector | None = None
+    executor = None
+    try:
+        for cls in (RoadProfileNode, PowerMonitorNode, ControllerNode, PlantSimulatorNode):
+            nodes.append(cls(context=context, params_source=params_file))
+        mode = nodes[0].mode
+        if collect:
+            collector = Collector(context, mode)
+        executor = make_executor(context)
+        for node in nodes:
+            executor.add_node(node)
+        if collector is not None:
+            executor.add_node(collector.node)
+        started = time.monotonic()
+        while not all(node.done for node in nodes):
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - started > timeout_s:
+                for node in nodes:
+                    if not node.done:
+                        node.fail(f"in-process run did not finish within {timeout_s:g} s")
+        wall = time.monotonic() - started
+        # let the collector drain what is still in flight
+        if collector is not None:
+            expected = nodes[-1].n_steps + 1
+            drain_until = time.monotonic() + 5.0
+            state = "/halfcar/state"
+            while len(collector.rows[state]) < expected and time.monotonic() < drain_until:
+                executor.spin_once(timeout_sec=0.01)
+            for _ in range(20):
+                executor.spin_once(timeout_sec=0.005)
+        return InprocessResult(
+            topics={t: collector.array(t) for t in collector.rows} if collector is not None else {},
+            summaries={node.get_name(): node.summary() for node in nodes},
+            wall_time_s=wall,
+            exit_codes={node.get_name(): node.exit_code for node in nodes},
+            collector_errors=list(collector.errors) if collector is not None else [],
+        )
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        if collector is not None:
+            collector.node.destroy_node()
+        rclpy.shutdown(context=context)

@@ -1,0 +1,91 @@
+"""Parameter errors: every node, started as ``ros2 run`` starts it, rejects a bad params file with
+exit code 2 and ONE line on stderr naming the file, the parameter and what is allowed."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from halfcar_ros.cli.run_graph import package_lib_dir
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "halfcar.yaml"
+NODES = ("road_profile", "plant_simulator", "controller", "power_monitor")
+# (case, line of the seed file to change, replacement, parameter, what the message must say is allowed)
+CASES = {
+    "wrong_type": ("      M: 1100.0", "      M: 1100", "vehicle.M", "write 1100.0"),
+    "out_of_range": (
+        "      rate_hz: 1000.0",
+        "      rate_hz: -5.0",
+        "sim.rate_hz",
+        "allowed: a floating-point number in",
+    ),
+    "unknown_enum": ("      type: sine", "      type: sinus", "road.type", "allowed: one of sine, bump"),
+}
+
+
+def _env(domain: int) -> dict[str, str]:
+    return {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
+@pytest.fixture(scope="module")
+def bad_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    folder = tmp_path_factory.mktemp("bad_params")
+    text = CONFIG.read_text()
+    out = {}
+    for case, (old, new, _, _) in CASES.items():
+        assert text.count(old + "\n") == 1, old
+        path = folder / f"{case}.yaml"
+        path.write_text(text.replace(old + "\n", new + "\n"))
+        out[case] = path
+    return out
+
+
+def test_every_node_rejects_each_bad_value_with_exit_2_and_one_line(bad_files: dict[str, Path]) -> None:
+    lib = package_lib_dir()
+    procs = {}
+    for node in NODES:
+        for case, path in bad_files.items():
+            procs[(node, case)] = subprocess.Popen(
+                [str(lib / node), "--ros-args", "--params-file", str(path)],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                env=_env(70),
+            )
+    for (node, case), proc in procs.items():
+        out, err = proc.communicate(timeout=60)
+        _, _, param, allowed = CASES[case]
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert proc.returncode == 2, (node, case, proc.returncode, err)
+        assert len(lines) == 1, (node, case, err)
+        line = lines[0]
+        assert str(bad_files[case]) in line, line
+        assert f"'{param}'" in line, line
+        assert allowed in line, line
+        assert "Traceback" not in err and out == ""
+
+
+@pytest.mark.parametrize(
+    ("node", "args", "pattern"),
+    [
+        ("controller", ["-p", "algorithm:=compsite"], r"parameter 'algorithm'.*allowed: one of passive"),
+        ("plant_simulator", ["-p", "sim.duration:=3"], r"parameter 'sim.duration'.*write 3.0"),
+        ("road_profile", ["-p", "road.speeed:=20.0"], r"unknown parameter; did you mean 'road.speed'"),
+    ],
+)
+def test_command_line_overrides_are_checked_too(node: str, args: list[str], pattern: str) -> None:
+    result = subprocess.run(
+        [str(package_lib_dir() / node), "--ros-args", "--params-file", str(CONFIG), *args],
+        capture_output=True,
+        text=True,
+        env=_env(70),
+        timeout=60,
+    )
+    assert result.returncode == 2, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert re.search(pattern, result.stderr), result.stderr
