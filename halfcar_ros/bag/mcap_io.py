@@ -146,7 +146,7 @@ class McapWriter:
         self.compression = "" if compression == "none" else compression
         self.chunk_size = chunk_size
         self.fsync = fsync
-        self._file: BinaryIO = open(path, "xb")  # noqa: SIM115 - closed in finish()
+        self._file: BinaryIO = open(path, "xb")
         self._pos = 0
         self._schemas: list[bytes] = []
         self._channel_records: list[bytes] = []
@@ -203,9 +203,8 @@ class McapWriter:
         if sequence is None:
             sequence = ch.sequence
             ch.sequence = (sequence + 1) & 0xFFFFFFFF
-        buf += MESSAGE_HEADER.pack(
-            OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, log_time if publish_time is None else publish_time
-        )
+        pub = log_time if publish_time is None else publish_time
+        buf += MESSAGE_HEADER.pack(OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, pub)
         buf += data
         ch.index.append(log_time)
         ch.index.append(offset)
@@ -232,7 +231,7 @@ class McapWriter:
 
             payload = zstandard.ZstdCompressor(level=1).compress(records)
         elif self.compression == "lz4":
-            import lz4.frame
+            import lz4.frame  # type: ignore[import-untyped]
 
             payload = lz4.frame.compress(records)
         else:
@@ -443,7 +442,7 @@ class Chunk:
 
             return zstandard.ZstdDecompressor().decompress(bytes(self.records), max_output_size=self.uncompressed_size)
         if self.compression == "lz4":
-            import lz4.frame
+            import lz4.frame  # type: ignore[import-untyped]
 
             return bytes(lz4.frame.decompress(bytes(self.records)))
         raise McapFormatError(f"unsupported chunk compression {self.compression!r}")

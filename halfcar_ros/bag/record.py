@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from halfcar_ros.bag.metadata import run_custom_data
 from halfcar_ros.bag.writer import BagWriter, check_output_dir
@@ -38,7 +39,7 @@ RUN_TOPIC_ORDER = (
 
 def write_topic_rows(
     out: str | os.PathLike[str],
-    topics: Mapping[str, np.ndarray],
+    topics: Mapping[str, npt.NDArray[np.float64]],
     custom_data: Mapping[str, str] | None = None,
     clock: bool = True,
 ) -> Path:

@@ -29,6 +29,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from halfcar_ros.bag.mcap_io import (
     MAGIC,
@@ -38,6 +39,7 @@ from halfcar_ros.bag.mcap_io import (
     OP_METADATA,
     OP_SCHEMA,
     Channel,
+    Chunk,
     McapFormatError,
     McapWriter,
     Schema,
@@ -206,17 +208,18 @@ def _recover(buf: memoryview, rep: FileRepair) -> _Recovered:
             rep.chunks += 1
     if result.truncated_chunk is not None:
         start, end = result.truncated_chunk
+        partial: Chunk | None
         try:
-            chunk = parse_chunk(buf[start:end], complete=False)
+            partial = parse_chunk(buf[start:end], complete=False)
         except (struct.error, McapFormatError, UnicodeDecodeError, IndexError):
-            chunk = None
-        if chunk is not None and chunk.compression == "":
-            rep.partial_chunk_messages, last = take_records(chunk.records)
-            rep.incomplete_bytes = len(chunk.records) - last
+            partial = None
+        if partial is not None and partial.compression == "":
+            rep.partial_chunk_messages, last = take_records(partial.records)
+            rep.incomplete_bytes = len(partial.records) - last
     return out
 
 
-def _mcap_files(bag: Path, info: dict[str, object] | None) -> list[Path]:
+def _mcap_files(bag: Path, info: dict[str, Any] | None) -> list[Path]:
     if info is not None:
         paths = info.get("relative_file_paths")
         if isinstance(paths, list) and paths:
@@ -226,7 +229,7 @@ def _mcap_files(bag: Path, info: dict[str, object] | None) -> list[Path]:
     return sorted(p for p in bag.glob("*.mcap") if p.is_file())
 
 
-def _read_existing_metadata(bag: Path) -> tuple[dict[str, object] | None, bool, str]:
+def _read_existing_metadata(bag: Path) -> tuple[dict[str, Any] | None, bool, str]:
     """(metadata map or None, provisional?, reason it is not usable)."""
     meta = bag / "metadata.yaml"
     if not meta.is_file():
@@ -301,7 +304,7 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
             )
     custom: dict[str, str] | None = None
     if info is not None and isinstance(info.get("custom_data"), dict):
-        custom = {str(k): str(v) for k, v in info["custom_data"].items()}  # type: ignore[union-attr]
+        custom = {str(k): str(v) for k, v in info["custom_data"].items()}
     else:
         for name, values in rec.metadata:
             if name == MCAP_CUSTOM_DATA_RECORD:
@@ -321,20 +324,20 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
     return report
 
 
-def _consistent(info: dict[str, object] | None, doc: dict[str, object]) -> bool:
+def _consistent(info: dict[str, Any] | None, doc: dict[str, Any]) -> bool:
     if info is None:
         return False
     new = doc["rosbag2_bagfile_information"]
     assert isinstance(new, dict)
     try:
         old_counts = {
-            e["topic_metadata"]["name"]: int(e["message_count"])  # type: ignore[index]
-            for e in info.get("topics_with_message_count") or []  # type: ignore[union-attr]
+            e["topic_metadata"]["name"]: int(e["message_count"])
+            for e in info.get("topics_with_message_count") or []
         }
         new_counts = {e["topic_metadata"]["name"]: e["message_count"] for e in new["topics_with_message_count"]}
         return bool(
             info.get("version") == new["version"]
-            and int(info.get("message_count", -1)) == new["message_count"]  # type: ignore[call-overload]
+            and int(info.get("message_count", -1)) == new["message_count"]
             and old_counts == new_counts
         )
     except (KeyError, TypeError, ValueError):
