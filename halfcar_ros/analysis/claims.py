@@ -169,10 +169,12 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
     def row(claim: Claim, quantity: str, unit: str, name: str, controllers: Sequence[str]) -> None:
         claim.rows.append((quantity, unit, {c: m(c, name) for c in controllers if c in by_controller}))
 
-    def compare(claim: Claim, quantity: str, name: str, a: str, b: str) -> None:
+    def compare(claim: Claim, quantity: str, unit: str, name: str, a: str, b: str) -> None:
         va, vb = m(a, name), m(b, name)
         ok = _lower(va, vb)
-        claim.checks.append((f"{quantity}: {a} {_fmt(va)} {'<' if ok else 'not <'} {b} {_fmt(vb)}", ok))
+        u = f" {unit}" if unit else ""
+        change = f" ({(va - vb) / abs(vb):+.1%})" if math.isfinite(va) and math.isfinite(vb) and vb != 0 else ""
+        claim.checks.append((f"{quantity}: {a} {_fmt(va)}{u} {'<' if ok else 'not <'} {b} {_fmt(vb)}{u}{change}", ok))
 
     def decide(claim: Claim, needed: Sequence[str]) -> None:
         missing = [c for c in needed if c not in by_controller]
@@ -197,8 +199,8 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
     row(ride, "RMS heave acceleration", "m/s^2", "body_acc_rms", everyone)
     if "passive" in by_controller:
         for c in adaptive:
-            for quantity, _, name in ride_metrics:
-                compare(ride, quantity, name, c, "passive")
+            for quantity, unit, name in ride_metrics:
+                compare(ride, quantity, unit, name, c, "passive")
     decide(ride, ["passive"] + ([] if adaptive else ["conventional or composite"]))
 
     # 2. composite smoother, lower peaks than conventional
@@ -218,8 +220,8 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
         ("peak u_r (info)", "N", "u_peak_rear"),
     ):
         row(smooth, quantity, unit, name, pair)
-    for quantity, _, name in smooth_metrics:
-        compare(smooth, quantity, name, "composite", "conventional")
+    for quantity, unit, name in smooth_metrics:
+        compare(smooth, quantity, unit, name, "composite", "conventional")
     decide(smooth, ["conventional", "composite"])
 
     # 3. road holding
@@ -245,7 +247,7 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
     row(power, "int (u_f^2 + u_r^2) dt (info)", "N^2 s", "u_sq_integral", everyone)
     row(power, "seed formula avg power, front (info)", "W", "power_paper_avg_front", everyone)
     row(power, "seed formula avg power, rear (info)", "W", "power_paper_avg_rear", everyone)
-    compare(power, "consumed actuator energy", "energy_act_consumed", "composite", "conventional")
+    compare(power, "consumed actuator energy", "J", "energy_act_consumed", "composite", "conventional")
     decide(power, ["conventional", "composite"])
 
     # 5. estimates converge

@@ -176,7 +176,16 @@ FIGURES: tuple[tuple[str, str, tuple[Panel, ...]], ...] = (
         "Actuator energy over time: consumed, regenerable and net",
         (
             Panel("consumed ∫max(P,0) [kJ]", _pw("e_consumed", 1e-3)),
+            Panel("regenerable ∫max(-P,0) [kJ]", _pw("e_regen", 1e-3)),
             Panel("net ∫P_act [kJ]", _pw("e_act", 1e-3)),
+        ),
+    ),
+    (
+        "power_average.png",
+        "Running average power (1/t) ∫P dt (seed eqs. 88-89)",
+        (
+            Panel("actuator P_act, average [kW]", _pw("p_act_avg", 1e-3)),
+            Panel("seed formula P_f + P_r, average [kW]", _pw("p_paper_avg_f", 1e-3, "p_paper_avg_r")),
         ),
     ),
     (

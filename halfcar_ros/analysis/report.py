@@ -50,8 +50,9 @@ def metrics_markdown(runs: Sequence[Run], metrics: dict[str, dict[str, Metric]])
     lines = [
         "# Metrics",
         "",
-        "Runs: "
-        + "; ".join(f"`{r.name}`: controller {r.controller}, {scenario_label([r])}, from {r.source}" for r in runs),
+        "Runs:",
+        "",
+        *(f"- `{r.name}`: controller {r.controller}, {scenario_label([r])}; from `{r.source}`" for r in runs),
         "",
         "n/a: undefined (a passive run has no estimates; a signal that never settles has no settling time).",
         "",
@@ -61,7 +62,8 @@ def metrics_markdown(runs: Sequence[Run], metrics: dict[str, dict[str, Metric]])
     for name in names:
         entry = next(metrics[r.name][name] for r in runs if name in metrics[r.name])
         cells = [_fmt(metrics[r.name][name]["value"]) if name in metrics[r.name] else "-" for r in runs]
-        lines.append(f"| {name} | {entry['unit']} | " + " | ".join(cells) + f" | {entry['description']} |")
+        description = entry["description"].replace("|", "\\|")
+        lines.append(f"| {name} | {entry['unit']} | " + " | ".join(cells) + f" | {description} |")
     for run in runs:
         for note in run.notes:
             lines.append(f"\nNote ({run.name}): {note}.")

@@ -74,7 +74,10 @@ def run(argv: list[str] | None = None) -> int:
             raise UsageError(f"bag '{bag}': has no /halfcar/state topic (topics: {', '.join(run_.topics) or 'none'})")
         runs.append(run_)
     unique_names(runs)
-    doc = analyze_runs(runs, out, figures=not args.no_figures, progress=say)
+    try:
+        doc = analyze_runs(runs, out, figures=not args.no_figures, progress=say)
+    except ValueError as exc:  # a topic lacking fields or samples: name it in one line
+        raise UsageError(f"analysis failed: {exc}") from None
     claims = doc.get("claims", [])
     if isinstance(claims, list):
         for scenario in claims:
