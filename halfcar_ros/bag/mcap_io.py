@@ -154,8 +154,6 @@ class McapWriter:
         self._chunks: list[ChunkInfo] = []
         self._metadata_index: list[tuple[int, int, str]] = []
         self._chunk = bytearray()
-        self._chunk_start = 2**64 - 1
-        self._chunk_end = 0
         self.message_count = 0
         self.start_time = 2**64 - 1
         self.end_time = 0
@@ -194,6 +192,15 @@ class McapWriter:
         self.flush()
 
     # -- messages
+    def channel(self, channel_id: int) -> _OpenChannel:
+        """The open channel (sequence counter and message index of the open chunk)."""
+        return self._channels[channel_id]
+
+    @property
+    def chunk_buffer(self) -> bytearray:
+        """The open chunk's records (the same object for the writer's whole life)."""
+        return self._chunk
+
     def add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int | None = None, sequence: int | None = None
     ) -> None:
@@ -208,10 +215,6 @@ class McapWriter:
         buf += data
         ch.index.append(log_time)
         ch.index.append(offset)
-        if log_time < self._chunk_start:
-            self._chunk_start = log_time
-        if log_time > self._chunk_end:
-            self._chunk_end = log_time
         if len(buf) >= self.chunk_size:
             self.close_chunk()
 
@@ -236,7 +239,9 @@ class McapWriter:
             payload = lz4.frame.compress(records)
         else:
             payload = records
-        start, end = self._chunk_start, self._chunk_end
+        times = [ch.index[0::2] for ch in self._channels.values() if ch.index]
+        start = min(min(t) for t in times)
+        end = max(max(t) for t in times)
         content = (
             struct.pack("<QQQI", start, end, len(records), crc)
             + _string(self.compression)
@@ -274,9 +279,7 @@ class McapWriter:
         self.message_count += n_messages
         self.start_time = min(self.start_time, start)
         self.end_time = max(self.end_time, end)
-        self._chunk = bytearray()
-        self._chunk_start = 2**64 - 1
-        self._chunk_end = 0
+        self._chunk.clear()  # the same object: writers may hold a reference to it
         self.flush()
 
     def flush(self) -> None:

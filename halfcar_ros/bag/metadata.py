@@ -64,7 +64,7 @@ _Dumper: Any = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 def yaml_load(text: str) -> Any:
     """``yaml.safe_load`` through libyaml when available (ten times faster)."""
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a safe loader
+    return yaml.load(text, Loader=_Loader)
 
 
 def yaml_dump(doc: Any) -> str:

@@ -9,9 +9,12 @@ Durability: messages go into an in-memory chunk that is written (complete, with 
 indexes) and flushed when it reaches ``chunk_size`` bytes or when its oldest message is
 ``flush_interval`` seconds old (checked on every :meth:`BagWriter.write`, and by
 :meth:`BagWriter.poll`, which a recorder calls from a timer while no messages arrive).  A SIGKILL
-therefore loses at most the messages of the last ``flush_interval``.  ``metadata.yaml`` is written
-at open (provisional: the topics known so far, zero messages) and again at :meth:`close`, complete;
-``custom_data`` also goes into the MCAP file at open, as a Metadata record.  ``bag_repair`` turns a
+therefore loses at most the messages of the last ``flush_interval``.  Each topic's Channel record
+(with its QoS) is in the file as soon as :meth:`add_topic` returns, and ``custom_data`` goes into the
+MCAP file at open as a Metadata record, so the MCAP file alone is enough to repair a killed
+recording.  ``metadata.yaml`` is written at open (provisional: first line ``# PROVISIONAL``, zero
+messages), rewritten with the topics added so far at the next flush or :meth:`poll`, and written
+complete at :meth:`close`.  ``bag_repair`` turns a
 killed recording into a complete bag (see :mod:`halfcar_ros.bag.repair`).
 
 Timestamps are integer nanoseconds (``log_time`` = receive time; ``publish_time`` defaults to it).
@@ -20,12 +23,13 @@ Timestamps are integer nanoseconds (``log_time`` = receive time; ``publish_time`
 from __future__ import annotations
 
 import os
+import struct
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 
-from halfcar_ros.bag.mcap_io import McapWriter
+from halfcar_ros.bag.mcap_io import MESSAGE_HEADER, OP_MESSAGE, McapWriter, _OpenChannel
 from halfcar_ros.bag.metadata import (
     CLOCK_QOS,
     DEFAULT_QOS,
@@ -44,6 +48,8 @@ from halfcar_ros.bag.metadata import (
 )
 from halfcar_ros.core.params import ParamError
 from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE
+
+_pack_message_header = MESSAGE_HEADER.pack
 
 
 class BagError(ParamError):
@@ -124,9 +130,13 @@ class BagWriter:
             raise BagError(self.path, f"cannot create {self.file_name}: {exc}") from None
         self._topics: dict[str, TopicInfo] = {}
         self._channel_ids: dict[str, int] = {}
+        self._open_channels: dict[str, _OpenChannel] = {}
+        self._buf = self._mcap.chunk_buffer
+        self._chunk_limit = chunk_size
         self._schema_ids: dict[str, int] = {}
         self._deadline = 0.0
         self.closed = False
+        self._metadata_dirty = False
         if self.custom_data:
             self._mcap.add_metadata(MCAP_CUSTOM_DATA_RECORD, self.custom_data)
         self._write_metadata(provisional=True)
@@ -156,7 +166,8 @@ class BagWriter:
                 raise BagError(self.path, f"no message definition known for {msgtype}; pass msgdef=")
             msgdef = MESSAGE_DEFINITIONS[msgtype]
         if qos is None:
-            profiles: tuple[QosProfile, ...] = (CLOCK_QOS if name == CLOCK_TOPIC and msgtype == CLOCK_TYPE else DEFAULT_QOS,)
+            is_clock = name == CLOCK_TOPIC and msgtype == CLOCK_TYPE
+            profiles: tuple[QosProfile, ...] = (CLOCK_QOS if is_clock else DEFAULT_QOS,)
         elif isinstance(qos, QosProfile):
             profiles = (qos,)
         else:
@@ -176,9 +187,10 @@ class BagWriter:
             {"offered_qos_profiles": qos_list_to_yaml(profiles), "topic_type_hash": type_hash},
         )
         self._channel_ids[name] = channel_id
+        self._open_channels[name] = self._mcap.channel(channel_id)
         self._topics[name] = TopicInfo(name, msgtype, profiles, type_hash)
-        self._mcap.flush()
-        self._write_metadata(provisional=True)
+        self._mcap.flush()  # the Channel record is in the file now (repair needs nothing else)
+        self._metadata_dirty = True  # provisional metadata.yaml rewritten at the next flush
 
     @property
     def topics(self) -> dict[str, TopicInfo]:
@@ -189,15 +201,31 @@ class BagWriter:
         """Append one serialized (CDR) message of ``topic`` (added before) received at ``timestamp_ns``.
 
         ``data`` may come straight from an rclpy raw subscription (bytes); it is stored as is.
+        This is the hot path: it packs the MCAP Message record into the open chunk itself (the
+        record layout is :data:`~halfcar_ros.bag.mcap_io.MESSAGE_HEADER`, as in
+        :meth:`McapWriter.add_message`), then closes the chunk if it is full or due.
         """
-        cid = self._channel_ids.get(topic)
-        if cid is None:
+        ch = self._open_channels.get(topic)
+        if ch is None:
             raise BagError(self.path, f"topic {topic} was not added (call add_topic first)")
-        mcap = self._mcap
-        if not mcap._chunk:  # noqa: SLF001 - a new chunk starts: its oldest message is this one
+        buf = self._buf
+        if not buf:  # a new chunk starts: its oldest message is this one
             self._deadline = time.monotonic() + self.flush_interval
-        mcap.add_message(cid, timestamp_ns, data, publish_time_ns)
-        if time.monotonic() >= self._deadline:
+        offset = len(buf)
+        seq = ch.sequence
+        ch.sequence = (seq + 1) & 0xFFFFFFFF
+        try:
+            buf += _pack_message_header(
+                OP_MESSAGE, 22 + len(data), ch.channel_id, seq, timestamp_ns,
+                timestamp_ns if publish_time_ns is None else publish_time_ns,
+            )  # fmt: skip
+        except struct.error:
+            raise BagError(self.path, f"timestamp {timestamp_ns} is not an integer in [0, 2^64) ns") from None
+        buf += data
+        index = ch.index
+        index.append(timestamp_ns)
+        index.append(offset)
+        if offset >= self._chunk_limit or time.monotonic() >= self._deadline:
             self.flush()
 
     def write_many(self, topic: str, timestamps_ns: Sequence[int], blobs: Sequence[bytes]) -> None:
@@ -210,18 +238,20 @@ class BagWriter:
 
     def poll(self) -> None:
         """Flush the open chunk if its oldest message is ``flush_interval`` old (call from a timer)."""
-        if self._mcap.pending_bytes and time.monotonic() >= self._deadline:
+        if (self._buf and time.monotonic() >= self._deadline) or self._metadata_dirty:
             self.flush()
 
     def flush(self) -> None:
         """Write the open chunk to the file now (complete, flushed, fsync'd if ``fsync``)."""
         self._mcap.close_chunk()
+        if self._metadata_dirty:
+            self._write_metadata(provisional=True)
 
     @property
     def message_count(self) -> int:
         """Messages written so far (flushed or pending)."""
         return self._mcap.message_count + sum(
-            len(ch.index) // 2 for ch in self._mcap._channels.values()  # noqa: SLF001 - own module
+            len(ch.index) // 2 for ch in self._mcap._channels.values()
         )
 
     # ------------------------------------------------------------------ close
@@ -260,6 +290,7 @@ class BagWriter:
         return build_metadata(topics, self.file_name, m.start_time, m.end_time, m.message_count, self.custom_data)
 
     def _write_metadata(self, provisional: bool) -> None:
+        self._metadata_dirty = False
         doc = self._metadata_doc()
         text = dump_metadata(doc)
         if provisional:

@@ -216,7 +216,9 @@ def test_chunks_reach_the_file_within_the_flush_interval(tmp_path):
 
 def test_provisional_metadata_is_written_at_open(tmp_path):
     bag = BagWriter(tmp_path / "b", custom_data={"a": "1"})
+    assert (tmp_path / "b" / "metadata.yaml").read_text().startswith("# PROVISIONAL")
     bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY)
+    bag.poll()  # topics added since the last flush reach the provisional metadata at the next flush or poll
     text = (tmp_path / "b" / "metadata.yaml").read_text()
     assert text.startswith("# PROVISIONAL")
     info = yaml.safe_load(text)["rosbag2_bagfile_information"]
