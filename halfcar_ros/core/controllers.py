@@ -93,7 +93,44 @@ pulls the estimate to the truth at the rate ``gamma kappa P``.
 
 Gains (defaults in ``params.SCHEMA``, the ``controller.*`` group) and why
 ----------------------------------------------------------------------
-See :data:`GAIN_RATIONALE`.
+Tuned on the seed scenario (MODEL section 10) with the physics plant; each sweep below changed
+one group and kept the others at the defaults.
+
+* ``k_1 = k_3 = 10`` [1/s], ``k_2 = k_4 = 10`` [1/s for small errors]: the linearised error
+  dynamics ``s^2 + 20 s + 101`` have poles ``-10 +- 1j`` (damping ratio 0.995, time constant
+  0.1 s): ten times faster than the reference (``T_r = 1.5 s``), so the tracking errors stay
+  near 1e-4 m and 3e-4 rad, yet well below wheel hop (about 49 rad/s) and the 1 kHz sampling.
+  With the estimates right the error dynamics depend on ``k_1 + k_2`` and ``k_1 k_2`` only; all
+  20 combinations of {1, 3, 10, 30} x {1, 3, 10, 30, 100} met the 2 % target.  Larger gains
+  correct more of the residual left by the held command (RMS body acceleration 0.079 m/s^2 at
+  10/10, 0.050 at 10/100) but bias the increment regression more (M_hat(5 s) = 1099.9 kg at
+  10/10, 1103.9 at 10/100); 10/10 gives the most accurate estimates with a ride 25 times better
+  than passive.
+* ``gamma_1 = gamma_2 = 1e-5``: the gradient term ``p e_2`` is small because the tracking error is
+  small (``e_2`` about 2e-3 m/s, ``p`` about 50 N), which is why the conventional law hardly learns:
+  with this gain it moves M_hat by 0.1 kg in 5 s; with 1e-3 by 5 kg; with 1e-2 it wanders
+  (1027 kg at 2 s, 1014 kg at 5 s); with 1 it runs into the bound.  Kept small so that the
+  gradient term does not bias the composite estimate (gamma 1e-3 with kappa 1 ends at 1098 kg).
+* ``kappa_1 = kappa_2 = 500`` (so ``gamma kappa = 5e-3``): in the seed run P_1 is about 1.2e3 N^2 s
+  at 0.1 s and 3e3 at 0.5 s, so the estimate converges at ``gamma kappa P`` = 6 to 15 1/s from the
+  first tenth of a second on: within 2 % after 0.24 s (mass) and 0.40 s (inertia).
+  ``gamma kappa`` = 5e-4 needs 1.0 s / 1.6 s, 1e-2 needs 0.16 s / 0.27 s; the semi-implicit step is
+  stable for any value, and larger values only pass more of the data's model error through
+  faster.
+* ``forgetting = 0.1`` [1/s]: a memory of about 10 s, longer than the 5 s run (the seed results
+  are the same as with ``l = 0`` to 0.1 kg), but it keeps P bounded in long hardware-in-the-loop
+  runs (``P -> <p^2>/l`` instead of growing for ever and freezing the estimate) and lets the
+  estimate follow a change of load.
+
+Results (seed scenario, 1 kHz): M_hat / I_hat at 2 s and 5 s -- increment 1099.8 / 579.1 and
+1099.9 / 579.2; filtered 1099.9 / 579.0 and 1099.9 / 579.2; accelerometer 1100.0 / 580.0 at both;
+conventional 1000.1 / 500.1 (truth 1100 kg, 580 kg m^2; start 1000, 500).  The increment and
+filtered forms carry a 0.15 % bias in I (trapezoid error of the damper force, whose rate jumps at
+every sample because the command does); the accelerometer form is exact at the sample instant.
+Pairing the command with the force at the start of the step instead (rectangle rule) would put
+the least-squares mass at about 1800 kg: that is MODEL's "swamped" discretisation.  Without an
+initial displacement (``config/bump.yaml``, ``config/iso_c.yaml``) the excitation is weaker and
+the estimates learn more slowly (bump: M_hat(5 s) = 1017 kg; ISO C: within 2 % after about 2 s).
 """
 
 from __future__ import annotations
@@ -104,10 +141,6 @@ import numpy as np
 
 from halfcar_ros.core.params import ALGORITHMS, REGRESSIONS, Params
 from halfcar_ros.topics import CONTROLLER_STATE, STATE, FloatArray
-
-GAIN_RATIONALE = """\
-(filled in after tuning)
-"""
 
 # STATE field positions (the row is read once with tolist(); plain floats in the hot path).
 _T = STATE.index("t")

@@ -429,3 +429,25 @@ def test_reset_restarts_the_reference_and_the_estimates() -> None:
     ctl.reset()
     again = [ctl.step(r)[1] for r in rows]
     np.testing.assert_array_equal(np.array(first), np.array(again))
+
+
+def test_the_sampled_data_regression_must_average_the_force_over_the_step() -> None:
+    # MODEL section 6, recomputed from a recorded run (no controller code): the velocity increment
+    # over a step against the held command minus the trapezoid mean of F fits M to 0.1 %; pairing
+    # the command with the force at the start of the step (rectangle rule) is swamped.
+    run = seed_run("composite")
+    h = run.params.sim.dt
+    z_c_dot = run.field(STATE.name, "z_c_dot")
+    u = run.topics[STATE.name][:, [STATE.index("u_f"), STATE.index("u_r")]].sum(axis=1)  # applied over [k-1, k]
+    v = run.params.vehicle
+    F_z = sum(
+        c * run.field(STATE.name, name)
+        for c, name in ((v.k_f, "d_f"), (v.k_r, "d_r"), (v.c_f, "d_f_dot"), (v.c_r, "d_r_dot"))
+    )
+    y = np.diff(z_c_dot) / h
+    trapezoid = u[1:] - 0.5 * (F_z[:-1] + F_z[1:])
+    rectangle = u[1:] - F_z[:-1]
+    M_trapezoid = float(trapezoid @ trapezoid / (trapezoid @ y))
+    M_rectangle = float(rectangle @ rectangle / (rectangle @ y))
+    assert abs(M_trapezoid / M_TRUE - 1.0) < 1e-3, M_trapezoid
+    assert abs(M_rectangle / M_TRUE - 1.0) > 0.3, M_rectangle
