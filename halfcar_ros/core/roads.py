@@ -68,6 +68,10 @@ ISO_N0 = 0.1  #: reference spatial frequency [cycles/m]
 
 _CHUNK = 2048  # rows cached per evaluation by RoadProfile.row
 
+#: Times within this many seconds of a start or a jump count as that instant [s] (so the rear
+#: wheel's start at tau = (a+b)/V lands on the grid point despite rounding of k h - tau).
+TIME_EPS = 1e-12
+
 
 class RoadProfile:
     """A road under both tyres.  Subclasses define the front road ``_front(t, left)`` for t >= 0.
@@ -96,8 +100,21 @@ class RoadProfile:
         """
         tt = np.asarray(t, dtype=np.float64)
         z, zd = self._front(np.maximum(tt, 0.0), left)
-        started = tt > 0.0 if left else tt >= 0.0
+        started = self._started(tt, left)
         return np.where(started, z, 0.0), np.where(started, zd, 0.0)
+
+    @staticmethod
+    def _started(t: FloatArray, left: bool) -> npt.NDArray[np.bool_]:
+        """Whether the road has started at ``t`` (times within :data:`TIME_EPS` of 0 count as 0)."""
+        return t > TIME_EPS if left else t >= -TIME_EPS
+
+    def jump_times(self) -> tuple[float, ...]:
+        """Front-road times [s] where the left and right limits of height or rate may differ."""
+        return (0.0,)
+
+    def _grid(self, k: FloatArray, dt: float) -> FloatArray:
+        """road4 (right limits) at the grid times ``k dt``; (4, len(k)).  Subclasses may do it faster."""
+        return self.sample(k * dt)
 
     def sample(self, t: FloatArray | float, left: bool = False) -> FloatArray:
         """``road4 = (z_rf, z_rr, z_rf_dot, z_rr_dot)`` at ``t`` [m, m, m/s, m/s]: shape ``(4,) + shape(t)``.
@@ -118,24 +135,35 @@ class RoadProfile:
 
         Row k: ``t_k = k dt``, ``k``, the road at t_k (right limit) and at t_(k+1) (left limit).
         """
-        k = np.arange(k0, k0 + n, dtype=np.float64)
-        t0 = k * dt
-        t1 = (k + 1.0) * dt
+        k = np.arange(k0, k0 + n + 1, dtype=np.float64)
+        grid = self._grid(k, dt)
+        t1 = k[1:] * dt
+        end = grid[:, 1:].copy()
+        for jump in self.jump_times():
+            for shift in {0.0, self.delay}:
+                at = np.flatnonzero(np.abs(t1 - (jump + shift)) <= TIME_EPS)
+                if at.size:
+                    end[:, at] = self.sample(t1[at], left=True)
         out = np.empty((n, ROAD.size), dtype=np.float64)
-        out[:, 0] = t0
-        out[:, 1] = k
-        out[:, 2:6] = self.sample(t0).T
-        out[:, 6:10] = self.sample(t1, left=True).T
+        out[:, 0] = k[:-1] * dt
+        out[:, 1] = k[:-1]
+        out[:, 2:6] = grid[:, :-1].T
+        out[:, 6:10] = end.T
         return out
 
     def row(self, k: int, dt: float) -> FloatArray:
-        """The ROAD row of step ``k`` (see :meth:`rows`); computed in cached chunks, so cheap per call."""
+        """The ROAD row of step ``k`` (see :meth:`rows`); computed in cached, aligned chunks, so cheap per call.
+
+        Equal to ``rows(n, dt)[k]`` to round-off (exactly for every road but ISO 8608, whose fast
+        grid sum groups the terms per chunk).
+        """
         i = k - self._cache_k0
         if dt != self._cache_dt or i < 0 or i >= self._cache.shape[0]:
-            self._cache = self.rows(_CHUNK, dt, k)
-            self._cache_k0 = k
+            k0 = (k // _CHUNK) * _CHUNK  # aligned chunks: row(k) does not depend on the order of calls
+            self._cache = self.rows(_CHUNK, dt, k0)
+            self._cache_k0 = k0
             self._cache_dt = dt
-            i = 0
+            i = k - k0
         out: FloatArray = self._cache[i].copy()
         return out
 
@@ -226,23 +254,42 @@ class IsoRoad(RoadProfile):
 
     def height(self, x: FloatArray | float, block: int = 4096) -> FloatArray:
         """Raw (untapered) profile ``h(x)`` [m] at distances ``x`` [m]."""
-        return self._profile(np.asarray(x, dtype=np.float64), block)[0]
+        return self._profile(np.asarray(x, dtype=np.float64), block, slope=False)[0]
 
-    def _profile(self, x: FloatArray, block: int = 4096) -> tuple[FloatArray, FloatArray]:
-        """h(x) [m] and dh/dx [-], summed in blocks of points to bound memory."""
+    def _profile(self, x: FloatArray, block: int = 4096, slope: bool = True) -> tuple[FloatArray, FloatArray]:
+        """h(x) [m] and (if ``slope``) dh/dx [-], summed in blocks of points to bound memory."""
         flat = x.reshape(-1)
         h = np.empty_like(flat)
-        dh = np.empty_like(flat)
+        dh = np.zeros_like(flat)
         k = 2.0 * math.pi * self.n
+        ak = self.amplitude * k
         for i in range(0, flat.size, block):
             arg = np.multiply.outer(flat[i : i + block], k) + self.phase
             h[i : i + block] = np.cos(arg) @ self.amplitude
-            dh[i : i + block] = -(np.sin(arg) @ (self.amplitude * k))
+            if slope:
+                dh[i : i + block] = -(np.sin(arg) @ ak)
         return h.reshape(x.shape), dh.reshape(x.shape)
 
-    def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
-        x = self.speed * t
-        h, dh = self._profile(x)
+    def _profile_uniform(self, x0: float, dx: float, count: int) -> tuple[FloatArray, FloatArray]:
+        """h and dh/dx at ``x0 + j dx``, j = 0..count-1, by factorising the phases (fast, same sum).
+
+        With ``j = J B + m``: ``h_j = Re sum_i (c_i e^{i k_i (x0 + J B dx)}) e^{i k_i m dx}``, i.e. real
+        matrix products (Re Re - Im Im) instead of a cosine per point and component.
+        """
+        block = max(1, math.isqrt(count))
+        n_outer = -(-count // block)
+        k = 2.0 * math.pi * self.n
+        c = self.amplitude * np.exp(1j * (k * x0 + self.phase))
+        outer = np.exp(1j * np.multiply.outer(np.arange(n_outer) * (block * dx), k)) * c
+        inner = np.exp(1j * np.multiply.outer(np.arange(block) * dx, k))
+        both = np.concatenate([outer, outer * (1j * k)])
+        prod = both.real @ inner.real.T - both.imag @ inner.imag.T
+        h = prod[:n_outer].reshape(-1)[:count]
+        dh = prod[n_outer:].reshape(-1)[:count]
+        return h, dh
+
+    def _taper(self, x: FloatArray, h: FloatArray, dh: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Faded-in height [m] and rate [m/s] from the raw profile and its slope at distances ``x``."""
         if self.fade_length <= 0.0:
             return h, self.speed * dh
         xf = self.fade_length
@@ -250,6 +297,44 @@ class IsoRoad(RoadProfile):
         w = np.where(inside, 0.5 * (1.0 - np.cos(math.pi * x / xf)), 1.0)
         dw = np.where(inside, 0.5 * math.pi / xf * np.sin(math.pi * x / xf), 0.0)
         return w * h, self.speed * (dw * h + w * dh)
+
+    def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
+        x = self.speed * t
+        h, dh = self._profile(x)
+        return self._taper(x, h, dh)
+
+    def _grid(self, k: FloatArray, dt: float) -> FloatArray:
+        """road4 at the grid times ``k dt`` (uniform k), via :meth:`_profile_uniform`.
+
+        When the rear delay is a whole number ``m`` of steps, the rear samples are the front samples
+        ``m`` steps earlier, computed in the same pass.
+        """
+        out = np.empty((4, k.size), dtype=np.float64)
+        t = k * dt
+        lag = self.delay / dt
+        m = round(lag)
+        if self.delay > 0.0 and abs(lag - m) < 1e-9:
+            t_all = np.concatenate([(k[0] - m + np.arange(m)) * dt, t])
+            front_all = self._front_uniform(t_all, dt)
+            out[0], out[2] = front_all[0][m:], front_all[1][m:]
+            out[1], out[3] = front_all[0][: k.size], front_all[1][: k.size]
+            return out
+        out[0], out[2] = self._front_uniform(t, dt)
+        if self.delay == 0.0:
+            out[1], out[3] = out[0], out[2]
+        else:
+            out[1], out[3] = self._front_uniform(t - self.delay, dt)
+        return out
+
+    def _front_uniform(self, t: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+        """Front road at uniformly spaced times ``t`` (step ``dt``), 0 before the start."""
+        h, dh = self._profile_uniform(self.speed * float(t[0]), self.speed * dt, t.size)
+        z, zd = self._taper(self.speed * np.maximum(t, 0.0), h, dh)
+        started = self._started(t, left=False)
+        return np.where(started, z, 0.0), np.where(started, zd, 0.0)
+
+    def jump_times(self) -> tuple[float, ...]:
+        return () if self.fade_length > 0.0 else (0.0,)
 
 
 class CsvRoad(RoadProfile):
@@ -269,6 +354,9 @@ class CsvRoad(RoadProfile):
         self.t_knots = x / self.speed if abscissa == "distance" else x
         self.z_knots = y
         self.slopes = _three_point_slopes(self.t_knots, y)
+
+    def jump_times(self) -> tuple[float, ...]:
+        return (0.0, float(self.t_knots[0]), float(self.t_knots[-1]))
 
     def _front(self, t: FloatArray, left: bool) -> tuple[FloatArray, FloatArray]:
         tk, zk, mk = self.t_knots, self.z_knots, self.slopes
