@@ -313,7 +313,7 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
     report.end_ns = end if kept else 0
     doc = build_metadata(list(topics.values()), file.name, report.start_ns, report.end_ns, len(kept), custom)
     if not rep.complete:
-        _rewrite(file, rec, kept, rep, keep_original, dump_metadata(doc))
+        _rewrite(file, rec, kept, rep, keep_original, dump_metadata(doc["rosbag2_bagfile_information"]))
         reason = reason or "the MCAP file was rewritten"
     if not reason and not _consistent(info, doc):
         reason = "metadata.yaml disagreed with the MCAP file"

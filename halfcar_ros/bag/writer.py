@@ -28,6 +28,7 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 from halfcar_ros.bag.mcap_io import MESSAGE_HEADER, OP_MESSAGE, McapWriter, _OpenChannel
 from halfcar_ros.bag.metadata import (
@@ -260,7 +261,9 @@ class BagWriter:
         if self.closed:
             return
         self._mcap.close_chunk()
-        self._mcap.add_metadata(MCAP_ROSBAG2_RECORD, {"serialized_metadata": dump_metadata(self._metadata_doc())})
+        # as rosbag2's MCAP plugin does at close: the metadata map itself (without the metadata.yaml wrapper)
+        inner = self._metadata_doc()["rosbag2_bagfile_information"]
+        self._mcap.add_metadata(MCAP_ROSBAG2_RECORD, {"serialized_metadata": dump_metadata(inner)})
         self._mcap.finish()
         self._write_metadata(provisional=False)
         self.closed = True
@@ -279,7 +282,7 @@ class BagWriter:
         self.close()
 
     # ------------------------------------------------------------------ metadata
-    def _metadata_doc(self) -> dict[str, object]:
+    def _metadata_doc(self) -> dict[str, Any]:
         m = self._mcap
         counts = m.channel_counts
         topics = [

@@ -285,3 +285,13 @@ def test_output_below_a_file_fails_at_open(tmp_path):
     with pytest.raises(BagError, match="not a directory") as err:
         BagWriter(tmp_path / "file" / "sub" / "bag")
     assert "\n" not in str(err.value)
+
+
+def test_mcap_carries_rosbag2_serialized_metadata(reference):
+    """rosbag2's MCAP plugin reads the 'rosbag2' Metadata record: the metadata map itself, unwrapped."""
+    with open(reference.path / "ref_0.mcap", "rb") as f:
+        records = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    inner = yaml.safe_load(records["rosbag2"]["serialized_metadata"])
+    assert inner["version"] == 9 and inner["message_count"] == len(reference.order)
+    assert inner["custom_data"] == reference.custom_data
+    assert records["halfcar_ros.custom_data"] == reference.custom_data
