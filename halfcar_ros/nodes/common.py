@@ -20,10 +20,8 @@ here:
   was published before (the road rows published ahead, the first state); realtime: RELIABLE,
   VOLATILE, KEEP_LAST :data:`REALTIME_DEPTH` (a restarted node must not receive stale history).
   A recorder that requests RELIABLE + VOLATILE is compatible with both.
-* **Flow control** (:class:`AckWindow`): in lockstep every publisher waits, every
-  :data:`ACK_WINDOW` messages, until all reliable readers have acknowledged what it sent, so no
-  reader (the recorder included) can fall more than ``ACK_WINDOW`` < ``LOCKSTEP_DEPTH`` messages
-  behind and lose one from the writer's history.
+* **End of run** (:meth:`Pub.wait`): before a node exits it waits until every reliable reader has
+  acknowledged everything it published, so the last messages are not lost with the process.
 * **main()** (:func:`run_node`): pre-validates ``--params-file`` and ``-p name:=value`` with the
   core loader *before* ``rclpy.init`` (a bad value gives exit code 2 and one line naming the file,
   the parameter and what is allowed, never rclpy's traceback), drives an ``EventsExecutor`` with
@@ -48,6 +46,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from struct import error as struct_error
 from typing import Any
 
 import numpy as np
@@ -65,7 +64,7 @@ from halfcar_ros.core.params import (
     params_from_mapping,
     read_params_file,
 )
-from halfcar_ros.topics import FloatArray, TopicLayout
+from halfcar_ros.topics import LAYOUTS, FloatArray, TopicLayout
 
 #: Exit codes: bad input (parameters, files) as argparse uses; a run that failed.
 EXIT_OK = 0
@@ -76,8 +75,6 @@ EXIT_BAD_INPUT = 2
 LOCKSTEP_DEPTH = 1000
 #: realtime QoS history depth.
 REALTIME_DEPTH = 100
-#: lockstep flow control: wait for every reader's acknowledgements every this many messages.
-ACK_WINDOW = 10**9
 #: lockstep: how long the plant waits for its peers (subscribers, the first road row, a command
 #: publisher) before step 0; process start-up and discovery on a loaded machine take seconds.
 STARTUP_TIMEOUT_S = 60.0
@@ -299,46 +296,87 @@ class MessageRejectedError(ValueError):
         self.detail = detail
 
 
+class Codec:
+    """Fast encode/validate-decode of one layout's serialized messages (cached per layout).
+
+    The CDR prefix (header, layout label, sizes) is compared as byte slices, skipping the
+    alignment padding bytes (serializers need not zero them); finiteness is one dot product
+    (``NaN * 0`` and ``inf * 0`` are NaN).
+    """
+
+    def __init__(self, layout: TopicLayout) -> None:
+        self.layout = layout
+        self.prefix = layout.cdr_prefix
+        self.offset = len(self.prefix)
+        self.width = self.offset + 8 * layout.size
+        mask = layout.cdr_prefix_mask.tolist()
+        segments: list[tuple[int, int, bytes]] = []
+        i = 0
+        while i < len(mask):
+            if mask[i]:
+                j = i
+                while j < len(mask) and mask[j]:
+                    j += 1
+                segments.append((i, j, self.prefix[i:j]))
+                i = j
+            else:
+                i += 1
+        self.segments = tuple(segments)
+        self.zeros = np.zeros(layout.size, dtype=np.float64)
+
+    def encode(self, row: FloatArray) -> bytes:
+        if row.dtype != np.float64 or row.shape != (self.layout.size,):
+            return self.layout.encode(row)
+        return self.prefix + row.tobytes()
+
+    def decode(self, blob: bytes) -> FloatArray:
+        """The row of a valid message (a read-only view of ``blob``); :class:`MessageRejectedError` otherwise."""
+        layout = self.layout
+        if len(blob) == self.width and all(blob[a:b] == ref for a, b, ref in self.segments):
+            row: FloatArray = np.frombuffer(blob, dtype=np.float64, offset=self.offset)
+        else:
+            from halfcar_ros.topics import decode_float64_multi_array
+
+            try:
+                label, row = decode_float64_multi_array(bytes(blob))
+            except (ValueError, UnicodeDecodeError, IndexError, struct_error) as exc:
+                raise MessageRejectedError("malformed", f"{layout.name}: {exc}") from None
+            if label != layout.label:
+                shown = label if len(label) < 60 else label[:57] + "..."
+                raise MessageRejectedError(
+                    "wrong_label", f"{layout.name}: layout label '{shown}', expected '{layout.label}'"
+                )
+            if row.shape != (layout.size,):
+                raise MessageRejectedError("wrong_length", f"{layout.name}: {row.size} values, expected {layout.size}")
+        if not math.isfinite(float(row @ self.zeros)):
+            bad = [layout.fields[i] for i in np.flatnonzero(~np.isfinite(row))]
+            raise MessageRejectedError("non_finite", f"{layout.name}: non-finite value in {', '.join(bad)}")
+        return row
+
+
+_CODECS: dict[str, Codec] = {}
+
+
+def codec(layout: TopicLayout) -> Codec:
+    """The cached :class:`Codec` of ``layout``."""
+    found = _CODECS.get(layout.label)
+    if found is None or found.layout != layout:
+        found = _CODECS[layout.label] = Codec(layout)
+    return found
+
+
 def encode_row(layout: TopicLayout, row: FloatArray | Sequence[float]) -> bytes:
     """Serialized CDR bytes of one ``Float64MultiArray`` message of ``layout`` (publish with ``publish(bytes)``)."""
-    return layout.encode(row)
+    return codec(layout).encode(np.asarray(row, dtype=np.float64))
 
 
 def decode_checked(layout: TopicLayout, blob: bytes) -> FloatArray:
     """Decode a serialized message of ``layout``; raise :class:`MessageRejectedError` unless it is valid.
 
     Valid: ``layout.dim[0].label`` equals the layout's label, exactly ``layout.size`` values, all
-    finite.  The fast path compares the CDR prefix (label, sizes) byte for byte.
+    finite.
     """
-    prefix = layout.cdr_prefix
-    width = len(prefix) + 8 * layout.size
-    if len(blob) == width and _prefix_matches(layout, blob):
-        row = np.frombuffer(blob, dtype="<f8", offset=len(prefix)).astype(np.float64)
-    else:
-        from halfcar_ros.topics import decode_float64_multi_array
-
-        try:
-            label, row = decode_float64_multi_array(bytes(blob))
-        except (ValueError, UnicodeDecodeError, IndexError) as exc:
-            raise MessageRejectedError("malformed", f"{layout.name}: {exc}") from None
-        if label != layout.label:
-            shown = label if len(label) < 60 else label[:57] + "..."
-            raise MessageRejectedError(
-                "wrong_label", f"{layout.name}: layout label '{shown}', expected '{layout.label}'"
-            )
-        if row.shape != (layout.size,):
-            raise MessageRejectedError("wrong_length", f"{layout.name}: {row.size} values, expected {layout.size}")
-    if not np.isfinite(row).all():
-        bad = [layout.fields[i] for i in np.flatnonzero(~np.isfinite(row))]
-        raise MessageRejectedError("non_finite", f"{layout.name}: non-finite value in {', '.join(bad)}")
-    return row
-
-
-def _prefix_matches(layout: TopicLayout, blob: bytes) -> bool:
-    prefix = np.frombuffer(layout.cdr_prefix, dtype=np.uint8)
-    head = np.frombuffer(blob, dtype=np.uint8, count=prefix.size)
-    mask = layout.cdr_prefix_mask
-    return bool((head[mask] == prefix[mask]).all())
+    return codec(layout).decode(blob)
 
 
 def row_to_msg(layout: TopicLayout, row: FloatArray | Sequence[float]) -> Any:
@@ -389,22 +427,30 @@ def qos_for(mode: str) -> Any:
     )
 
 
-class AckWindow:
-    """lockstep flow control for one publisher: every ``window`` messages wait for all acknowledgements."""
+class Pub:
+    """A publisher of serialized messages: ``publish_row`` encodes with the layout's :class:`Codec`.
 
-    def __init__(self, publisher: Any, enabled: bool, window: int = ACK_WINDOW, timeout_s: float = 10.0) -> None:
+    ``wait(timeout)`` waits until every reliable reader has acknowledged what was sent (used at
+    the end of a run).  Periodic flow control (waiting for acknowledgements every few hundred
+    messages) was measured and dropped: across processes Fast DDS acknowledges on its heartbeat
+    period, so each wait cost up to ~0.5 s; in lockstep the plant's gating already keeps the
+    controller within one step, and any other reader has :data:`LOCKSTEP_DEPTH` messages of slack.
+    """
+
+    def __init__(self, publisher: Any, layout: TopicLayout | None = None) -> None:
         self.publisher = publisher
-        self.enabled = enabled
-        self.window = window
-        self.timeout_s = timeout_s
+        self.codec = codec(layout) if layout is not None else None
         self.count = 0
         self.stalls = 0
 
     def publish(self, blob: bytes) -> None:
         self.publisher.publish(blob)
         self.count += 1
-        if self.enabled and self.count % self.window == 0:
-            self.wait(self.timeout_s)
+
+    def publish_row(self, row: FloatArray) -> None:
+        assert self.codec is not None
+        self.publisher.publish(self.codec.encode(row))
+        self.count += 1
 
     def wait(self, timeout_s: float) -> bool:
         from rclpy.duration import Duration
@@ -477,7 +523,7 @@ def make_node_class() -> type:
             self.wall_started = time.monotonic()
             self.wall_finished: float | None = None
             self.extra: dict[str, Any] = {}
-            self._ack_windows: list[AckWindow] = []
+            self._pubs: list[Pub] = []
             self._status = self.create_publisher(String, STATUS_TOPIC, 100)
             self._status_sent = 0
             self._last_k: dict[str, int] = {}
@@ -488,25 +534,26 @@ def make_node_class() -> type:
                 self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
 
         # -- helpers -------------------------------------------------------------------------
-        def publisher(self, topic: str, msg_type: Any = None) -> AckWindow:
-            """A publisher of serialized ``Float64MultiArray`` bytes with lockstep flow control."""
+        def publisher(self, topic: str, msg_type: Any = None) -> Pub:
+            """A publisher of serialized ``Float64MultiArray`` bytes (``publish_row``) on ``topic``."""
             if msg_type is None:
                 from std_msgs.msg import Float64MultiArray
 
                 msg_type = Float64MultiArray
-            pub = self.create_publisher(msg_type, topic, self.qos)
-            window = AckWindow(pub, enabled=self.lockstep)
-            self._ack_windows.append(window)
-            return window
+            pub = Pub(self.create_publisher(msg_type, topic, self.qos), LAYOUTS.get(topic))
+            self._pubs.append(pub)
+            return pub
 
         def subscribe(self, layout: TopicLayout, callback: Callable[[FloatArray], None]) -> Any:
             """A raw subscription whose messages are validated, counted, and handed on as rows."""
             from std_msgs.msg import Float64MultiArray
 
+            decode = codec(layout).decode
+
             def on_message(blob: bytes) -> None:
                 self.counters.msgs_in += 1
                 try:
-                    row = decode_checked(layout, blob)
+                    row = decode(blob)
                 except MessageRejectedError as exc:
                     self.reject(exc.reason, exc.detail)
                     return
@@ -574,8 +621,8 @@ def make_node_class() -> type:
             """Wait until every reliable reader has acknowledged everything published."""
             deadline = time.monotonic() + timeout_s
             ok = True
-            for window in self._ack_windows:
-                ok = window.wait(max(0.0, deadline - time.monotonic())) and ok
+            for pub in self._pubs:
+                ok = pub.wait(max(0.0, deadline - time.monotonic())) and ok
             return ok
 
         # -- to be specialised ---------------------------------------------------------------
@@ -607,7 +654,7 @@ def make_node_class() -> type:
                 "rejected": self.counters.rejected_total,
                 "rejected_by_reason": dict(self.counters.rejected),
                 "deadline_misses": self.counters.deadline_misses,
-                "ack_stalls": sum(w.stalls for w in self._ack_windows),
+                "ack_stalls": sum(p.stalls for p in self._pubs),
                 "wall_time_s": round(end - self.wall_started, 6),
                 **self.extra,
             }

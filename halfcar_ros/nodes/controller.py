@@ -70,8 +70,8 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
         started = time.perf_counter()
         u, cs_row = self.controller.step(row)
         command = np.array((row[0], float(k), u[0], u[1]), dtype=np.float64)
-        self.cmd_pub.publish(COMMAND.encode(command))
-        self.cs_pub.publish(CONTROLLER_STATE.encode(cs_row))
+        self.cmd_pub.publish_row(command)
+        self.cs_pub.publish_row(cs_row)
         self.compute_s += time.perf_counter() - started
         self.counters.msgs_out += 2
         self.steps_done += 1

@@ -189,7 +189,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.clock_pub.publish(encode_clock(t))
             self.counters.msgs_out += 1
         row = runner.state_row(road, command_age=age, passive_fallback=fallback)
-        self.state_pub.publish(STATE.encode(row))
+        self.state_pub.publish_row(row)
         self.counters.msgs_out += 1
         self.state_published = True
         if t + 1e-12 >= self._next_progress:

@@ -40,7 +40,7 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if k is None:
             return
         power = self.monitor.update(row)
-        self.pub.publish(POWER.encode(power))
+        self.pub.publish_row(power)
         self.counters.msgs_out += 1
         self.steps_done = k
         self.last_row = power

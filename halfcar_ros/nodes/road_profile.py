@@ -50,7 +50,7 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         """Publish every row not yet published up to ``min(k_max, N)``."""
         k_max = min(k_max, self.n_steps)
         while self.next_k <= k_max:
-            self.pub.publish(ROAD.encode(self.road.row(self.next_k, self.h)))
+            self.pub.publish_row(self.road.row(self.next_k, self.h))
             self.counters.msgs_out += 1
             self.next_k += 1
 

@@ -1,0 +1,149 @@
+"""run_graph: every node its own process (as ``ros2 run`` starts it), lockstep equality, realtime, errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.core.params import load_params
+from halfcar_ros.core.simulation import simulate
+from halfcar_ros.topics import STATE
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "halfcar.yaml"
+
+
+def _run_graph() -> list[str]:
+    return [str(package_lib_dir() / "run_graph")]
+
+
+def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None:
+    """A subscriber in this process (same domain) sees exactly the offline run's states."""
+    import rclpy
+
+    from halfcar_ros.nodes.common import make_executor
+    from halfcar_ros.nodes.inprocess import Collector
+
+    domain = 81
+    context = rclpy.Context()
+    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    try:
+        rclpy.init(context=context, domain_id=domain)
+    finally:
+        if previous is None:
+            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    collector = Collector(context, "lockstep", [STATE.name], name="test_observer")
+    executor = make_executor(context)
+    executor.add_node(collector.node)
+    out = tmp_path / "run"
+    try:
+        proc = subprocess.Popen(
+            [
+                *_run_graph(),
+                "--params", str(CONFIG), "--controller", "composite", "--mode", "lockstep", "--duration", "2",
+                "--out", str(out), "--domain-id", str(domain), "--no-record", "--extra-subscribers", "1", "--quiet",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        stdout, stderr = proc.communicate(timeout=30)
+        drain = time.monotonic() + 3
+        while len(collector.rows[STATE.name]) < 2001 and time.monotonic() < drain:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        executor.shutdown()
+        collector.node.destroy_node()
+        rclpy.shutdown(context=context)
+    assert proc.returncode == 0, stdout + stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["run"]["ok"] is True
+    for name in ("road_profile", "plant_simulator", "controller", "power_monitor"):
+        assert summary["nodes"][name]["exit_code"] == 0
+        assert summary["nodes"][name]["rejected"] == 0
+        assert (out / f"{name}.log").is_file()
+    assert summary["nodes"]["plant_simulator"]["steps_done"] == 2000
+    reference = simulate(load_params(CONFIG, overrides={"sim.duration": 2.0, "controller.algorithm": "composite"}))
+    got = collector.array(STATE.name)
+    assert got.shape == (2001, STATE.size)
+    np.testing.assert_array_equal(got[:, 1], np.arange(2001))
+    np.testing.assert_allclose(got, reference.topics[STATE.name], rtol=0.0, atol=1e-9)
+
+
+def test_realtime_5s_at_1khz_completes_and_reports_timing(tmp_path: Path) -> None:
+    out = tmp_path / "rt"
+    result = subprocess.run(
+        [
+            *_run_graph(),
+            "--params", str(CONFIG), "--controller", "composite", "--mode", "realtime", "--duration", "5",
+            "--out", str(out), "--domain-id", "82", "--no-record", "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    plant = json.loads((out / "summary.json").read_text())["nodes"]["plant_simulator"]
+    assert plant["steps_done"] == 5000
+    for key in ("deadline_misses", "command_age_p50_ms", "command_age_p99_ms", "command_age_max_ms",
+                "period_error_p99_ms", "fallback_steps"):  # fmt: skip
+        assert key in plant, key
+    # the closed loop ran: commands arrived and were mostly fresh (figures go to the benchmark)
+    assert plant["command_age_p50_ms"] < 5.0
+    print(
+        f"\nrealtime 5 s @ 1 kHz: period error p50 {plant['period_error_p50_ms']:.3f} ms, "
+        f"p99 {plant['period_error_p99_ms']:.3f} ms, max {plant['period_error_max_ms']:.3f} ms; "
+        f"deadline misses {plant['deadline_misses']}; command age p50 {plant['command_age_p50_ms']:.2f} ms, "
+        f"p99 {plant['command_age_p99_ms']:.2f} ms; fallback steps {plant['fallback_steps']}"
+    )
+
+
+def test_existing_output_folder_is_an_error(tmp_path: Path) -> None:
+    result = subprocess.run(
+        [*_run_graph(), "--params", str(CONFIG), "--out", str(tmp_path), "--no-record"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert "already exists" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_bad_params_file_is_one_line_and_exit_2_before_any_node_starts(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(CONFIG.read_text().replace("      u_max: 3000.0\n", "      u_max: -1.0\n"))
+    out = tmp_path / "never"
+    result = subprocess.run(
+        [*_run_graph(), "--params", str(bad), "--out", str(out), "--no-record"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "vehicle.u_max" in lines[0] and str(bad) in lines[0] and "allowed" in lines[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("option", [["--controller", "compsite"], ["--mode", "fast"]])
+def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
+    result = subprocess.run(
+        [*_run_graph(), "--params", str(CONFIG), "--out", str(tmp_path / "x"), *option],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
