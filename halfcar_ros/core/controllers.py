@@ -142,21 +142,14 @@ import numpy as np
 from halfcar_ros.core.params import ALGORITHMS, REGRESSIONS, Params
 from halfcar_ros.topics import CONTROLLER_STATE, STATE, FloatArray
 
-# STATE field positions (the row is read once with tolist(); plain floats in the hot path).
-_T = STATE.index("t")
-_K = STATE.index("k")
-_ZC = STATE.index("z_c")
-_ZCD = STATE.index("z_c_dot")
-_PH = STATE.index("phi")
-_PHD = STATE.index("phi_dot")
-_DF = STATE.index("d_f")
-_DR = STATE.index("d_r")
-_DFD = STATE.index("d_f_dot")
-_DRD = STATE.index("d_r_dot")
-_ZCDD = STATE.index("z_c_ddot")
-_PHDD = STATE.index("phi_ddot")
-_UF = STATE.index("u_f")
-_UR = STATE.index("u_r")
+#: The leading STATE fields, in the order :meth:`Controller.step` unpacks them.
+_STATE_HEAD = (
+    "t", "k", "z_c", "z_c_dot", "phi", "phi_dot", "z_f", "z_f_dot", "z_r", "z_r_dot",
+    "d_f", "d_r", "d_f_dot", "d_r_dot", "z_c_ddot", "phi_ddot", "F_tf", "F_tr", "u_f", "u_r",
+)  # fmt: skip
+if STATE.fields[: len(_STATE_HEAD)] != _STATE_HEAD:  # pragma: no cover - layout guard
+    raise ImportError("topics.STATE changed; update controllers._STATE_HEAD")
+_INF = math.inf
 
 #: Order in which :meth:`Controller.step` assembles the CONTROLLER_STATE row.
 _CS_ORDER = (
@@ -238,7 +231,7 @@ class Controller:
             v.a, v.b, 1.0 / (v.a + v.b), v.u_max,
         )  # fmt: skip
         self._gains = (
-            c.k_1, c.k_2, c.k_3, c.k_4, self.h,
+            c.k_1, c.k_2, c.k_3, c.k_4, self.h, 1.0 / self.h,
             self.h * c.gamma_1, self.h * c.gamma_2, c.kappa_1, c.kappa_2,
             *self.theta_1_bounds, *self.theta_2_bounds, self.decay, self.filter_pole,
         )  # fmt: skip
@@ -276,19 +269,11 @@ class Controller:
         ``state_row`` is a STATE row (``topics.STATE`` order).  Both returned arrays are new.
         """
         s = state_row.tolist()
-        t = s[_T]
-        zc = s[_ZC]
-        zcd = s[_ZCD]
-        ph = s[_PH]
-        phd = s[_PHD]
+        t, k, zc, zcd, ph, phd, _, _, _, _, df, dr, dfd, drd, zcdd, phdd, _, _, uf, ur = s[:20]
         kf, kr, knf, knr, cf, cr, cfc, crc, asym, a, b, inv_ab, umax = self._model
-        k1, k2, k3, k4, h, hg1, hg2, kap1, kap2, lo1, hi1, lo2, hi2, dec, lam = self._gains
+        k1, k2, k3, k4, h, ih, hg1, hg2, kap1, kap2, lo1, hi1, lo2, hi2, dec, lam = self._gains
 
         # known suspension model -> F_z, F_phi (MODEL section 5)
-        df = s[_DF]
-        dr = s[_DR]
-        dfd = s[_DFD]
-        drd = s[_DRD]
         if asym:
             if dfd <= 0.0:
                 cf = cfc
@@ -337,8 +322,6 @@ class Controller:
         theta2 = self.theta_2_hat
         P1 = P2 = W1 = W2 = 0.0
         if mode:
-            uf = s[_UF]
-            ur = s[_UR]
             u1a = uf + ur
             u2a = a * uf - b * ur
             p1 = u1a - Fz  # p just before t_k: applied input of the previous step, force at t_k
@@ -359,29 +342,29 @@ class Controller:
                     if reg == _ACCELEROMETER:
                         pr1 = p1
                         pr2 = p2
-                        y1 = s[_ZCDD]
-                        y2 = s[_PHDD]
+                        y1 = zcdd
+                        y2 = phdd
                     else:
                         pr1 = u1a - 0.5 * (prev[2] + Fz)  # type: ignore[index]
                         pr2 = u2a - 0.5 * (prev[3] + Fphi)  # type: ignore[index]
-                        y1 = (zcd - prev[0]) / h  # type: ignore[index]
-                        y2 = (phd - prev[1]) / h  # type: ignore[index]
+                        y1 = (zcd - prev[0]) * ih  # type: ignore[index]
+                        y2 = (phd - prev[1]) * ih  # type: ignore[index]
                         if reg == _FILTERED:
                             pr1 = self._pf_1 = lam * self._pf_1 + (1.0 - lam) * pr1
                             y1 = self._yf_1 = lam * self._yf_1 + (1.0 - lam) * y1
                             pr2 = self._pf_2 = lam * self._pf_2 + (1.0 - lam) * pr2
                             y2 = self._yf_2 = lam * self._yf_2 + (1.0 - lam) * y2
-                    pp = h * pr1 * pr1
-                    py = h * pr1 * y1
-                    # skip non-finite samples (x - x == 0 only for finite x): they cannot poison P, Q
-                    if pp - pp == 0.0 and py - py == 0.0:
-                        P1 = self.P_1 = dec * P1 + pp
-                        Q1 = self.Q_1 = dec * Q1 + py
-                    pp = h * pr2 * pr2
-                    py = h * pr2 * y2
-                    if pp - pp == 0.0 and py - py == 0.0:
-                        P2 = self.P_2 = dec * P2 + pp
-                        Q2 = self.Q_2 = dec * Q2 + py
+                    # a sample that would make P or Q non-finite (inf, NaN) is skipped: it cannot poison them
+                    pp = dec * P1 + h * pr1 * pr1
+                    py = dec * Q1 + h * pr1 * y1
+                    if pp < _INF and -_INF < py < _INF:
+                        P1 = self.P_1 = pp
+                        Q1 = self.Q_1 = py
+                    pp = dec * P2 + h * pr2 * pr2
+                    py = dec * Q2 + h * pr2 * y2
+                    if pp < _INF and -_INF < py < _INF:
+                        P2 = self.P_2 = pp
+                        Q2 = self.Q_2 = py
                 # eq. 28, semi-implicit in W = P theta - Q
                 n1 = (theta1 + hg1 * (p1 * e2 + kap1 * Q1)) / (1.0 + hg1 * kap1 * P1)
                 n2 = (theta2 + hg2 * (p2 * e4 + kap2 * Q2)) / (1.0 + hg2 * kap2 * P2)
@@ -427,7 +410,7 @@ class Controller:
         u_cmd[1] = ur
         return u_cmd, np.array(
             (
-                t, s[_K], theta1, theta2, e1, e2, e3, e4, zd, pd,
+                t, k, theta1, theta2, e1, e2, e3, e4, zd, pd,
                 1.0 / theta1, 1.0 / theta2, zdd, pdd, u1, u2, Fz, Fphi,
                 P1, P2, W1, W2, sat, *_CS_PAD,
             )
