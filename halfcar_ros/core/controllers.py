@@ -125,8 +125,11 @@ one group and kept the others at the defaults.
 Results (seed scenario, 1 kHz): M_hat / I_hat at 2 s and 5 s -- increment 1099.8 / 579.1 and
 1099.9 / 579.2; filtered 1099.9 / 579.0 and 1099.9 / 579.2; accelerometer 1100.0 / 580.0 at both;
 conventional 1000.1 / 500.1 (truth 1100 kg, 580 kg m^2; start 1000, 500).  The increment and
-filtered forms carry a 0.15 % bias in I (trapezoid error of the damper force, whose rate jumps at
-every sample because the command does); the accelerometer form is exact at the sample instant.
+filtered forms carry a small bias in I: the trapezoid's error ``h^2 F''/12`` (the damper force
+curves fast inside a step, its rate jumping at every sample with the command) is measured against
+an excitation ``p`` that, once the reference is at rest, is itself mostly the residual of the held
+command and so proportional to h: the bias is first order, 0.27 % / 0.14 % / 0.06 % at
+500 Hz / 1 kHz / 2 kHz (mass: 0.01 %).  The accelerometer form is exact at the sample instant.
 Pairing the command with the force at the start of the step instead (rectangle rule) would put
 the least-squares mass at about 1800 kg: that is MODEL's "swamped" discretisation.  Without an
 initial displacement (``config/bump.yaml``, ``config/iso_c.yaml``) the excitation is weaker and
