@@ -278,7 +278,7 @@ def main_impl(argv: list[str] | None = None) -> int:
     node_args: list[str] = []
     for name, value in overrides.items():
         node_args += ["-p", f"{name}:={format_override(value)}"]
-    wait_for = 2 + (1 if record else 0) + max(0, args.extra_subscribers)
+    wait_for = 3 + (1 if record else 0) + max(0, args.extra_subscribers)
     duration = params.sim.duration
     timeout = args.timeout if args.timeout is not None else 120.0 + 20.0 * duration
     if not args.quiet:

@@ -102,9 +102,9 @@ NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
     "plant_simulator": (
         ParamSpec(
             "wait_for_subscribers",
-            2,
+            3,
             "",
-            "lockstep: number of /halfcar/state subscribers (controller, power_monitor, recorder...) "
+            "lockstep: number of /halfcar/state subscribers (road_profile, controller, power_monitor; + recorder...) "
             "to wait for before step 0",
             low=0,
             high=1000,

@@ -9,7 +9,7 @@ offline run to round-off.  Subscribes ``/halfcar/road`` and ``/halfcar/command``
 lockstep protocol (the plant owns time)
 ---------------------------------------
 1. Start-up: wait until ``/halfcar/state`` has ``wait_for_subscribers`` matched subscribers
-   (default 2: controller and power_monitor; ``run_graph`` adds the recorder), ``/halfcar/command``
+   (default 3: road_profile, controller and power_monitor; ``run_graph`` adds the recorder), ``/halfcar/command``
    has a publisher and road row 0 has arrived (at most :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`).
 2. Step k: when road row k is there, publish ``/clock`` = t_k and state k; when command k (matched
    by its ``k`` field) is there too, ``advance(u_k, road_k)`` to k + 1, and repeat.
@@ -66,7 +66,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         from rosgraph_msgs.msg import Clock
 
         self.runner = PlantRunner(self.params)
-        self.wait_for_subscribers = int(self.local_params.get("wait_for_subscribers", 2))
+        self.wait_for_subscribers = int(self.local_params.get("wait_for_subscribers", 3))
         self.state_pub = self.publisher(STATE.name)
         self.clock_pub = self.publisher(CLOCK_TOPIC, Clock) if self.lockstep else None
         self.road_rows: dict[int, FloatArray] = {}
