@@ -297,21 +297,23 @@ def _energy_balance_figure(path: Path, runs: Sequence[Run]) -> None:
     plt.close(fig)
 
 
-def write_figures(runs: Sequence[Run], out_dir: Path, progress: Callable[[str], None] | None = None) -> list[Path]:
-    """Write every figure for ``runs`` into ``out_dir``; returns the paths written."""
+def write_figures(
+    runs: Sequence[Run], out_dir: Path, progress: Callable[[str], None] | None = None, prefix: str = ""
+) -> list[Path]:
+    """Write every figure for ``runs`` into ``out_dir`` (file names prefixed by ``prefix``); returns the paths."""
     written: list[Path] = []
     total = len(FIGURES) + 1
     for i, (name, title, panels) in enumerate(FIGURES, 1):
         if progress is not None:
-            progress(f"figure {i}/{total}: {name}")
-        path = out_dir / name
+            progress(f"figure {i}/{total}: {prefix}{name}")
+        path = out_dir / f"{prefix}{name}"
         _figure(path, title, panels, runs)
         written.append(path)
     with_state = [r for r in runs if STATE.name in r.topics]
     if with_state:
         if progress is not None:
-            progress(f"figure {total}/{total}: energy_balance.png")
-        path = out_dir / "energy_balance.png"
+            progress(f"figure {total}/{total}: {prefix}energy_balance.png")
+        path = out_dir / f"{prefix}energy_balance.png"
         _energy_balance_figure(path, with_state)
         written.append(path)
     _POWER_CACHE.clear()

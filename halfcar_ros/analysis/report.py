@@ -10,6 +10,9 @@
      "claims": [{"scenario", "claims": [{"key", "statement", "rule", "verdict", "checks", "notes"}]}],
      "figures": [file names]}
 
+Figures: one set per scenario; with several scenarios the file names are prefixed ``scenario<i>_``
+in the order of ``claims``.
+
 Undefined values (``nan``) are written as ``null`` (JSON has no NaN).
 """
 
@@ -21,8 +24,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from halfcar_ros import __version__
-from halfcar_ros.analysis.claims import Claim, evaluate, group_scenarios, render_markdown, scenario_label
-from halfcar_ros.analysis.runs import Run
+from halfcar_ros.analysis.claims import (
+    Claim,
+    evaluate,
+    group_scenarios,
+    render_markdown,
+    scenario_key,
+    scenario_label,
+)
+from halfcar_ros.analysis.runs import Run, unique_names
 from halfcar_ros.core.metrics import Metric, run_metrics
 
 #: Files the analysis writes (``--force`` overwrites exactly these and the figures).
@@ -70,6 +80,17 @@ def metrics_markdown(runs: Sequence[Run], metrics: dict[str, dict[str, Metric]])
     return "\n".join(lines) + "\n"
 
 
+_RANK = {"passive": 0, "conventional": 1, "composite": 2}
+
+
+def ordered(runs: Sequence[Run]) -> list[Run]:
+    """Runs grouped by scenario (in order of first appearance), passive, conventional, composite within each."""
+    first: dict[str, int] = {}
+    for run in runs:
+        first.setdefault(scenario_key(run), len(first))
+    return sorted(runs, key=lambda r: (first[scenario_key(r)], _RANK.get(r.controller, 3)))
+
+
 def analyze_runs(
     runs: Sequence[Run],
     out_dir: Path,
@@ -81,6 +102,9 @@ def analyze_runs(
     Returns the ``metrics.json`` document.
     """
     say = progress or (lambda _text: None)
+    runs = ordered(runs)
+    if len({r.name for r in runs}) < len(runs):
+        unique_names(runs)
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics: dict[str, dict[str, Metric]] = {}
     for run in runs:
@@ -94,7 +118,10 @@ def analyze_runs(
     if figures:
         from halfcar_ros.analysis.figures import write_figures
 
-        written_figures = [p.name for p in write_figures(runs, out_dir, say)]
+        # one set of figures per scenario (runs of different scenarios are not overlaid)
+        for i, (_, group, _) in enumerate(scenarios, 1):
+            prefix = f"scenario{i}_" if len(scenarios) > 1 else ""
+            written_figures += [p.name for p in write_figures(group, out_dir, say, prefix)]
     doc: dict[str, object] = {
         "halfcar_ros_version": __version__,
         "runs": {

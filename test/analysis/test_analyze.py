@@ -21,21 +21,22 @@ DURATION = 4.0
 CLAIM_KEYS = ("ride", "smooth", "road_holding", "power", "estimates")
 
 
-def _params(controller: str):
-    return defaults().with_values(**{"controller.algorithm": controller, "sim.duration": DURATION})
+def _params(controller: str, duration: float = DURATION):
+    return defaults().with_values(**{"controller.algorithm": controller, "sim.duration": duration})
 
 
 # passive worst, conventional better, composite best by known factors
 SCALES = {"passive": (1.0, 1.0), "conventional": (0.5, 1.0), "composite": (0.4, 0.8)}
 
 
-def _runs(same_adaptive: bool = False):
+def _runs(same_adaptive: bool = False, duration: float = DURATION):
     runs = []
     for controller, (acc, power) in SCALES.items():
         if same_adaptive and controller == "composite":
             acc, power = SCALES["conventional"]
-        rows = syn.synthetic_rows(_params(controller), controller, acc_scale=acc, power_scale=power)
-        runs.append(run_from_fields(syn.as_fields(rows), _params(controller), source=f"synthetic:{controller}"))
+        p = _params(controller, duration)
+        rows = syn.synthetic_rows(p, controller, acc_scale=acc, power_scale=power)
+        runs.append(run_from_fields(syn.as_fields(rows), p, source=f"synthetic:{controller}"))
     return runs
 
 
@@ -223,3 +224,22 @@ def test_analyze_cli_force_overwrites_its_own_files_only(tmp_path: Path, capsys)
     assert np.isfinite(
         json.loads((out / "metrics.json").read_text())["runs"]["passive"]["metrics"]["body_acc_rms"]["value"]
     )
+
+
+def test_runs_of_different_scenarios_are_judged_and_drawn_separately(tmp_path: Path, monkeypatch) -> None:
+    import halfcar_ros.analysis.figures as figures_module
+
+    monkeypatch.setattr(figures_module, "FIGURES", FIGURES[:1])  # one figure per scenario is enough here
+    fast = defaults().with_values(**{"controller.algorithm": "composite", "sim.duration": 1.0, "road.speed": 10.0})
+    runs = [
+        run_from_fields(syn.as_fields(syn.synthetic_rows(fast, "composite")), fast, source="b"),
+        *(_runs(duration=1.0)[::-1]),  # composite, conventional, passive of another scenario, in reverse
+    ]
+    doc = analyze_runs(runs, tmp_path)
+    # duplicate names are made unique; runs are ordered by scenario, then passive, conventional, composite
+    names = ["composite (b)", "passive", "conventional", "composite (synthetic:composite)"]
+    assert list(doc["runs"]) == names  # type: ignore[call-overload]
+    assert [group["runs"] for group in doc["claims"]] == [names[:1], names[1:]]  # type: ignore[attr-defined]
+    figures = set(doc["figures"])  # type: ignore[arg-type]
+    assert {"scenario1_body.png", "scenario2_body.png", "scenario2_energy_balance.png"} <= figures
+    assert all((tmp_path / name).is_file() for name in figures)
