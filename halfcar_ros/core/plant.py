@@ -37,7 +37,7 @@ command given to :meth:`PlantRunner.advance` at step k is held (zero-order) over
 ``z_c_ddot, phi_ddot`` and tyre forces in that row are evaluated at t_k with that same command,
 i.e. they are the left limits at t_k (the acceleration jumps when the next command takes over).
 
-Speed: the inner loop (:func:`_make_accelerations`, :func:`_make_stepper`) works on plain Python
+Speed: the inner loop (:func:`_make_stepper`, :func:`_make_row_values`) works on plain Python
 floats with :mod:`math`; numpy appears only at the API edges.  ``scripts/bench_plant.py`` prints
 the cost of one plant step.
 """
@@ -56,6 +56,7 @@ from halfcar_ros.core.params import Params, VehicleParams
 from halfcar_ros.topics import ROAD
 
 FloatArray = npt.NDArray[np.float64]
+_ROAD_SIZE = ROAD.size
 
 #: Names of the 8 state components, MODEL.md order.
 STATE_NAMES: tuple[str, ...] = ("z_c", "z_c_dot", "phi", "phi_dot", "z_f", "z_f_dot", "z_r", "z_r_dot")
@@ -68,6 +69,7 @@ AccelFn = Callable[
 State8 = tuple[float, float, float, float, float, float, float, float]
 Road4 = tuple[float, float, float, float]
 StepFn = Callable[[State8, float, float, Sequence[float]], State8]
+RowFn = Callable[[State8, float, float, Sequence[float], int, float, float, float], tuple[float, ...]]
 
 
 @dataclass(frozen=True)
@@ -129,8 +131,10 @@ gf = {spring_f} + {damper_f} - uf
 gr = {spring_r} + {damper_r} - ur
 {AZ} = -(gf + gr) * {inv_M}
 {AP} = ({b} * gr - {a} * gf) * cp * {inv_I}
-{AF} = (gf - {k_tf} * ({F} - {RF}) - {c_tf} * ({VF} - {VRF})) * {inv_mf}
-{AR} = (gr - {k_tr} * ({R} - {RR}) - {c_tr} * ({VR} - {VRR})) * {inv_mr}
+ftf = {k_tf} * ({F} - {RF}) + {c_tf} * ({VF} - {VRF})
+ftr = {k_tr} * ({R} - {RR}) + {c_tr} * ({VR} - {VRR})
+{AF} = (gf - ftf) * {inv_mf}
+{AR} = (gr - ftr) * {inv_mr}
 """
 
 
@@ -174,7 +178,7 @@ def _accel_source(v: VehicleParams, **names: str) -> str:
 
 def _compile(source: str, name: str) -> Callable[..., Any]:
     namespace: dict[str, Any] = {"sin": math.sin, "cos": math.cos}
-    exec(compile(source, f"<halfcar_ros.core.plant.{name}>", "exec"), namespace)  # generated code, see _accel_source
+    exec(compile(source, f"<halfcar_ros.core.plant.{name}>", "exec"), namespace)
     return cast(Callable[..., Any], namespace[name])
 
 
@@ -198,6 +202,25 @@ def _make_accelerations(v: VehicleParams) -> AccelFn:
     return cast(AccelFn, _compile(source, "accelerations"))
 
 
+def _make_row_values(v: VehicleParams) -> RowFn:
+    """``values(x, u_f, u_r, road_row, k, h, command_age, passive_fallback)`` -> the STATE row as a
+    tuple of floats (field order of :data:`halfcar_ros.topics.STATE`), generated from
+    :func:`_accel_source` like the stepper."""
+    body = _accel_source(
+        v, Z="zc", VZ="vz", P="ph", VP="vp", F="zf", VF="vf", R="zr", VR="vr",
+        RF="rf", RR="rr", VRF="vrf", VRR="vrr", AZ="az", AP="ap", AF="af", AR="ar",
+    )  # fmt: skip
+    source = (
+        "def row_values(x, uf, ur, r, k, h, age, fallback):\n"
+        "    zc, vz, ph, vp, zf, vf, zr, vr = x\n"
+        "    rf = r[2]\n    rr = r[3]\n    vrf = r[4]\n    vrr = r[5]\n"
+        + _indent(body, 4)
+        + "    return (k * h, float(k), zc, vz, ph, vp, zf, vf, zr, vr, df, dr, dfd, drd, az, ap, ftf, ftr,\n"
+        "            uf, ur, rf, rr, vrf, vrr, float(age), float(fallback))\n"
+    )
+    return cast(RowFn, _compile(source, "row_values"))
+
+
 def _make_stepper(v: VehicleParams, h: float, substeps: int) -> StepFn:
     """One plant step of length ``h``: ``substeps`` classical RK4 substeps, road by cubic Hermite.
 
@@ -213,26 +236,34 @@ def _make_stepper(v: VehicleParams, h: float, substeps: int) -> StepFn:
     stages = []
     pos = ("zc", "ph", "zf", "zr")
     vel = ("vz", "vp", "vf", "vr")
-    # stage s: positions P{s}_*, velocities V{s}_*, accelerations A{s}_*, road of the stage
+
+    # stage s: positions P{s}_*, velocities V{s}_*, accelerations A{s}_*, road of the stage;
+    # stage 1 reads the state itself (P1zc is zc, ...).
+    def P(stage: int, name: str) -> str:
+        return name if stage == 1 else f"P{stage}{name}"
+
+    def V(stage: int, name: str) -> str:
+        return name if stage == 1 else f"V{stage}{name}"
+
     for s, (coef, road) in enumerate((("", "0"), (half, "m"), (half, "m"), (full, "1")), start=1):
-        lines = []
-        for p, q in zip(pos, vel, strict=True):
-            if s == 1:
-                lines.append(f"P1{p} = {p}\nV1{q} = {q}")
-            else:
-                lines.append(f"P{s}{p} = {p} + {coef} * V{s - 1}{q}\nV{s}{q} = {q} + {coef} * A{s - 1}{q}")
-        stages.append("\n".join(lines))
+        if s > 1:
+            stages.append(
+                "\n".join(
+                    f"{P(s, p)} = {p} + {coef} * {V(s - 1, q)}\n{V(s, q)} = {q} + {coef} * A{s - 1}{q}"
+                    for p, q in zip(pos, vel, strict=True)
+                )
+            )
         stages.append(
             _accel_source(
                 v,
-                Z=f"P{s}zc",
-                VZ=f"V{s}vz",
-                P=f"P{s}ph",
-                VP=f"V{s}vp",
-                F=f"P{s}zf",
-                VF=f"V{s}vf",
-                R=f"P{s}zr",
-                VR=f"V{s}vr",
+                Z=P(s, "zc"),
+                VZ=V(s, "vz"),
+                P=P(s, "ph"),
+                VP=V(s, "vp"),
+                F=P(s, "zf"),
+                VF=V(s, "vf"),
+                R=P(s, "zr"),
+                VR=V(s, "vr"),
                 RF=f"rf{road}",
                 RR=f"rr{road}",
                 VRF=f"vrf{road}",
@@ -244,7 +275,7 @@ def _make_stepper(v: VehicleParams, h: float, substeps: int) -> StepFn:
             )
         )
     update = "\n".join(
-        f"{p} += {sixth} * (V1{q} + 2.0 * (V2{q} + V3{q}) + V4{q})\n"
+        f"{p} += {sixth} * ({q} + 2.0 * (V2{q} + V3{q}) + V4{q})\n"
         f"{q} += {sixth} * (A1{q} + 2.0 * (A2{q} + A3{q}) + A4{q})"
         for p, q in zip(pos, vel, strict=True)
     )
@@ -410,13 +441,9 @@ class PlantRunner:
         self.plant = HalfCarPlant(params.vehicle)
         self.h = params.sim.dt
         self.substeps = params.sim.substeps
-        self._acc = _make_accelerations(params.vehicle)
         self._step = _make_stepper(params.vehicle, self.h, self.substeps)
+        self._row = _make_row_values(params.vehicle)
         self._umax = params.vehicle.u_max
-        self._a = params.vehicle.a
-        self._b = params.vehicle.b
-        v = params.vehicle
-        self._tyre = (v.k_tf, v.c_tf, v.k_tr, v.c_tr)
         init = params.initial.as_tuple()
         self._x: State8 = (init[0], init[1], init[2], init[3], init[4], init[5], init[6], init[7])
         self._k = 0
@@ -455,45 +482,8 @@ class PlantRunner:
         the node's and are copied.
         """
         r = road_row.tolist() if isinstance(road_row, np.ndarray) else [float(v) for v in road_row]
-        zc, vz, ph, vp, zf, vf, zr, vr = self._x
-        uf, ur = self._uf, self._ur
-        rf, rr, vrf, vrr = r[2], r[3], r[4], r[5]
-        az, ap, _, _ = self._acc(zc, vz, ph, vp, zf, vf, zr, vr, uf, ur, rf, rr, vrf, vrr)
-        sp = math.sin(ph)
-        cp = math.cos(ph)
-        a, b = self._a, self._b
-        ktf, ctf, ktr, ctr = self._tyre
-        k = self._k
         return np.array(
-            (
-                k * self.h,
-                float(k),
-                zc,
-                vz,
-                ph,
-                vp,
-                zf,
-                vf,
-                zr,
-                vr,
-                zc + a * sp - zf,
-                zc - b * sp - zr,
-                vz + a * cp * vp - vf,
-                vz - b * cp * vp - vr,
-                az,
-                ap,
-                ktf * (zf - rf) + ctf * (vf - vrf),
-                ktr * (zr - rr) + ctr * (vr - vrr),
-                uf,
-                ur,
-                rf,
-                rr,
-                vrf,
-                vrr,
-                float(command_age),
-                float(passive_fallback),
-            ),
-            dtype=np.float64,
+            self._row(self._x, self._uf, self._ur, r, self._k, self.h, command_age, passive_fallback), dtype=np.float64
         )
 
     def advance(self, u_cmd: Sequence[float] | FloatArray, road_row: Sequence[float] | FloatArray) -> None:
@@ -507,8 +497,8 @@ class PlantRunner:
         else:
             uf, ur = float(u_cmd[0]), float(u_cmd[1])
         r = road_row.tolist() if isinstance(road_row, np.ndarray) else [float(v) for v in road_row]
-        if len(r) != ROAD.size:
-            raise ValueError(f"road row: expected {ROAD.size} values, got {len(r)}")
+        if len(r) != _ROAD_SIZE:
+            raise ValueError(f"road row: expected {_ROAD_SIZE} values, got {len(r)}")
         if r[1] != self._k:
             raise ValueError(f"road row is for step {r[1]:g} but the plant is at step {self._k}")
         if uf != uf or ur != ur:
