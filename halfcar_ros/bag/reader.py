@@ -3,7 +3,8 @@
 ``load_bag(path)`` returns a :class:`Bag` with, per topic, ``{field: 1-D float64 array}`` keyed by
 the field names of the layout label the messages carry (``layout.dim[0].label``), so a bag is read
 without knowing the layouts in advance.  ``/clock`` (``rosgraph_msgs/msg/Clock``) becomes
-``{"t": seconds, "sec": int32, "nanosec": uint32}``.
+``{"t": seconds, "sec": int32, "nanosec": uint32}``, and ``std_msgs/msg/String`` topics (such as
+``/halfcar/status``) ``{"data": object array of str}``.
 
 How it is fast: the MCAP file is memory-mapped; for each chunk the MessageIndex records give the
 offset of every message of a channel, and numpy gathers the records' lengths, log times and data
@@ -67,6 +68,7 @@ from halfcar_ros.topics import (
 
 U8Array = npt.NDArray[np.uint8]
 PROVISIONAL_MARK = "# PROVISIONAL"
+STRING_TYPE = "std_msgs/msg/String"
 
 
 @dataclass
@@ -333,6 +335,18 @@ def _decode_clock(fr: _Frames) -> dict[str, npt.NDArray[Any]]:
     return {"t": sec.astype(np.float64) + nsec.astype(np.float64) * 1e-9, "sec": sec, "nanosec": nsec}
 
 
+def _decode_strings(fr: _Frames) -> npt.NDArray[np.object_]:
+    """``std_msgs/msg/String`` (e.g. ``/halfcar/status`` events): CDR header, uint32 length, text, NUL."""
+    blobs = fr.blobs if fr.blobs is not None else [r.tobytes() for r in (fr.frame if fr.frame is not None else [])]
+    out = np.empty(len(blobs), dtype=object)
+    for i, b in enumerate(blobs):
+        if len(b) < 8:
+            raise ValueError(f"std_msgs/msg/String message {i} is truncated")
+        n = int.from_bytes(b[4:8], "little")
+        out[i] = b[8 : 8 + max(n - 1, 0)].decode("utf-8", errors="replace")
+    return out
+
+
 # ------------------------------------------------------------------------------------------ API
 
 
@@ -400,6 +414,8 @@ def _load_file(bag: Bag, buf: memoryview, file: Path, wanted: list[str] | None, 
                 bag.topics[topic] = {name: rows[:, i] for i, name in enumerate(layout.fields)}
             elif msgtype == CLOCK_TYPE:
                 bag.topics[topic] = _decode_clock(fr)
+            elif msgtype == STRING_TYPE:
+                bag.topics[topic] = {"data": _decode_strings(fr)}
             else:
                 bag.skipped[topic] = f"type {msgtype} is not decoded by this loader"
         except ValueError as exc:

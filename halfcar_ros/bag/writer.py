@@ -37,16 +37,16 @@ from halfcar_ros.bag.metadata import (
     MCAP_CUSTOM_DATA_RECORD,
     MCAP_PROFILE,
     MCAP_ROSBAG2_RECORD,
-    MESSAGE_DEFINITIONS,
     MESSAGE_ENCODING,
     SCHEMA_ENCODING,
-    TYPE_HASHES,
     QosProfile,
     TopicInfo,
     build_metadata,
     dump_metadata,
     qos_list_to_yaml,
 )
+from halfcar_ros.bag.msgdefs import message_definition
+from halfcar_ros.bag.msgdefs import type_hash as lookup_type_hash
 from halfcar_ros.core.params import ParamError
 from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE
 
@@ -153,8 +153,9 @@ class BagWriter:
     ) -> None:
         """Declare a topic.  ``qos``: the offered profile(s) (default rclpy's, keep last 1 for /clock).
 
-        ``msgdef`` is the ros2msg text with dependencies (known for Float64MultiArray and Clock);
-        ``type_hash`` the RIHS01 hash (known for those two).
+        ``msgdef`` is the ros2msg text with dependencies and ``type_hash`` the RIHS01 hash; by
+        default both come from :mod:`halfcar_ros.bag.msgdefs` (built in for Float64MultiArray and
+        Clock, looked up in the installed interface packages for any other type).
         """
         if self.closed:
             raise BagError(self.path, "bag is closed")
@@ -163,9 +164,10 @@ class BagWriter:
                 raise BagError(self.path, f"topic {name} already added with type {self._topics[name].msgtype}")
             return
         if msgdef is None:
-            if msgtype not in MESSAGE_DEFINITIONS:
-                raise BagError(self.path, f"no message definition known for {msgtype}; pass msgdef=")
-            msgdef = MESSAGE_DEFINITIONS[msgtype]
+            try:
+                msgdef = message_definition(msgtype)
+            except LookupError as exc:
+                raise BagError(self.path, f"no message definition for {msgtype} ({exc}); pass msgdef=") from None
         if qos is None:
             is_clock = name == CLOCK_TOPIC and msgtype == CLOCK_TYPE
             profiles: tuple[QosProfile, ...] = (CLOCK_QOS if is_clock else DEFAULT_QOS,)
@@ -173,7 +175,7 @@ class BagWriter:
             profiles = (qos,)
         else:
             profiles = tuple(qos)
-        type_hash = TYPE_HASHES.get(msgtype, "") if type_hash is None else type_hash
+        type_hash = lookup_type_hash(msgtype) if type_hash is None else type_hash
         schema_id = self._schema_ids.get(msgtype)
         if schema_id is None:
             schema_id = len(self._schema_ids) + 1

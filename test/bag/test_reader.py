@@ -190,3 +190,18 @@ def test_iter_raw_messages_gives_the_bytes_in_time_order(reference):
     assert times == sorted(times)
     state = [b for topic, _t, b in msgs if topic == STATE.name]
     assert state == STATE.encode_many(reference.rows[STATE.name])
+
+
+def test_string_topics_are_decoded_and_their_definition_is_looked_up(tmp_path):
+    """std_msgs/msg/String (``/halfcar/status``): definition and hash from the installed package."""
+    std_msgs = pytest.importorskip("std_msgs.msg")
+    serialization = pytest.importorskip("rclpy.serialization")
+    texts = ['{"event": "start"}', "", "ünïcode"]
+    with BagWriter(tmp_path / "b") as bag:
+        bag.add_topic("/halfcar/status", "std_msgs/msg/String")
+        for k, text in enumerate(texts):
+            bag.write("/halfcar/status", k, serialization.serialize_message(std_msgs.String(data=text)))
+    assert load_bag(tmp_path / "b").topics["/halfcar/status"]["data"].tolist() == texts
+    with AnyReader([tmp_path / "b"], default_typestore=TYPESTORE) as reader:  # checks the RIHS01 hash too
+        got = [reader.deserialize(raw, c.msgtype).data for c, _t, raw in reader.messages()]
+    assert got == texts
