@@ -644,7 +644,7 @@ def make_node_class() -> type:
         def summary(self) -> dict[str, Any]:
             end = self.wall_finished if self.wall_finished is not None else time.monotonic()
             out: dict[str, Any] = {
-                "node": self.get_name(),
+                "node": self.NODE_NAME,
                 "mode": self.mode,
                 "exit_code": self.exit_code,
                 "error": self.error,
