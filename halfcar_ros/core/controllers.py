@@ -74,7 +74,9 @@ Three forms (``controller.regression``), each consistent with the sampled-data l
 * ``increment`` (default): ``y_k = (q_dot[k] - q_dot[k-1]) / h`` and
   ``p_r,k = u_applied[k-1] - (F[k-1] + F[k]) / 2``.  The velocity increment over a step is exactly
   ``theta * integral (u - F) dt / h`` with the command held, and the trapezoid gives the
-  integral of the fast-changing damper force to O(h^2) relative error (from k = 1 on).
+  integral of the fast-changing damper force to O(h^2) relative error (from k = 1 on).  The
+  pair needs consecutive rows: after a missed or repeated step (``k`` not the previous ``k`` + 1,
+  possible in realtime mode) that sample is skipped.
 * ``filtered`` (the seed's filtered form, needs no accelerometer): the same first-order filter
   ``1/(k_f s + 1)`` (``controller.filter_tau``), discretised exactly for step-constant input
   (``lambda = exp(-h/k_f)``), applied to both increment data: ``y_f = lambda y_f + (1 - lambda) y_k``,
@@ -246,7 +248,8 @@ class Controller:
         self.P_1 = self.Q_1 = self.P_2 = self.Q_2 = 0.0
         self._pf_1 = self._yf_1 = self._pf_2 = self._yf_2 = 0.0
         self._ref: tuple[float, float, float, float, float] | None = None  # t_0, z_c(0), c_z, phi(0), c_phi
-        self._prev: tuple[float, float, float, float] | None = None  # z_c_dot, phi_dot, F_z, F_phi at k-1
+        # z_c_dot, phi_dot, F_z, F_phi and k of the previous row (increment and filtered regressions)
+        self._prev: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, -2.0)
 
     @property
     def M_hat(self) -> float:
@@ -336,22 +339,22 @@ class Controller:
                 # regression data (pr, y) of y = theta pr
                 reg = self._reg
                 prev = self._prev
-                self._prev = (zcd, phd, Fz, Fphi)
+                self._prev = (zcd, phd, Fz, Fphi, k)
                 P1 = self.P_1
                 Q1 = self.Q_1
                 P2 = self.P_2
                 Q2 = self.Q_2
-                if reg == _ACCELEROMETER or prev is not None:
+                if reg == _ACCELEROMETER or k - prev[4] == 1.0:
                     if reg == _ACCELEROMETER:
                         pr1 = p1
                         pr2 = p2
                         y1 = zcdd
                         y2 = phdd
                     else:
-                        pr1 = u1a - 0.5 * (prev[2] + Fz)  # type: ignore[index]
-                        pr2 = u2a - 0.5 * (prev[3] + Fphi)  # type: ignore[index]
-                        y1 = (zcd - prev[0]) * ih  # type: ignore[index]
-                        y2 = (phd - prev[1]) * ih  # type: ignore[index]
+                        pr1 = u1a - 0.5 * (prev[2] + Fz)
+                        pr2 = u2a - 0.5 * (prev[3] + Fphi)
+                        y1 = (zcd - prev[0]) * ih
+                        y2 = (phd - prev[1]) * ih
                         if reg == _FILTERED:
                             pr1 = self._pf_1 = lam * self._pf_1 + (1.0 - lam) * pr1
                             y1 = self._yf_1 = lam * self._yf_1 + (1.0 - lam) * y1

@@ -451,3 +451,18 @@ def test_the_sampled_data_regression_must_average_the_force_over_the_step() -> N
     M_rectangle = float(rectangle @ rectangle / (rectangle @ y))
     assert abs(M_trapezoid / M_TRUE - 1.0) < 1e-3, M_trapezoid
     assert abs(M_rectangle / M_TRUE - 1.0) > 0.3, M_rectangle
+
+
+@pytest.mark.parametrize("regression", ["increment", "filtered"])
+def test_increment_data_needs_consecutive_rows(regression: str) -> None:
+    # realtime mode may drop or repeat a state row: the velocity increment across the gap is not
+    # one held command's effect, so that sample must not enter P, Q
+    ctl = make_controller(seed_params(**{"controller.regression": regression}))
+
+    def row(k: int, z_c_dot: float) -> FloatArray:
+        return state_row(t=k * 1e-3, k=float(k), z_c_dot=z_c_dot, d_f=0.01, u_f=300.0, u_r=200.0)
+
+    P = [ctl.step(row(k, v))[1][CS("P_1")] for k, v in ((0, 0.0), (1, 0.001), (3, 0.003), (3, 0.003), (4, 0.004))]
+    assert P[0] == 0.0 and P[1] > 0.0
+    assert P[2] == P[1] and P[3] == P[1]  # gap, then a repeated row: skipped
+    assert P[4] > P[1]
