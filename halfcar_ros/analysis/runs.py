@@ -128,13 +128,19 @@ def load_run(path: str | os.PathLike[str]) -> Run:
 
 
 def unique_names(runs: list[Run]) -> None:
-    """Give runs distinct names: the controller, then the bag's name, then a counter."""
+    """Give runs distinct names: the controller if it is unique, else the bag's name, else both and a counter."""
     counts: dict[str, int] = {}
     for run in runs:
         counts[run.controller] = counts.get(run.controller, 0) + 1
+    bag_names = [Path(run.source).name for run in runs]
     seen: set[str] = set()
-    for run in runs:
-        name = run.controller if counts[run.controller] == 1 else f"{run.controller} ({Path(run.source).name})"
+    for run, bag in zip(runs, bag_names, strict=True):
+        if counts[run.controller] == 1:
+            name = run.controller
+        elif bag and bag_names.count(bag) == 1 and bag not in counts:
+            name = bag
+        else:
+            name = f"{run.controller} ({bag})"
         base, i = name, 2
         while name in seen:
             name = f"{base} #{i}"

@@ -237,7 +237,7 @@ def test_runs_of_different_scenarios_are_judged_and_drawn_separately(tmp_path: P
     ]
     doc = analyze_runs(runs, tmp_path)
     # duplicate names are made unique; runs are ordered by scenario, then passive, conventional, composite
-    names = ["composite (b)", "passive", "conventional", "composite (synthetic:composite)"]
+    names = ["b", "passive", "conventional", "synthetic:composite"]
     assert list(doc["runs"]) == names  # type: ignore[call-overload]
     assert [group["runs"] for group in doc["claims"]] == [names[:1], names[1:]]  # type: ignore[attr-defined]
     figures = set(doc["figures"])  # type: ignore[arg-type]
