@@ -214,6 +214,8 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
     for quantity, unit, name in smooth_metrics:
         row(smooth, quantity, unit, name, pair)
     for quantity, unit, name in (
+        ("RMS heave acceleration for t >= T_r (info)", "m/s^2", "body_acc_rms_after_ref"),
+        ("RMS pitch acceleration for t >= T_r (info)", "rad/s^2", "pitch_acc_rms_after_ref"),
         ("peak front travel (info)", "m", "travel_peak_front"),
         ("peak rear travel (info)", "m", "travel_peak_rear"),
         ("peak u_f (info)", "N", "u_peak_front"),

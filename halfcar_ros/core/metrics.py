@@ -335,6 +335,13 @@ def run_metrics(topics: Mapping[str, Mapping[str, FloatArray]], params: Params) 
         weighted_rms(st["z_c_ddot"], fs), "m/s^2", "ISO 2631-1 W_k frequency-weighted RMS heave acceleration a_w"
     )
     out["body_jerk_rms"] = _m(jerk_rms(t, st["z_c_ddot"]), "m/s^3", "RMS heave jerk (jitter of the acceleration)")
+    after = t >= t[0] + params.controller.T_r
+    out["body_acc_rms_after_ref"] = _m(
+        rms(st["z_c_ddot"][after]), "m/s^2", "RMS heave acceleration for t >= T_r (after the reference comes to rest)"
+    )
+    out["pitch_acc_rms_after_ref"] = _m(
+        rms(st["phi_ddot"][after]), "rad/s^2", "RMS pitch acceleration for t >= T_r (after the reference comes to rest)"
+    )
     out["pitch_peak"] = _m(peak(st["phi"]), "rad", "peak |phi| (pitch angle)")
     out["pitch_rms"] = _m(rms(st["phi"]), "rad", "RMS pitch angle")
     out["pitch_acc_rms"] = _m(rms(st["phi_ddot"]), "rad/s^2", "RMS pitch acceleration")

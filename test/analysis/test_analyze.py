@@ -49,6 +49,9 @@ def test_run_metrics_of_a_synthetic_run_match_closed_forms() -> None:
     # a sine sampled over whole periods plus one (zero) end sample
     assert val["body_acc_rms"] == pytest.approx(syn.ACC_AMP / math.sqrt(2) * math.sqrt((n - 1) / n), rel=1e-9)
     assert val["body_acc_peak"] == pytest.approx(syn.ACC_AMP, rel=1e-12)
+    # after T_r = 1.5 s: 12.5 periods of the 5 Hz sine
+    assert p.controller.T_r == 1.5
+    assert val["body_acc_rms_after_ref"] == pytest.approx(syn.ACC_AMP / math.sqrt(2), rel=1e-3)
     assert val["pitch_acc_peak"] == pytest.approx(syn.PITCH_ACC_AMP, rel=1e-12)
     assert val["body_acc_weighted_rms"] == pytest.approx(
         float(wk_magnitude(syn.ACC_FREQ)) * syn.ACC_AMP / math.sqrt(2), rel=0.02
