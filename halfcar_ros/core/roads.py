@@ -155,16 +155,18 @@ class RoadProfile:
         """The ROAD row of step ``k`` (see :meth:`rows`); computed in cached, aligned chunks, so cheap per call.
 
         Equal to ``rows(n, dt)[k]`` to round-off (exactly for every road but ISO 8608, whose fast
-        grid sum groups the terms per chunk).
+        grid sum groups the terms per chunk).  The row is a read-only view into the cache (copy it
+        to modify it).
         """
         i = k - self._cache_k0
         if dt != self._cache_dt or i < 0 or i >= self._cache.shape[0]:
             k0 = (k // _CHUNK) * _CHUNK  # aligned chunks: row(k) does not depend on the order of calls
             self._cache = self.rows(_CHUNK, dt, k0)
+            self._cache.flags.writeable = False
             self._cache_k0 = k0
             self._cache_dt = dt
             i = k - k0
-        out: FloatArray = self._cache[i].copy()
+        out: FloatArray = self._cache[i]
         return out
 
 
@@ -416,6 +418,7 @@ def read_profile_csv(path: str | Path, abscissa: str = "time") -> tuple[FloatArr
     ys: list[float] = []
     lines: list[int] = []
     first_content = True
+    header = 0
     for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
@@ -427,6 +430,7 @@ def read_profile_csv(path: str | Path, abscissa: str = "time") -> tuple[FloatArr
             values = [float(c) for c in cells]
         except ValueError:
             if is_first:
+                header = number
                 continue  # header line
             bad = next(c for c in cells if not _is_float(c))
             raise ParamError(
@@ -449,7 +453,8 @@ def read_profile_csv(path: str | Path, abscissa: str = "time") -> tuple[FloatArr
         ys.append(values[1])
         lines.append(number)
     if not xs:
-        raise ParamError(source, "", "line 1: no data rows; expected lines of two numbers '{abscissa},height'")
+        where = f"line {header}: a header but" if header else "line 1:"
+        raise ParamError(source, "", f"{where} no data rows; expected lines of two numbers '{abscissa},height'")
     if len(xs) < 2:
         raise ParamError(source, "", f"line {lines[0]}: only one data row; at least 2 are needed")
     return np.array(xs, dtype=np.float64), np.array(ys, dtype=np.float64)

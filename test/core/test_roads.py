@@ -228,7 +228,7 @@ def test_csv_rate_is_the_derivative_of_the_spline(tmp_path: Path) -> None:
 
 BAD_CSV = {
     "empty": ("", "line 1: no data rows"),
-    "header_only": ("time,height\n", "no data rows"),
+    "header_only": ("# comment\ntime,height\n", "line 2: a header but no data rows"),
     "non_numeric": ("time,height\n0,0\n0.1,abc\n", "line 3: 'abc' is not a number"),
     "non_numeric_first_col": ("0,0\n0.1,0.0\nx1,0.2\n", "line 3: 'x1' is not a number"),
     "three_columns": ("0,0\n0.1,0.0,5\n", "line 2: expected 2 columns"),
