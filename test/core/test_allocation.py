@@ -33,7 +33,7 @@ def test_seed_formula_by_hand() -> None:
     assert math.isclose(u_f, 100.0, rel_tol=1e-15) and math.isclose(u_r, -100.0, rel_tol=1e-15)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
 @given(u_1=finite, u_2=finite, a=arm, b=arm)
 def test_round_trip_floats_property(u_1: float, u_2: float, a: float, b: float) -> None:
     u_f, u_r = allocate(u_1, u_2, a, b)
@@ -46,7 +46,7 @@ def test_round_trip_floats_property(u_1: float, u_2: float, a: float, b: float) 
     assert np.allclose((u_f, u_r), ref, rtol=1e-10, atol=1e-10 * scale)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
 @given(u_f=finite, u_r=finite, a=arm, b=arm)
 def test_corner_round_trip_property(u_f: float, u_r: float, a: float, b: float) -> None:
     w_f, w_r = allocate(*channel_inputs(u_f, u_r, a, b), a, b)

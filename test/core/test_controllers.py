@@ -237,7 +237,9 @@ rows_strategy = st.lists(st.tuples(*[wild] * len(ROW_FIELDS)), min_size=1, max_s
 log_gain = st.floats(min_value=-12.0, max_value=6.0).map(lambda x: 10.0**x)
 
 
-@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=250, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(
     algorithm=st.sampled_from(["conventional", "composite"]),
     regression=st.sampled_from(["increment", "filtered", "accelerometer"]),

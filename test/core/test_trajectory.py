@@ -29,7 +29,7 @@ def _independent_quartic(q_0: float, v_0: float, T_r: float) -> np.ndarray:
     return np.linalg.solve(A, np.array([q_0, v_0, 0.0, 0.0, 0.0]))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
 @given(q_0=q0s, v_0=v0s, T_r=trs)
 def test_boundary_conditions(q_0: float, v_0: float, T_r: float) -> None:
     ref = QuarticReference(q_0, v_0, T_r)
@@ -44,7 +44,7 @@ def test_boundary_conditions(q_0: float, v_0: float, T_r: float) -> None:
         assert ref.evaluate(t) == (0.0, 0.0, 0.0)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True, database=None)
 @given(q_0=q0s, v_0=v0s, T_r=trs)
 def test_matches_independently_solved_quartic(q_0: float, v_0: float, T_r: float) -> None:
     coeffs = _independent_quartic(q_0, v_0, T_r)
