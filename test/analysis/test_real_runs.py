@@ -1,0 +1,72 @@
+"""The analysis on real offline runs of the seed scenario (plant + controllers + power monitor)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from halfcar_ros.core.metrics import energy_balance, run_metrics
+from halfcar_ros.core.params import defaults
+from halfcar_ros.core.power import power_arrays
+from halfcar_ros.topics import POWER, STATE
+
+
+@pytest.fixture(scope="module")
+def runs():
+    from halfcar_ros.core.simulation import simulate
+
+    out = {}
+    for controller in ("passive", "conventional", "composite"):
+        p = defaults().with_values(**{"controller.algorithm": controller, "sim.duration": 3.0})
+        out[controller] = (simulate(p), p)
+    return out
+
+
+@pytest.mark.parametrize("controller", ["passive", "conventional", "composite"])
+def test_recorded_power_equals_the_vectorised_recomputation(runs, controller: str) -> None:
+    result, p = runs[controller]
+    fields = result.as_fields()
+    again = power_arrays(fields[STATE.name], p)
+    for i, name in enumerate(POWER.fields):
+        np.testing.assert_allclose(result.topics[POWER.name][:, i], again[name], rtol=1e-12, atol=1e-9, err_msg=name)
+
+
+@pytest.mark.parametrize("controller", ["passive", "conventional", "composite"])
+def test_energy_balance_of_a_closed_loop_run_closes(runs, controller: str) -> None:
+    result, p = runs[controller]
+    bal = energy_balance(result.as_fields()[STATE.name], p.vehicle)
+    rel = abs(bal["residual"][-1]) / bal["W_gross"][-1]
+    # sampled-data trapezoid at 1 kHz on the seed sine (whose rear onset is a kink): ~1e-5
+    assert rel < 5e-5, rel
+    assert bal["W_damp"][-1] > 0 and bal["W_tyre_damp"][-1] > 0
+
+
+def test_metrics_of_real_runs_are_finite_where_defined(runs) -> None:
+    for controller, (result, p) in runs.items():
+        m = run_metrics(result.as_fields(), p)
+        undefined = {k for k, e in m.items() if not np.isfinite(e["value"])}
+        allowed = {"settling_time_heave", "settling_time_pitch"}
+        if controller == "passive":
+            allowed |= {k for k in m if k.startswith("estimate_")}
+        else:
+            allowed |= {"estimate_M_converge_time", "estimate_I_converge_time"}
+        assert undefined <= allowed, (controller, undefined - allowed)
+        # applied forces never exceed the actuator limit
+        assert m["u_peak_front"]["value"] <= p.vehicle.u_max and m["u_peak_rear"]["value"] <= p.vehicle.u_max
+
+
+def test_a_bag_without_parameters_is_analysed_with_defaults_and_says_so(tmp_path: Path, runs) -> None:
+    from halfcar_ros.bag.metadata import run_custom_data
+    from halfcar_ros.bag.record import write_topic_rows
+    from halfcar_ros.cli.analyze import main
+
+    result, _ = runs["passive"]
+    bag = write_topic_rows(tmp_path / "bare", result.topics, run_custom_data(controller="passive"))
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(bag), "--out", str(tmp_path / "out"), "--no-figures", "--quiet"])
+    assert exit_info.value.code == 0
+    doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert any("defaults" in note for note in doc["runs"]["passive"]["notes"])
