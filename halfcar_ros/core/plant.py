@@ -67,7 +67,6 @@ AccelFn = Callable[
     tuple[float, float, float, float],
 ]
 State8 = tuple[float, float, float, float, float, float, float, float]
-Road4 = tuple[float, float, float, float]
 StepFn = Callable[[State8, float, float, Sequence[float]], State8]
 RowFn = Callable[[State8, float, float, Sequence[float], int, float, float, float], tuple[float, ...]]
 
@@ -141,8 +140,8 @@ ftr = {k_tr} * ({R} - {RR}) + {c_tr} * ({VR} - {VRR})
 def _accel_source(v: VehicleParams, **names: str) -> str:
     """Python source of the equations of motion (MODEL.md section 3) for one evaluation.
 
-    This template is the single definition of the plant's accelerations: :func:`_make_accelerations`
-    and :func:`_make_stepper` both generate their code from it, with the vehicle constants as
+    This template is the single definition of the plant's accelerations: :func:`_make_accelerations`,
+    :func:`_make_stepper` and :func:`_make_row_values` generate their code from it, with the vehicle constants as
     literals (``repr`` of a float round-trips exactly) and the linear spring / symmetric damper
     specialised when the cubic term is 0 / the damper symmetric, so the inner loop does only the
     arithmetic it needs.  ``gf``, ``gr`` are the net forces of the suspension on the wheel
