@@ -1,0 +1,234 @@
+"""recorder node: records topics through raw (serialized) subscriptions into a rosbag2 MCAP bag.
+
+``ros2 run halfcar_ros recorder --ros-args --params-file config/halfcar.yaml -p output:=runs/live``
+
+* Topics: ``topics`` (comma-separated), default every ``/halfcar/*`` topic and ``/clock``.  The
+  graph's topics (the layouts of :mod:`halfcar_ros.topics` and ``/clock``) are subscribed at start
+  with the graph's QoS for ``sim.mode`` (lockstep: reliable, transient local, so rows published
+  before the recorder matched are delivered too; realtime: reliable, volatile); other matching
+  topics (e.g. ``/halfcar/status``) are found by polling the graph every ``discovery_period`` s
+  and subscribed with a QoS adapted to their publishers (reliable only if every publisher is,
+  transient local only if every publisher is).
+* Each message is written as received (the CDR bytes, untouched) with its receive time
+  (``time.time_ns()``, wall clock, as ``ros2 bag record`` stamps without sim time) by
+  :class:`~halfcar_ros.bag.writer.BagWriter`.  The offered QoS profiles of a topic's publishers at
+  its first message go into the bag (``metadata.yaml`` and the MCAP channel).
+* ``custom_data``: package version, the run's parameters (params-file YAML), controller, mode and
+  road, from the parameters this node was given (pass it the run's params file).
+* Durability: the open chunk is written and flushed every ``flush_interval`` s (also while no
+  messages arrive), so a SIGKILL loses at most that much; ``bag_repair`` completes such a bag.
+  SIGINT / SIGTERM close the bag completely (summary, footer, final ``metadata.yaml``).
+* ``output`` must not exist (exit code 2, one line; never overwritten); empty: a new
+  ``rosbag2_YYYY_MM_DD-HH_MM_SS`` directory in the working directory, as ``ros2 bag record`` names it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from halfcar_ros.bag.metadata import Duration as QosDuration
+from halfcar_ros.bag.metadata import QosProfile, run_custom_data
+from halfcar_ros.bag.writer import BagError, BagWriter
+from halfcar_ros.core.params import ParamError, ParamSpec, dump_params_yaml
+from halfcar_ros.nodes.common import NODE_LOCAL, make_node_class, qos_for, run_node
+from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS
+
+#: The recorder's own parameters (not physics): registered as its node-local parameters.
+RECORDER_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("output", "", "", "bag directory to create (must not exist); empty: rosbag2_<date>-<time> here"),
+    ParamSpec("topics", "", "", "comma-separated topics to record; empty: every /halfcar/* topic and /clock"),
+    ParamSpec("flush_interval", 1.0, "s", "write the open chunk to disk at least this often", low=0.0,
+              high=60.0, low_open=True),
+    ParamSpec("compression", "none", "", "MCAP chunk compression", choices=("none", "zstd", "lz4")),
+    ParamSpec("discovery_period", 0.5, "s", "how often the graph is polled for new topics", low=0.01, high=60.0),
+)  # fmt: skip
+NODE_LOCAL.setdefault("recorder", RECORDER_PARAMS)
+
+DEFAULT_PREFIX = "/halfcar/"
+#: Types of the graph's own topics, known before any publisher appears.
+KNOWN_TYPES: dict[str, str] = {**dict.fromkeys(LAYOUTS, FLOAT64_MULTI_ARRAY), CLOCK_TOPIC: CLOCK_TYPE}
+
+HalfcarNode = make_node_class()
+
+
+def message_class(msgtype: str) -> Any:
+    """The rclpy message class of ``pkg/msg/Type``."""
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def _duration(value: Any) -> QosDuration:
+    ns = int(getattr(value, "nanoseconds", 0))
+    return QosDuration(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def qos_from_rclpy(profile: Any) -> QosProfile:
+    """An rclpy ``QoSProfile`` (as ``get_publishers_info_by_topic`` reports it) as a bag QoS profile."""
+
+    def name(policy: Any, default: str) -> str:
+        text = str(getattr(policy, "name", default)).lower()
+        return text if text else default
+
+    try:
+        return QosProfile(
+            history=name(profile.history, "keep_last"),
+            depth=int(profile.depth),
+            reliability=name(profile.reliability, "reliable"),
+            durability=name(profile.durability, "volatile"),
+            deadline=_duration(profile.deadline),
+            lifespan=_duration(profile.lifespan),
+            liveliness=name(profile.liveliness, "automatic"),
+            liveliness_lease_duration=_duration(profile.liveliness_lease_duration),
+            avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+        )
+    except ValueError:  # a policy name this rmw reports that rosbag2 does not know
+        return QosProfile()
+
+
+class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
+    """Raw subscriptions -> :class:`BagWriter`."""
+
+    NODE_NAME = "recorder"
+    USE_SIM_TIME_IN_LOCKSTEP = False  # receive times on the wall clock, as rosbag2 records them
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        local = self.local_params
+        output = str(local.get("output") or "") or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+        listed = [t.strip() for t in str(local.get("topics") or "").split(",") if t.strip()]
+        bad = [t for t in listed if not t.startswith("/")]
+        if bad:
+            raise ParamError(self.params.source, "topics", f"got {bad[0]!r}; allowed: absolute topic names")
+        self.explicit_topics = listed or None
+        self.flush_interval = float(local.get("flush_interval", 1.0))
+        p = self.params
+        custom = run_custom_data(
+            params_yaml=dump_params_yaml(p), controller=p.controller.algorithm, mode=p.sim.mode, road=p.road.type
+        )
+        try:
+            self.bag: BagWriter | None = BagWriter(
+                output,
+                custom_data=custom,
+                flush_interval=self.flush_interval,
+                compression=str(local.get("compression") or "none"),
+            )
+        except BagError as exc:
+            raise ParamError(exc.source, "output", exc.message) from None
+        self.output = Path(output)
+        self.counts: dict[str, int] = {}
+        self._subs: dict[str, Any] = {}
+        self._types: dict[str, str] = {}
+        self._added: set[str] = set()
+        for topic, msgtype in KNOWN_TYPES.items():
+            if self.wants(topic):
+                self._subscribe(topic, msgtype, qos_for(self.mode))
+        self.discover()
+        self._poll_timer = self.create_timer(min(0.25, self.flush_interval / 2), self.poll)
+        self._discovery_timer = self.create_timer(float(local.get("discovery_period", 0.5)), self.discover)
+
+    # -- topics ------------------------------------------------------------------------------
+    def wants(self, topic: str) -> bool:
+        if self.explicit_topics is not None:
+            return topic in self.explicit_topics
+        return topic.startswith(DEFAULT_PREFIX) or topic == CLOCK_TOPIC
+
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that has appeared in the graph since the last poll."""
+        if self.bag is None:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or not self.wants(topic) or not types:
+                continue
+            self._subscribe(topic, types[0], self._adapted_qos(topic))
+
+    def _adapted_qos(self, topic: str) -> Any:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+        reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        transient = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1000,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+        )
+
+    def _subscribe(self, topic: str, msgtype: str, qos: Any) -> None:
+        try:
+            cls = message_class(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            self.get_logger().warning(f"not recording {topic}: message type {msgtype} is not installed")
+            self._subs[topic] = None
+            return
+        self._types[topic] = msgtype
+        self.counts[topic] = 0
+        self._subs[topic] = self.create_subscription(cls, topic, self._callback(topic), qos, raw=True)
+
+    def _callback(self, topic: str) -> Callable[[bytes], None]:
+        counts = self.counts
+
+        def on_message(blob: bytes) -> None:
+            bag = self.bag
+            if bag is None:
+                return
+            if topic not in self._added:
+                self._add_topic(topic)
+            bag.write(topic, time.time_ns(), blob)
+            counts[topic] += 1
+            self.counters.msgs_in += 1
+
+        return on_message
+
+    def _add_topic(self, topic: str) -> None:
+        assert self.bag is not None
+        offered = [qos_from_rclpy(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
+        self.bag.add_topic(topic, self._types[topic], qos=offered or None)
+        self._added.add(topic)
+
+    # -- durability and end --------------------------------------------------------------------
+    def poll(self) -> None:
+        if self.bag is not None:
+            self.bag.poll()
+
+    def close_bag(self) -> None:
+        """Write the last chunk, the MCAP summary and the final metadata.yaml (idempotent)."""
+        bag, self.bag = self.bag, None
+        if bag is not None:
+            bag.close()
+            self.get_logger().info(f"bag closed: {self.output} ({sum(self.counts.values())} messages)")
+
+    def finish(self) -> None:
+        super().finish()
+        self.close_bag()
+
+    def destroy_node(self) -> None:
+        self.close_bag()
+        super().destroy_node()
+
+    def startup_text(self) -> str:
+        topics = ", ".join(self.explicit_topics) if self.explicit_topics else f"{DEFAULT_PREFIX}* and {CLOCK_TOPIC}"
+        return f"start: recording {topics} to {self.output} (flush every {self.flush_interval:g} s)"
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = super().summary()
+        out["bag"] = str(self.output)
+        out["messages_by_topic"] = dict(self.counts)
+        out["messages_recorded"] = sum(self.counts.values())
+        return out
+
+    def summary_keys(self) -> tuple[str, ...]:
+        return ("messages_recorded", "bag")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    sys.exit(run_node(RecorderNode.NODE_NAME, RecorderNode, argv, __doc__ or ""))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,197 @@
+"""recorder node: what it records equals what was published; SIGINT closes the bag, SIGKILL is repairable.
+
+Domains 33-36 (this module's own), discovery OFF in one process, LOCALHOST across processes.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from halfcar_ros.bag.reader import load_bag  # noqa: E402
+from halfcar_ros.bag.repair import repair_bag  # noqa: E402
+from halfcar_ros.nodes.common import flat_overrides, make_executor, qos_for  # noqa: E402
+from halfcar_ros.topics import CLOCK_TOPIC, STATE, encode_clock  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _rows(n: int, offset: int = 0) -> np.ndarray:
+    rows = np.random.default_rng(offset).standard_normal((n, STATE.size))
+    rows[:, 1] = np.arange(offset, offset + n)
+    rows[:, 0] = rows[:, 1] * 1e-3
+    return rows
+
+
+def _spin_until(executor, condition, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+        if condition():
+            return True
+    return False
+
+
+def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray, String
+
+    from halfcar_ros.nodes.recorder import RecorderNode
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=33)
+    out = tmp_path / "rec"
+    recorder = source = executor = None
+    try:
+        recorder = RecorderNode(
+            context=context,
+            parameter_overrides=flat_overrides(
+                {"output": str(out), "flush_interval": 0.2, "discovery_period": 0.05, "sim.mode": "lockstep"}
+            ),
+        )
+        source = rclpy.create_node("source", context=context)
+        qos = qos_for("lockstep")
+        pub_state = source.create_publisher(Float64MultiArray, STATE.name, qos)
+        pub_clock = source.create_publisher(Clock, CLOCK_TOPIC, qos)
+        pub_status = source.create_publisher(String, "/halfcar/status_test", 10)
+        pub_other = source.create_publisher(String, "/not_recorded", 10)
+        executor = make_executor(context)
+        executor.add_node(recorder)
+        executor.add_node(source)
+        rows = _rows(300)
+        blobs = STATE.encode_many(rows)
+        for k, blob in enumerate(blobs):  # published before the match: transient local delivers them
+            pub_state.publish(blob)
+            pub_clock.publish(encode_clock(k * 1e-3))
+        assert _spin_until(executor, lambda: "/halfcar/status_test" in recorder._subs, 10.0)
+        assert _spin_until(executor, lambda: pub_status.get_subscription_count() > 0, 10.0)
+        pub_status.publish(String(data='{"event": "x"}'))
+        pub_other.publish(String(data="no"))
+        assert _spin_until(
+            executor,
+            lambda: recorder.counts.get(STATE.name, 0) == 300 and recorder.counts.get("/halfcar/status_test", 0) == 1,
+            20.0,
+        ), recorder.counts
+        recorder.finish()
+    finally:
+        for node in (recorder, source):
+            if node is not None:
+                node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.shutdown(context=context)
+    bag = load_bag(out)
+    assert np.array_equal(bag.rows[STATE.name], rows)
+    assert np.array_equal(bag.topics[CLOCK_TOPIC]["sec"] * 10**9 + bag.topics[CLOCK_TOPIC]["nanosec"],
+                          np.arange(300) * 1_000_000)
+    assert bag.topics["/halfcar/status_test"]["data"].tolist() == ['{"event": "x"}']
+    assert "/not_recorded" not in bag.topics
+    qos = bag.qos[STATE.name][0]
+    # as the rmw reports the offered profile (Fast DDS: history unknown, depth 0), as rosbag2 records it
+    assert (qos.reliability, qos.durability) == ("reliable", "transient_local"), qos
+    assert bag.custom_data["halfcar_ros.mode"] == "lockstep"
+    assert "halfcar_ros.params" in bag.custom_data and "halfcar_ros.version" in bag.custom_data
+    ts = bag.timestamps[STATE.name]
+    assert abs(ts[0] - time.time_ns()) < 600e9, qos  # wall-clock receive times
+
+
+def _env(domain: int) -> dict[str, str]:
+    return {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(domain),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+    }
+
+
+def _start_recorder(out: Path, domain: int, mode: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "halfcar_ros.nodes.recorder", "--ros-args",
+         "-p", f"output:={out}", "-p", f"sim.mode:={mode}", "-p", "flush_interval:=1.0"],
+        env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+
+
+def _publish_from_this_process(domain: int, mode: str, n: int, monkeypatch) -> tuple[np.ndarray, float]:
+    """Publish n state rows once the recorder (another process) matched; return rows and the last publish time."""
+    from std_msgs.msg import Float64MultiArray
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("source", context=context)
+    try:
+        pub = node.create_publisher(Float64MultiArray, STATE.name, qos_for(mode))
+        deadline = time.monotonic() + 30
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub.get_subscription_count() > 0, "the recorder never subscribed"
+        time.sleep(1.0)  # matching completes on both sides (volatile QoS: nothing before the match)
+        rows = _rows(n)
+        for k, blob in enumerate(STATE.encode_many(rows)):
+            pub.publish(blob)
+            if k % 10 == 9:
+                time.sleep(0.005)  # about the graph's rate, within the realtime history depth
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+        return rows, time.time_ns()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_sigint_closes_the_bag_completely(tmp_path, monkeypatch):
+    out = tmp_path / "sigint"
+    proc = _start_recorder(out, 34, "realtime")
+    try:
+        rows, _t = _publish_from_this_process(34, "realtime", 500, monkeypatch)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        output, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, output
+    assert not (out / "metadata.yaml").read_text().startswith("#")  # final, not provisional
+    bag = load_bag(out)  # refuses incomplete bags
+    assert np.array_equal(bag.rows[STATE.name], rows)
+
+
+def test_sigkill_then_bag_repair_recovers_everything_older_than_the_last_flush(tmp_path, monkeypatch):
+    out = tmp_path / "sigkill"
+    proc = _start_recorder(out, 35, "realtime")
+    try:
+        rows, published_ns = _publish_from_this_process(35, "realtime", 500, monkeypatch)
+        time.sleep(1.6)  # > flush_interval after the last message
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    report = repair_bag(out)
+    assert report.files[0].rewritten
+    bag = load_bag(out)
+    assert np.array_equal(bag.rows[STATE.name], rows)  # all of them: older than the last flush
+    assert published_ns > 0
+
+
+def test_existing_output_directory_exits_2_with_one_line(tmp_path):
+    out = tmp_path / "exists"
+    out.mkdir()
+    result = subprocess.run(
+        [sys.executable, "-m", "halfcar_ros.nodes.recorder", "--ros-args", "-p", f"output:={out}"],
+        env=_env(36), capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert result.returncode == 2, result.stderr
+    err = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(err) == 1 and "already exists" in err[0], result.stderr
+    assert list(out.iterdir()) == []
