@@ -327,7 +327,7 @@ class Controller:
         theta1 = self.theta_1_hat
         theta2 = self.theta_2_hat
         P1 = P2 = W1 = W2 = 0.0
-        if mode:
+        if mode != _PASSIVE:
             u1a = uf + ur
             u2a = a * uf - b * ur
             p1 = u1a - Fz  # p just before t_k: applied input of the previous step, force at t_k
