@@ -51,6 +51,7 @@
       iso_n_min: 0.011
       iso_n_max: 2.83
       iso_n_count: 400
+      iso_fade_length: 5.0
       csv_path: ''
       csv_abscissa: time
     controller:

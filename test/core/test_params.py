@@ -102,7 +102,9 @@ BAD_VALUES = [
 
 
 @pytest.mark.parametrize(("body", "param", "allowed"), BAD_VALUES, ids=[b[1] + ":" + b[0][-12:] for b in BAD_VALUES])
-def test_bad_value_names_file_parameter_and_what_is_allowed(tmp_path: Path, body: str, param: str, allowed: str) -> None:
+def test_bad_value_names_file_parameter_and_what_is_allowed(
+    tmp_path: Path, body: str, param: str, allowed: str
+) -> None:
     path = write(tmp_path, section(body))
     with pytest.raises(ParamError) as info:
         load_params(path)
@@ -149,14 +151,26 @@ def test_markdown_table_lists_every_parameter() -> None:
 
 @pytest.mark.parametrize(
     ("body", "param"),
-    [("vehicle:\n  M: 0.0", "vehicle.M"), ("road:\n  type: gravel", "road.type"), ("sim:\n  rate_hz: 1000", "sim.rate_hz")],
+    [
+        ("vehicle:\n  M: 0.0", "vehicle.M"),
+        ("road:\n  type: gravel", "road.type"),
+        ("sim:\n  rate_hz: 1000", "sim.rate_hz"),
+    ],
 )
 def test_simulate_executable_exits_2_with_one_line(tmp_path: Path, body: str, param: str) -> None:
     """The real ``simulate`` entry point (a separate interpreter): exit code 2 and a single stderr line."""
     path = write(tmp_path, section(body))
     out = tmp_path / "bag"
     result = subprocess.run(
-        [sys.executable, "-c", "from halfcar_ros.cli.simulate import main; main()", "--params", str(path), "--out", str(out)],
+        [
+            sys.executable,
+            "-c",
+            "from halfcar_ros.cli.simulate import main; main()",
+            "--params",
+            str(path),
+            "--out",
+            str(out),
+        ],
         capture_output=True,
         text=True,
         cwd=ROOT,
