@@ -134,8 +134,8 @@ def bag_files(path: str | os.PathLike[str]) -> tuple[Path, dict[str, Any], list[
 
 @dataclass
 class _ChannelData:
-    groups: list[tuple[U8Array, npt.NDArray[np.int64]]] = field(default_factory=list)  # (chunk bytes, offsets)
-    singles: list[tuple[int, bytes]] = field(default_factory=list)  # (log time, data) parsed one by one
+    groups: list[tuple[U8Array, npt.NDArray[np.int64], int]] = field(default_factory=list)  # chunk, offsets, ordinal
+    singles: list[tuple[int, bytes, int]] = field(default_factory=list)  # (log time, data, position) one by one
 
 
 @dataclass
@@ -157,16 +157,18 @@ def _read_mcap(buf: memoryview, source: Path, allow_incomplete: bool) -> _McapCo
     out = _McapContent(complete=result.has_footer)
     pending: tuple[U8Array, memoryview] | None = None  # current chunk: (array, records), until its indexes end
     indexed = False
+    ordinal = 0  # position in the file of the current chunk (or top-level message), for the file order
 
     def finish_chunk() -> None:
         if pending is not None and not indexed:
-            _parse_chunk_slow(pending[1], out)
+            _parse_chunk_slow(pending[1], out, ordinal)
 
     for opcode, start, end in result.records:
         content = buf[start:end]
         if opcode == OP_CHUNK:
             finish_chunk()
             chunk = parse_chunk(content)
+            ordinal += 1
             try:
                 records = chunk.decompressed()
             except McapFormatError as exc:
@@ -183,7 +185,7 @@ def _read_mcap(buf: memoryview, source: Path, allow_incomplete: bool) -> _McapCo
             if cid not in out.channels:
                 raise BagError(source, f"message index of unknown channel {cid}")
             offsets = np.frombuffer(pairs, dtype="<u8").reshape(-1, 2)[:, 1].astype(np.int64)
-            out.data.setdefault(cid, _ChannelData()).groups.append((pending[0], offsets))
+            out.data.setdefault(cid, _ChannelData()).groups.append((pending[0], offsets, ordinal))
             indexed = True
         else:
             if opcode not in (OP_MESSAGE_INDEX,):
@@ -199,8 +201,9 @@ def _read_mcap(buf: memoryview, source: Path, allow_incomplete: bool) -> _McapCo
                 name, values = parse_metadata(content)
                 out.metadata[name] = values
             elif opcode == OP_MESSAGE:
+                ordinal += 1
                 cid, _seq, log_time, _pub, data = parse_message(content)
-                out.data.setdefault(cid, _ChannelData()).singles.append((log_time, bytes(data)))
+                out.data.setdefault(cid, _ChannelData()).singles.append((log_time, bytes(data), ordinal << 32))
     finish_chunk()
     return out
 
@@ -220,12 +223,12 @@ def _collect_definitions(records: memoryview, out: _McapContent) -> None:
             break
 
 
-def _parse_chunk_slow(records: memoryview, out: _McapContent) -> None:
+def _parse_chunk_slow(records: memoryview, out: _McapContent, ordinal: int) -> None:
     for opcode, start, end in iter_chunk_records(records):
         content = records[start:end]
         if opcode == OP_MESSAGE:
             cid, _seq, log_time, _pub, data = parse_message(content)
-            out.data.setdefault(cid, _ChannelData()).singles.append((log_time, bytes(data)))
+            out.data.setdefault(cid, _ChannelData()).singles.append((log_time, bytes(data), (ordinal << 32) | start))
         elif opcode == OP_SCHEMA:
             s = parse_schema(content)
             out.schemas[s.id] = s
@@ -255,15 +258,18 @@ class _Frames:
     times: npt.NDArray[np.int64]
     frame: U8Array | None  # (n, width) if every message has the same length
     blobs: list[bytes] | None  # otherwise
+    positions: npt.NDArray[np.int64]  # place in the file (chunk ordinal << 32 | offset): file order
 
 
 def _channel_frames(cd: _ChannelData) -> _Frames:
     times: list[npt.NDArray[np.int64]] = []
+    positions: list[npt.NDArray[np.int64]] = []
     frames: list[U8Array] = []
     blobs: list[bytes] = []
     uniform = True
     width: int | None = None
-    for arr, offsets in cd.groups:
+    for arr, offsets, ordinal in cd.groups:
+        positions.append((np.int64(ordinal) << np.int64(32)) | offsets)
         lengths = _gather(arr, offsets, 1, 8).view("<u8")[:, 0].astype(np.int64) - 22
         times.append(_gather(arr, offsets, 15, 8).view("<u8")[:, 0].astype(np.int64))
         if uniform and (lengths == lengths[0]).all() and (width is None or width == int(lengths[0])):
@@ -276,26 +282,32 @@ def _channel_frames(cd: _ChannelData) -> _Frames:
             for off, n in zip(offsets.tolist(), lengths.tolist(), strict=True):
                 blobs.append(arr[off + MESSAGE_DATA_OFFSET : off + MESSAGE_DATA_OFFSET + n].tobytes())
     if cd.singles:
-        times.append(np.array([t for t, _ in cd.singles], dtype=np.int64))
-        if uniform and all(len(b) == (width if width is not None else len(cd.singles[0][1])) for _, b in cd.singles):
+        times.append(np.array([t for t, _, _ in cd.singles], dtype=np.int64))
+        positions.append(np.array([p for _, _, p in cd.singles], dtype=np.int64))
+        if uniform and all(len(b) == (width if width is not None else len(cd.singles[0][1])) for _, b, _ in cd.singles):
             width = len(cd.singles[0][1])
-            frames.append(np.frombuffer(b"".join(b for _, b in cd.singles), dtype=np.uint8).reshape(-1, width))
+            frames.append(np.frombuffer(b"".join(b for _, b, _ in cd.singles), dtype=np.uint8).reshape(-1, width))
         else:
             if uniform:
                 blobs = [bytes(r) for f in frames for r in f]
                 uniform = False
-            blobs.extend(b for _, b in cd.singles)
+            blobs.extend(b for _, b, _ in cd.singles)
     t = np.concatenate(times) if times else np.empty(0, dtype=np.int64)
+    pos = np.concatenate(positions) if positions else np.empty(0, dtype=np.int64)
     order = None
-    if t.size > 1 and (np.diff(t) < 0).any():
-        order = np.argsort(t, kind="stable")
+    if pos.size > 1 and (np.diff(pos) < 0).any():  # file order first (singles were appended last)
+        order = np.argsort(pos, kind="stable")
+    if t.size > 1 and (np.diff(t if order is None else t[order]) < 0).any():  # then log-time order
+        order = np.lexsort((pos, t))
+    if order is not None:
         t = t[order]
+        pos = pos[order]
     if uniform:
         frame = np.concatenate(frames) if frames else np.empty((0, width or 0), dtype=np.uint8)
-        return _Frames(t, frame[order] if order is not None else frame, None)
+        return _Frames(t, frame[order] if order is not None else frame, None, pos)
     if order is not None:
         blobs = [blobs[i] for i in order.tolist()]
-    return _Frames(t, None, blobs)
+    return _Frames(t, None, blobs, pos)
 
 
 def _decode_float64_multi_array(topic: str, fr: _Frames) -> tuple[TopicLayout, npt.NDArray[np.float64]]:
@@ -425,12 +437,13 @@ def _load_file(bag: Bag, buf: memoryview, file: Path, wanted: list[str] | None, 
 def iter_raw_messages(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, bytes]]:
     """(topic, log time [ns], CDR bytes) of every message of a complete bag, in log-time order.
 
+    Messages with equal log times keep their order in the file (the order they were written).
+
     For a player: the bytes go straight to an rclpy publisher of the serialized message.
     """
     _bag_dir, _info, files = bag_files(path)
-    entries: list[tuple[int, int, str, bytes]] = []
-    serial = 0
-    for file in files:
+    entries: list[tuple[int, int, int, str, bytes]] = []
+    for index, file in enumerate(files):
         data = file.read_bytes()
         content = _read_mcap(memoryview(data), file, allow_incomplete=False)
         for cid, ch in content.channels.items():
@@ -439,9 +452,8 @@ def iter_raw_messages(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, 
                 blobs = [r.tobytes() for r in fr.frame]
             else:
                 blobs = fr.blobs or []
-            for t, b in zip(fr.times.tolist(), blobs, strict=True):
-                entries.append((t, serial, ch.topic, b))
-                serial += 1
-    entries.sort(key=lambda e: (e[0], e[1]))
-    for t, _s, topic, b in entries:
+            for t, p, b in zip(fr.times.tolist(), fr.positions.tolist(), blobs, strict=True):
+                entries.append((t, index, p, ch.topic, b))
+    entries.sort(key=lambda e: (e[0], e[1], e[2]))  # log time, then file order
+    for t, _f, _p, topic, b in entries:
         yield topic, t, b

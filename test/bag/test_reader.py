@@ -188,6 +188,7 @@ def test_iter_raw_messages_gives_the_bytes_in_time_order(reference):
     assert len(msgs) == len(reference.order)
     times = [t for _topic, t, _b in msgs]
     assert times == sorted(times)
+    assert [topic for topic, _t, _b in msgs] == [t for t, _k in reference.order]  # equal stamps: write order
     state = [b for topic, _t, b in msgs if topic == STATE.name]
     assert state == STATE.encode_many(reference.rows[STATE.name])
 
