@@ -46,6 +46,8 @@ class Panel:
     limits: Callable[[Run], Sequence[float]] | None = None
     limit_label: str = ""
     legend: str = "upper right"
+    reference: Series | None = None  # drawn once (from the first run that has it), thin, labelled
+    reference_label: str = ""
 
 
 def _state(name: str, scale: float = 1.0) -> Series:
@@ -129,7 +131,10 @@ FIGURES: tuple[tuple[str, str, tuple[Panel, ...]], ...] = (
     (
         "unsprung.png",
         "Unsprung mass displacement (seed Figs. 6-7)",
-        (Panel("front z_f [mm]", _state("z_f", 1e3)), Panel("rear z_r [mm]", _state("z_r", 1e3))),
+        (
+            Panel("front z_f [mm]", _state("z_f", 1e3), reference=_state("z_rf", 1e3), reference_label="road z_rf"),
+            Panel("rear z_r [mm]", _state("z_r", 1e3), reference=_state("z_rr", 1e3), reference_label="road z_rr"),
+        ),
     ),
     (
         "travel.png",
@@ -233,6 +238,20 @@ def _figure(path: Path, title: str, panels: Sequence[Panel], runs: Sequence[Run]
             ax.plot(t, y, color=colour, linestyle=style, linewidth=width, label=run.name)  # type: ignore[arg-type]
             drew = True
             plotted.append(run)
+        if panel.reference is not None:
+            for run in plotted:
+                ref = panel.reference(run)
+                if ref is not None:
+                    ax.plot(
+                        ref[0],
+                        ref[1],
+                        color="black",
+                        linewidth=0.8,
+                        alpha=0.45,
+                        label=panel.reference_label,
+                        zorder=1.8,
+                    )
+                    break
         for run in plotted if panel.limits is not None else []:
             assert panel.limits is not None
             for value in panel.limits(run):

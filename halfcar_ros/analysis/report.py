@@ -49,8 +49,25 @@ def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
+_GROUPS = (
+    (("energy_balance_",), "Energy balance (MODEL section 3): where the energy went"),
+    (("energy_", "power_", "u_sq_"), "Actuator power and energy (MODEL section 7)"),
+    (("tracking_", "estimate_"), "Tracking and parameter estimates"),
+    (("u_",), "Actuators"),
+    (("wheel_", "travel_", "tyre_"), "Wheels, suspension travel, road holding"),
+    (("body_", "pitch_", "settling_"), "Ride comfort"),
+)
+
+
+def _group(name: str) -> str:
+    for prefixes, title in _GROUPS:
+        if name.startswith(prefixes):
+            return title
+    return "Run"
+
+
 def metrics_markdown(runs: Sequence[Run], metrics: dict[str, dict[str, Metric]]) -> str:
-    """``metrics.md``: one table, a row per metric, a column per run."""
+    """``metrics.md``: one table, a row per metric (in groups), a column per run."""
     names: list[str] = []
     for run in runs:
         for key in metrics[run.name]:
@@ -69,7 +86,12 @@ def metrics_markdown(runs: Sequence[Run], metrics: dict[str, dict[str, Metric]])
         header,
         "|---|---|" + "---:|" * len(runs) + "---|",
     ]
+    current = ""
     for name in names:
+        group = _group(name)
+        if group != current:
+            lines.append(f"| **{group}** | |" + " |" * len(runs) + " |")
+            current = group
         entry = next(metrics[r.name][name] for r in runs if name in metrics[r.name])
         cells = [_fmt(metrics[r.name][name]["value"]) if name in metrics[r.name] else "-" for r in runs]
         description = entry["description"].replace("|", "\\|")
