@@ -326,6 +326,16 @@ def run_metrics(topics: Mapping[str, Mapping[str, FloatArray]], params: Params) 
 
     out["duration"] = _m(t[-1] - t[0], "s", "recorded duration (first to last state sample)")
     out["samples"] = _m(t.size, "", "number of state samples")
+    out["hil_command_age_max"] = _m(
+        peak(st["command_age"]),
+        "s",
+        "largest age of the applied command at a plant step (realtime runs; 0 in lockstep)",
+    )
+    out["hil_passive_fallback_share"] = _m(
+        float(np.mean(st["passive_fallback"] != 0.0)),
+        "",
+        "share of plant steps run passive because the command was stale",
+    )
     # ride comfort
     out["body_disp_peak"] = _m(peak(st["z_c"]), "m", "peak |z_c| (body heave)")
     out["body_disp_rms"] = _m(rms(st["z_c"]), "m", "RMS body heave z_c")
