@@ -18,6 +18,7 @@ message indexes (other writers) are parsed record by record.
 
 from __future__ import annotations
 
+import functools
 import mmap
 import os
 from collections.abc import Iterator
@@ -83,8 +84,19 @@ class Bag:
     layouts: dict[str, TopicLayout] = field(default_factory=dict)
     timestamps: dict[str, npt.NDArray[np.int64]] = field(default_factory=dict)  # log time [ns]
     msgtypes: dict[str, str] = field(default_factory=dict)
-    qos: dict[str, list[QosProfile]] = field(default_factory=dict)
+    qos_text: dict[str, str] = field(default_factory=dict)  # offered_qos_profiles of each MCAP channel (YAML)
     skipped: dict[str, str] = field(default_factory=dict)  # topics not decoded, and why
+
+    @functools.cached_property
+    def qos(self) -> dict[str, list[QosProfile]]:
+        """Offered QoS profiles of each topic (parsed on first use: YAML is slow)."""
+        out: dict[str, list[QosProfile]] = {}
+        for topic, text in self.qos_text.items():
+            try:
+                out[topic] = parse_qos(text)
+            except ValueError:
+                out[topic] = []
+        return out
 
     @property
     def message_count(self) -> int:
@@ -270,11 +282,23 @@ def _channel_frames(cd: _ChannelData) -> _Frames:
     width: int | None = None
     for arr, offsets, ordinal in cd.groups:
         positions.append((np.int64(ordinal) << np.int64(32)) | offsets)
-        lengths = _gather(arr, offsets, 1, 8).view("<u8")[:, 0].astype(np.int64) - 22
-        times.append(_gather(arr, offsets, 15, 8).view("<u8")[:, 0].astype(np.int64))
+        # one gather of whole records, sized by the first message (the usual case: one layout per topic)
+        first = int(offsets[0])
+        record = 9 + int.from_bytes(arr[first + 1 : first + 9].tobytes(), "little")
+        if uniform and int(offsets.max()) + record <= arr.shape[0] and record >= MESSAGE_DATA_OFFSET:
+            block = _gather(arr, offsets, 0, record)
+            lengths = block[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64) - 22
+            times.append(block[:, 15:23].copy().view("<u8")[:, 0].astype(np.int64))
+        else:
+            block = None
+            lengths = _gather(arr, offsets, 1, 8).view("<u8")[:, 0].astype(np.int64) - 22
+            times.append(_gather(arr, offsets, 15, 8).view("<u8")[:, 0].astype(np.int64))
         if uniform and (lengths == lengths[0]).all() and (width is None or width == int(lengths[0])):
             width = int(lengths[0])
-            frames.append(_gather(arr, offsets, MESSAGE_DATA_OFFSET, width))
+            if block is not None:
+                frames.append(block[:, MESSAGE_DATA_OFFSET:])
+            else:
+                frames.append(_gather(arr, offsets, MESSAGE_DATA_OFFSET, width))
         else:
             if uniform:
                 blobs = [bytes(r) for f in frames for r in f]
@@ -407,10 +431,7 @@ def _load_file(bag: Bag, buf: memoryview, file: Path, wanted: list[str] | None, 
         if wanted is not None and topic not in wanted:
             continue
         bag.msgtypes[topic] = msgtype
-        try:
-            bag.qos[topic] = parse_qos(ch.metadata.get("offered_qos_profiles", ""))
-        except ValueError:
-            bag.qos[topic] = []
+        bag.qos_text[topic] = ch.metadata.get("offered_qos_profiles", "")
         if topic in bag.timestamps:
             raise BagError(file, f"topic {topic} appears on two channels or files (not supported)")
         if ch.message_encoding != "cdr":
