@@ -214,6 +214,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="further /halfcar/state subscribers the plant waits for before step 0 (e.g. a test's observer)",
     )
+    parser.add_argument(
+        "--fifo-priority",
+        type=int,
+        default=0,
+        help="realtime: run the plant and the controller under SCHED_FIFO at this priority (0: off)",
+    )
     parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
@@ -250,6 +256,8 @@ def main_impl(argv: list[str] | None = None) -> int:
         raise UsageError(f"--out {out}: parent folder {out.parent} does not exist")
     if not os.access(out.parent, os.W_OK):
         raise UsageError(f"--out {out}: parent folder {out.parent} is not writable")
+    if not 0 <= args.fifo_priority <= 99:
+        raise UsageError(f"--fifo-priority {args.fifo_priority}: allowed: an integer 0..99")
     domain_id = args.domain_id if args.domain_id is not None else default_domain_id()
     if not 0 <= domain_id <= 101:
         raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..101")
@@ -319,6 +327,8 @@ def main_impl(argv: list[str] | None = None) -> int:
         if failure is None:
             for name in NODES:
                 extra = ["-p", f"wait_for_subscribers:={wait_for}"] if name == "plant_simulator" else []
+                if args.fifo_priority and name in ("plant_simulator", "controller"):
+                    extra += ["-p", f"sched_fifo_priority:={args.fifo_priority}"]
                 launch(name, [str(exes[name]), "--ros-args", "--params-file", str(params_file), *node_args, *extra])
             failure = supervise(
                 [p for p in procs if p is not recorder], progress, timeout, started, lambda: interrupted

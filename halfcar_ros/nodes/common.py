@@ -88,9 +88,20 @@ SUMMARY_DIR_ENV = "HALFCAR_SUMMARY_DIR"
 # ---------------------------------------------------------------------------------------------
 # Parameters
 # ---------------------------------------------------------------------------------------------
+_FIFO = ParamSpec(
+    "sched_fifo_priority",
+    0,
+    "",
+    "realtime: run the process under SCHED_FIFO at this priority (1..99; 0: normal scheduling); "
+    "needs CAP_SYS_NICE, else a warning and normal scheduling",
+    low=0,
+    high=99,
+)
+
 #: Node-local parameters, declared by their node only (they are not physics and not in SCHEMA).
 NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
     "controller": (
+        _FIFO,
         ParamSpec(
             "algorithm",
             "",
@@ -100,6 +111,7 @@ NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
         ),
     ),
     "plant_simulator": (
+        _FIFO,
         ParamSpec(
             "wait_for_subscribers",
             3,
@@ -249,12 +261,13 @@ def format_override(value: object) -> str:
     return str(value)
 
 
-def prevalidate(node_name: str, ros_args: RosArgs) -> Params:
+def prevalidate(node_name: str, ros_args: RosArgs) -> tuple[Params, dict[str, object]]:
     """Validate the params files and overrides as rclpy will apply them; raise ``ParamError``.
 
     Files are merged in order (``/**`` then the node's own section of each), ``-p`` overrides win.
     Each value is checked against its spec naming the file (or the command line) it came from.  A
     relative ``road.csv_path`` is resolved against the directory of the file that sets it.
+    Returns the core parameters and the node-local values.
     """
     cli = "<command line -p>"
     merged: dict[str, tuple[object, str]] = {}
@@ -281,7 +294,7 @@ def prevalidate(node_name: str, ros_args: RosArgs) -> Params:
         base_dir = Path(csv[1]).resolve().parent
     source = ros_args.params_files[-1] if ros_args.params_files else (cli if ros_args.overrides else "<defaults>")
     _apply_aliases(flat, local)
-    return params_from_mapping(flat, source, base_dir=base_dir)
+    return params_from_mapping(flat, source, base_dir=base_dir), local
 
 
 # ---------------------------------------------------------------------------------------------
@@ -815,7 +828,7 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
         return EXIT_OK
     try:
         ros_args = parse_ros_args(args)
-        params = prevalidate(node_name, ros_args)
+        params, local = prevalidate(node_name, ros_args)
     except ParamError as exc:
         print(f"{prog}: error: {_one_line(str(exc))}", file=sys.stderr, flush=True)
         return EXIT_BAD_INPUT
@@ -829,6 +842,15 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
     def on_signal(signum: int, _frame: object) -> None:
         stop["flag"] = True
 
+    sched_note = ""
+    priority = int(local.get("sched_fifo_priority", 0) or 0)  # type: ignore[call-overload]
+    if priority and params.sim.mode == "realtime":
+        # before rclpy.init, so that the DDS threads created there inherit the policy
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            sched_note = f"SCHED_FIFO priority {priority}"
+        except (OSError, AttributeError) as exc:
+            sched_note = f"SCHED_FIFO {priority} not permitted ({exc}); normal scheduling"
     context = rclpy.Context()
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
@@ -846,7 +868,9 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
             return EXIT_BAD_INPUT
         executor = make_executor(context)
         executor.add_node(node)
-        node.get_logger().info(node.startup_text())
+        if sched_note:
+            node.extra["scheduling"] = sched_note
+        node.get_logger().info(node.startup_text() + (f"; {sched_note}" if sched_note else ""))
         if params.sim.mode == "realtime" and node.tick_rate_hz() is not None:
             loop = RateLoop(node.tick_rate_hz(), busy_s=node.BUSY_WAIT_S)
             node.rate_loop = loop

@@ -97,8 +97,11 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         k = self.accept_index(ROAD, row)
         if k is None:
             return
-        if k < self.runner.k or k > self.runner.k + LOCKSTEP_DEPTH:
-            self.reject("out_of_window", f"{ROAD.name}: step {k} while the plant is at step {self.runner.k}")
+        if k < self.runner.k:
+            self.reject("late", f"{ROAD.name}: row {k} arrived after the plant passed it (at step {self.runner.k})")
+            return
+        if k > self.runner.k + LOCKSTEP_DEPTH:
+            self.reject("out_of_window", f"{ROAD.name}: row {k} is too far ahead of the plant (at step {self.runner.k})")
             return
         self.road_rows[k] = row
         if self.lockstep:

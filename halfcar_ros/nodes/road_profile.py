@@ -9,10 +9,11 @@ t_k and t_(k+1).  The node stays :data:`LEAD` rows ahead of the plant, paced by 
 
 * lockstep: rows 0 .. LEAD-1 at start, then row k + LEAD on state k (TRANSIENT_LOCAL QoS, so the
   rows published before the plant matched are delivered when it does);
-* realtime: on a wall-clock loop at ``sim.rate_hz`` it publishes every row up to
-  (latest state k) + LEAD.
+* realtime: on a wall-clock loop at ``min(sim.rate_hz, 100)`` Hz it publishes every row up to
+  (latest state k) + LEAD (VOLATILE QoS: it starts once the plant's subscription has matched);
+  the plant holds the road if a row is ever missing (counted, ``road_holds``).
 
-It exits (code 0) when it has seen the final state (k = N).
+It exits (code 0) when it has seen the final state (lockstep) or published row N (realtime).
 """
 
 from __future__ import annotations
@@ -65,11 +66,13 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.finish()
 
     def tick(self) -> bool:
+        if self.next_k == 0 and self.pub.publisher.get_subscription_count() < 1:
+            return False  # realtime: nobody to send the first rows to yet
         self.publish_until(self.latest_state_k + LEAD)
         return True
 
     def tick_rate_hz(self) -> float | None:
-        return self.params.sim.rate_hz
+        return min(self.params.sim.rate_hz, 100.0)
 
     def startup_text(self) -> str:
         r = self.params.road

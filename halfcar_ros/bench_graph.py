@@ -1,0 +1,275 @@
+"""Benchmark of the node graph (a script, not a test): ping-pong, lockstep step time, realtime timing.
+
+    python -m halfcar_ros.bench_graph [--out DIR] [--realtime-seconds 30] [--quick]
+
+(after ``colcon build`` and ``source install/setup.bash``; ``make bench`` calls :func:`run`).
+Side by side, in one run:
+
+* **ping-pong**: the bare rclpy round trip of a serialized ``Float64MultiArray`` of the state's
+  size (26 doubles, RELIABLE, raw bytes as the nodes send them), between two processes and within
+  one process, with ``SingleThreadedExecutor`` and ``EventsExecutor`` (median and p99 over
+  :data:`PINGS` round trips after a warm-up);
+* **lockstep step time**: wall time per plant step of the real graph, all four nodes in one process
+  (one Context, one EventsExecutor) and each node its own process (``run_graph``);
+* **realtime**: the plant's 1 kHz period error p50 / p99 / max and deadline misses over
+  ``--realtime-seconds`` of ``run_graph --mode realtime`` (plus the command age).
+
+Goals (issue 3): multi-process lockstep step time <= 1.5 x the best two-process ping-pong; realtime
+p99 period error <= 0.5 ms with <= 0.1 % deadline misses.  ROS_DOMAIN_IDs 90..99 are used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PINGS = 2000
+WARMUP = 200
+PING_TOPIC = "/bench/ping"
+PONG_TOPIC = "/bench/pong"
+_ROOT = Path(__file__).resolve().parent
+
+
+def _init(domain: int, discovery: str) -> Any:
+    import rclpy
+
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    return context
+
+
+def _executor(kind: str, context: Any) -> Any:
+    from rclpy.executors import SingleThreadedExecutor
+
+    from halfcar_ros.nodes.common import make_executor
+
+    return make_executor(context) if kind == "events" else SingleThreadedExecutor(context=context)
+
+
+def _qos() -> Any:
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _make_ponger(context: Any) -> Any:
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    node = rclpy.create_node("bench_pong", context=context)
+    pub = node.create_publisher(Float64MultiArray, PONG_TOPIC, _qos())
+    node.create_subscription(Float64MultiArray, PING_TOPIC, pub.publish, _qos(), raw=True)
+    return node
+
+
+def pong_main(kind: str, domain: int, seconds: float) -> int:
+    """The ponger process: echo every ping until killed or ``seconds`` pass."""
+    context = _init(domain, "LOCALHOST")
+    node = _make_ponger(context)
+    executor = _executor(kind, context)
+    executor.add_node(node)
+    deadline = time.monotonic() + seconds
+    try:
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    except KeyboardInterrupt:
+        pass
+    executor.shutdown()
+    node.destroy_node()
+    import rclpy
+
+    rclpy.shutdown(context=context)
+    return 0
+
+
+def ping_pong(kind: str, two_processes: bool, domain: int, pings: int = PINGS) -> dict[str, float]:
+    """Round-trip times [us] of ``pings`` sequential ping-pongs (median, p99, mean)."""
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    from halfcar_ros.topics import STATE
+
+    proc = None
+    context = _init(domain, "LOCALHOST" if two_processes else "OFF")
+    node = rclpy.create_node("bench_ping", context=context)
+    executor = _executor(kind, context)
+    pong_node = None
+    if two_processes:
+        env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "halfcar_ros.bench_graph", "pong", kind, str(domain)],
+            env=env,
+            cwd=str(_ROOT.parent),
+        )
+    else:
+        pong_node = _make_ponger(context)
+        executor.add_node(pong_node)
+    got: list[bytes] = []
+    pub = node.create_publisher(Float64MultiArray, PING_TOPIC, _qos())
+    sub = node.create_subscription(Float64MultiArray, PONG_TOPIC, got.append, _qos(), raw=True)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 60
+        while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        if pub.get_subscription_count() < 1:
+            raise RuntimeError("ping-pong: the ponger did not appear")
+        row = np.zeros(STATE.size)
+        rtts: list[float] = []
+        for i in range(WARMUP + pings):
+            row[1] = float(i)
+            blob = STATE.encode(row)
+            got.clear()
+            t0 = time.perf_counter()
+            pub.publish(blob)
+            limit = t0 + 2.0
+            while not got and time.perf_counter() < limit:
+                executor.spin_once(timeout_sec=0.5)
+            if not got:
+                raise RuntimeError(f"ping-pong: no answer to ping {i}")
+            if i >= WARMUP:
+                rtts.append(time.perf_counter() - t0)
+        us = np.asarray(rtts) * 1e6
+        return {
+            "median_us": float(np.median(us)),
+            "p99_us": float(np.percentile(us, 99)),
+            "mean_us": float(us.mean()),
+        }
+    finally:
+        if proc is not None:
+            proc.terminate()
+            proc.wait(timeout=10)
+        executor.shutdown()
+        node.destroy_node()
+        if pong_node is not None:
+            pong_node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def _params_file() -> str:
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        path = Path(get_package_share_directory("halfcar_ros")) / "config" / "halfcar.yaml"
+        if path.is_file():
+            return str(path)
+    except Exception:
+        pass
+    return str(_ROOT.parent / "config" / "halfcar.yaml")
+
+
+def lockstep_inprocess(duration: float, domain: int) -> dict[str, float]:
+    from halfcar_ros.nodes.inprocess import run_inprocess
+
+    result = run_inprocess(
+        _params_file(), {"sim.duration": duration, "sim.mode": "lockstep"}, domain_id=domain, collect=False
+    )
+    plant = result.summaries["plant_simulator"]
+    return {"step_time_us": float(plant["step_time_us"]), "steps": float(plant["steps_done"])}
+
+
+def run_graph(mode: str, duration: float, domain: int, fifo_priority: int = 0) -> dict[str, Any]:
+    """One ``run_graph`` run; the plant's summary."""
+    from halfcar_ros.cli.run_graph import package_lib_dir
+
+    with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
+        out = Path(tmp) / "run"
+        result = subprocess.run(
+            [
+                str(package_lib_dir() / "run_graph"),
+                "--params", _params_file(), "--controller", "composite", "--mode", mode,
+                "--duration", str(float(duration)), "--out", str(out), "--domain-id", str(domain),
+                "--no-record", "--quiet", "--fifo-priority", str(fifo_priority),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )  # fmt: skip
+        if result.returncode != 0:
+            raise RuntimeError(f"run_graph {mode} failed: {result.stderr.strip()}")
+        summary = json.loads((out / "summary.json").read_text())
+    plant: dict[str, Any] = summary["nodes"]["plant_simulator"]
+    plant["controller_compute_us_mean"] = summary["nodes"]["controller"].get("compute_us_mean")
+    return plant
+
+
+def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bool = False) -> dict[str, Any]:
+    """Every figure of the module docstring, as a dict (also written to ``<out>/bench_graph.json``)."""
+    pings = 300 if quick else PINGS
+    lock_s = 1.0 if quick else 5.0
+    results: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}}
+    pp: dict[str, Any] = {}
+    for i, (kind, two) in enumerate((k, t) for t in (True, False) for k in ("single", "events")):
+        key = f"{'two_processes' if two else 'one_process'}_{kind}"
+        pp[key] = ping_pong(kind, two, 90 + i, pings)
+    results["ping_pong"] = pp
+    lock: dict[str, Any] = {"duration_s": lock_s}
+    lock["one_process"] = lockstep_inprocess(lock_s, 94)
+    multi = run_graph("lockstep", lock_s, 95)
+    lock["multi_process"] = {
+        "step_time_us": multi.get("step_time_us"),
+        "controller_compute_us_mean": multi.get("controller_compute_us_mean"),
+    }
+    best_pp = min(pp["two_processes_single"]["median_us"], pp["two_processes_events"]["median_us"])
+    lock["multi_over_best_two_process_ping_pong"] = float(multi["step_time_us"]) / best_pp
+    lock["goal_ratio_max"] = 1.5
+    results["lockstep"] = lock
+    rt_s = 5.0 if quick else realtime_seconds
+    keys = (
+        "period_error_p50_ms",
+        "period_error_p99_ms",
+        "period_error_max_ms",
+        "lateness_p99_ms",
+        "lateness_max_ms",
+        "deadline_misses",
+        "deadline_miss_fraction",
+        "command_age_p50_ms",
+        "command_age_p99_ms",
+        "command_age_max_ms",
+        "fallback_steps",
+        "road_holds",
+        "ticks",
+        "scheduling",
+    )
+    realtime: dict[str, Any] = {
+        "duration_s": rt_s,
+        "rate_hz": 1000.0,
+        "goal_p99_ms_max": 0.5,
+        "goal_miss_fraction_max": 0.001,
+    }
+    for label, priority, domain in (("normal_scheduling", 0, 96), ("sched_fifo_50", 50, 97)):
+        plant = run_graph("realtime", rt_s, domain, fifo_priority=priority)
+        realtime[label] = {key: plant.get(key) for key in keys}
+    results["realtime"] = realtime
+    if out is not None:
+        folder = Path(out)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "bench_graph.json").write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list[:1] == ["pong"]:
+        return pong_main(args_list[1], int(args_list[2]), float(args_list[3]) if len(args_list) > 3 else 600.0)
+    parser = argparse.ArgumentParser(prog="bench_graph", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--out", help="folder for bench_graph.json")
+    parser.add_argument("--realtime-seconds", type=float, default=30.0)
+    parser.add_argument("--quick", action="store_true", help="fewer pings, 1 s lockstep, 5 s realtime")
+    args = parser.parse_args(args_list)
+    print(json.dumps(run(args.out, args.realtime_seconds, args.quick), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
