@@ -101,7 +101,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.reject("late", f"{ROAD.name}: row {k} arrived after the plant passed it (at step {self.runner.k})")
             return
         if k > self.runner.k + LOCKSTEP_DEPTH:
-            self.reject("out_of_window", f"{ROAD.name}: row {k} is too far ahead of the plant (at step {self.runner.k})")
+            self.reject("out_of_window", f"{ROAD.name}: row {k} is too far ahead (plant at step {self.runner.k})")
             return
         self.road_rows[k] = row
         if self.lockstep:
