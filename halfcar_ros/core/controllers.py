@@ -141,6 +141,7 @@ the estimates learn more slowly (bump: M_hat(5 s) = 1017 kg; ISO C: within 2 % a
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -274,7 +275,14 @@ class Controller:
 
         ``state_row`` is a STATE row (``topics.STATE`` order).  Both returned arrays are new.
         """
-        s = state_row.tolist()
+        uf, ur, cs = self.step_values(state_row.tolist())
+        u_cmd = np.empty(2)
+        u_cmd[0] = uf
+        u_cmd[1] = ur
+        return u_cmd, np.array(cs)
+
+    def step_values(self, s: Sequence[float]) -> tuple[float, float, tuple[float, ...]]:
+        """:meth:`step` on plain Python floats (the offline loop's hot path): ``(u_f, u_r, controller-state row)``."""
         t, k, zc, zcd, ph, phd, _, _, _, _, df, dr, dfd, drd, zcdd, phdd, _, _, uf, ur = s[:20]
         kf, kr, knf, knr, cf, cr, cfc, crc, asym, a, b, inv_ab, umax = self._model
         k1, k2, k3, k4, h, ih, hg1, hg2, kap1, kap2, lo1, hi1, lo2, hi2, dec, lam = self._gains
@@ -411,15 +419,10 @@ class Controller:
         else:
             uf = ur = u1 = u2 = sat = 0.0
 
-        u_cmd = np.empty(2)
-        u_cmd[0] = uf
-        u_cmd[1] = ur
-        return u_cmd, np.array(
-            (
-                t, k, theta1, theta2, e1, e2, e3, e4, zd, pd,
-                1.0 / theta1, 1.0 / theta2, zdd, pdd, u1, u2, Fz, Fphi,
-                P1, P2, W1, W2, sat, *_CS_PAD,
-            )
+        return uf, ur, (
+            t, k, theta1, theta2, e1, e2, e3, e4, zd, pd,
+            1.0 / theta1, 1.0 / theta2, zdd, pdd, u1, u2, Fz, Fphi,
+            P1, P2, W1, W2, sat, *_CS_PAD,
         )  # fmt: skip
 
 

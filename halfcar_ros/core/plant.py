@@ -481,9 +481,11 @@ class PlantRunner:
         the node's and are copied.
         """
         r = road_row.tolist() if isinstance(road_row, np.ndarray) else [float(v) for v in road_row]
-        return np.array(
-            self._row(self._x, self._uf, self._ur, r, self._k, self.h, command_age, passive_fallback), dtype=np.float64
-        )
+        return np.array(self.state_values(r, command_age, passive_fallback), dtype=np.float64)
+
+    def state_values(self, road: Sequence[float], command_age: float = 0.0, passive_fallback: float = 0.0) -> list[float]:
+        """:meth:`state_row` on plain Python floats (the offline loop's hot path): ``road`` is a ROAD row as a list."""
+        return list(self._row(self._x, self._uf, self._ur, road, self._k, self.h, command_age, passive_fallback))
 
     def advance(self, u_cmd: Sequence[float] | FloatArray, road_row: Sequence[float] | FloatArray) -> None:
         """Integrate step k -> k+1 with ``u_cmd = (u_f, u_r)`` [N] saturated to ±u_max and held.
@@ -496,6 +498,10 @@ class PlantRunner:
         else:
             uf, ur = float(u_cmd[0]), float(u_cmd[1])
         r = road_row.tolist() if isinstance(road_row, np.ndarray) else [float(v) for v in road_row]
+        self.advance_values(uf, ur, r)
+
+    def advance_values(self, uf: float, ur: float, r: Sequence[float]) -> None:
+        """:meth:`advance` on plain Python floats: command ``uf, ur`` [N], ``r`` the ROAD row of step k as a list."""
         if len(r) != _ROAD_SIZE:
             raise ValueError(f"road row: expected {_ROAD_SIZE} values, got {len(r)}")
         if r[1] != self._k:

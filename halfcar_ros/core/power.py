@@ -153,6 +153,10 @@ class PowerMonitor:
     def update(self, state_row: Sequence[float] | FloatArray) -> FloatArray:
         """Consume state row ``k`` and return power row ``k`` (fields of ``topics.POWER``)."""
         row = state_row.tolist() if isinstance(state_row, np.ndarray) else list(state_row)
+        return np.array(self.update_values(row))
+
+    def update_values(self, row: Sequence[float]) -> list[float]:
+        """:meth:`update` on plain Python floats (the offline loop's hot path)."""
         t, k, z_c_dot, z_f_dot, z_r_dot, d_f_dot, d_r_dot, u_f, u_r = _PICK(row)
         t = float(t)
         v_f = z_c_dot - z_f_dot
@@ -186,25 +190,22 @@ class PowerMonitor:
             p_avg_r = self.e_paper_r / elapsed
         else:
             p_avg, p_avg_f, p_avg_r = p_act, p_paper_f, p_paper_r
-        return np.array(
-            [
-                t,
-                k,
-                p_act,
-                self.e_act,
-                self.e_consumed,
-                self.e_regen,
-                p_paper_f,
-                p_paper_r,
-                p_avg,
-                self.e_paper_f,
-                self.e_paper_r,
-                p_avg_f,
-                p_avg_r,
-                self.u_sq_integral,
-            ],
-            dtype=np.float64,
-        )
+        return [
+            t,
+            k,
+            p_act,
+            self.e_act,
+            self.e_consumed,
+            self.e_regen,
+            p_paper_f,
+            p_paper_r,
+            p_avg,
+            self.e_paper_f,
+            self.e_paper_r,
+            p_avg_f,
+            p_avg_r,
+            self.u_sq_integral,
+        ]
 
 
 def power_arrays(state: dict[str, FloatArray], params: Params | VehicleParams) -> dict[str, FloatArray]:

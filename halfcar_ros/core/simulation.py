@@ -18,7 +18,7 @@ controller-state samples (t_0 .. t_(N-1)), with N = ``sim.steps``.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -70,33 +70,40 @@ def simulate(params: Params, progress: ProgressCallback | None = None, progress_
     monitor = PowerMonitor(params)
 
     road_rows = np.asarray(road.rows(n_steps + 1, dt), dtype=np.float64)
-    state_rows = np.empty((n_steps + 1, STATE.size))
-    power_rows = np.empty((n_steps + 1, POWER.size))
-    command_rows = np.empty((n_steps, COMMAND.size))
-    cs_rows = np.empty((n_steps, CONTROLLER_STATE.size))
     if road_rows.shape != (n_steps + 1, ROAD.size):
         raise ValueError(f"road rows have shape {road_rows.shape}, expected {(n_steps + 1, ROAD.size)}")
+    road_values = road_rows.tolist()
+    # The hot loop runs on plain Python floats (the *_values methods); arrays are built once at the end.
+    state_values: list[list[float]] = []
+    power_values: list[Sequence[float]] = []
+    command_values: list[tuple[float, float, float, float]] = []
+    cs_values: list[tuple[float, ...]] = []
+    state_of = plant.state_values
+    advance = plant.advance_values
+    control = controller.step_values
+    power_of = monitor.update_values
 
     started = time.perf_counter()
     for k in range(n_steps + 1):
-        road_row = road_rows[k]
-        state_row = plant.state_row(road_row)
-        state_rows[k] = state_row
-        power_rows[k] = monitor.update(state_row)
+        road_row = road_values[k]
+        state_row = state_of(road_row)
+        state_values.append(state_row)
+        power_values.append(power_of(state_row))
         if k == n_steps:
             break
-        u_cmd, cs_row = controller.step(state_row)
-        command_rows[k, 0] = state_row[0]
-        command_rows[k, 1] = k
-        command_rows[k, 2] = u_cmd[0]
-        command_rows[k, 3] = u_cmd[1]
-        cs_rows[k] = cs_row
-        plant.advance(u_cmd, road_row)
+        u_f, u_r, cs_row = control(state_row)
+        command_values.append((state_row[0], float(k), u_f, u_r))
+        cs_values.append(cs_row)
+        advance(u_f, u_r, road_row)
         if progress is not None and k % progress_every == 0:
             progress(k, n_steps)
     wall = time.perf_counter() - started
     if progress is not None:
         progress(n_steps, n_steps)
+    state_rows = np.array(state_values, dtype=np.float64).reshape(-1, STATE.size)
+    power_rows = np.array(power_values, dtype=np.float64).reshape(-1, POWER.size)
+    command_rows = np.array(command_values, dtype=np.float64).reshape(-1, COMMAND.size)
+    cs_rows = np.array(cs_values, dtype=np.float64).reshape(-1, CONTROLLER_STATE.size)
     return RunResult(
         params=params,
         topics={
