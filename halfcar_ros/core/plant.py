@@ -483,7 +483,9 @@ class PlantRunner:
         r = road_row.tolist() if isinstance(road_row, np.ndarray) else [float(v) for v in road_row]
         return np.array(self.state_values(r, command_age, passive_fallback), dtype=np.float64)
 
-    def state_values(self, road: Sequence[float], command_age: float = 0.0, passive_fallback: float = 0.0) -> list[float]:
+    def state_values(
+        self, road: Sequence[float], command_age: float = 0.0, passive_fallback: float = 0.0
+    ) -> list[float]:
         """:meth:`state_row` on plain Python floats (the offline loop's hot path): ``road`` is a ROAD row as a list."""
         return list(self._row(self._x, self._uf, self._ur, road, self._k, self.h, command_age, passive_fallback))
 
