@@ -21,6 +21,8 @@ from __future__ import annotations
 import functools
 import mmap
 import os
+import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -159,7 +161,7 @@ class _McapContent:
     complete: bool = True
 
 
-def _read_mcap(buf: memoryview, source: Path, allow_incomplete: bool) -> _McapContent:
+def _read_mcap(buf: memoryview, source: Path, allow_incomplete: bool, verify_crc: bool = False) -> _McapContent:
     try:
         result = scan(buf)
     except McapFormatError as exc:
@@ -185,6 +187,8 @@ def _read_mcap(buf: memoryview, source: Path, allow_incomplete: bool) -> _McapCo
                 records = chunk.decompressed()
             except McapFormatError as exc:
                 raise BagError(source, str(exc)) from None
+            if verify_crc and chunk.uncompressed_crc and zlib.crc32(records) != chunk.uncompressed_crc:
+                raise BagError(source, f"chunk at byte {start - 9}: CRC mismatch (corrupt file)")
             arr = np.frombuffer(records, dtype=np.uint8)
             pending = (arr, memoryview(records))
             indexed = False
@@ -386,12 +390,18 @@ def _decode_strings(fr: _Frames) -> npt.NDArray[np.object_]:
 # ------------------------------------------------------------------------------------------ API
 
 
-def load_bag(path: str | os.PathLike[str], topics: list[str] | None = None, allow_incomplete: bool = False) -> Bag:
+def load_bag(
+    path: str | os.PathLike[str],
+    topics: list[str] | None = None,
+    allow_incomplete: bool = False,
+    verify_crc: bool = False,
+) -> Bag:
     """Load a bag directory (or one ``.mcap`` file) into numpy arrays per topic and field.
 
     ``topics`` restricts decoding to those topics.  A bag whose recording was cut short raises
     :class:`BagError` (run ``bag_repair``) unless ``allow_incomplete`` (then only the complete
-    chunks are read; the metadata may be provisional).
+    chunks are read; the metadata may be provisional).  ``verify_crc`` checks every chunk's CRC
+    (about a third slower; off by default, as in rosbags).
     """
     try:
         bag_dir, info, files = bag_files(path)
@@ -411,7 +421,9 @@ def load_bag(path: str | os.PathLike[str], topics: list[str] | None = None, allo
                 raise BagError(file, "empty MCAP file")
             mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         try:
-            _load_file(bag, memoryview(mm), file, topics, allow_incomplete)
+            _load_file(bag, memoryview(mm), file, topics, allow_incomplete, verify_crc)
+        except (IndexError, struct.error, UnicodeDecodeError, McapFormatError) as exc:
+            raise BagError(file, f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
         finally:
             try:
                 mm.close()
@@ -420,8 +432,10 @@ def load_bag(path: str | os.PathLike[str], topics: list[str] | None = None, allo
     return bag
 
 
-def _load_file(bag: Bag, buf: memoryview, file: Path, wanted: list[str] | None, allow_incomplete: bool) -> None:
-    content = _read_mcap(buf, file, allow_incomplete)
+def _load_file(
+    bag: Bag, buf: memoryview, file: Path, wanted: list[str] | None, allow_incomplete: bool, verify_crc: bool
+) -> None:
+    content = _read_mcap(buf, file, allow_incomplete, verify_crc)
     if not bag.custom_data and MCAP_CUSTOM_DATA_RECORD in content.metadata:
         bag.custom_data = dict(content.metadata[MCAP_CUSTOM_DATA_RECORD])
     for cid, ch in content.channels.items():

@@ -206,3 +206,26 @@ def test_string_topics_are_decoded_and_their_definition_is_looked_up(tmp_path):
     with AnyReader([tmp_path / "b"], default_typestore=TYPESTORE) as reader:  # checks the RIHS01 hash too
         got = [reader.deserialize(raw, c.msgtype).data for c, _t, raw in reader.messages()]
     assert got == texts
+
+
+def test_corrupt_chunk_is_detected_with_verify_crc(tmp_path, make_reference):
+    import shutil
+
+    ref = make_reference(tmp_path / "c", n=40, chunk_size=4096)
+    bad = tmp_path / "bad"
+    shutil.copytree(ref.path, bad)
+    data = bytearray((bad / "c_0.mcap").read_bytes())
+    data[len(data) // 3] ^= 0xFF  # inside a chunk's message data
+    (bad / "c_0.mcap").write_bytes(bytes(data))
+    with pytest.raises(BagError, match="CRC"):
+        load_bag(bad, verify_crc=True)
+    assert load_bag(ref.path, verify_crc=True).message_count == len(ref.order)
+
+
+def test_benchmark_runs_and_reports_rates():
+    from halfcar_ros.bag.bench import run_benchmark
+
+    result = run_benchmark(steps=60, repeat=1)
+    assert result["messages"] == 61 * 6
+    assert result["load_msgs_per_s"] > 0 and result["rosbags_msgs_per_s"] > 0 and result["write_msgs_per_s"] > 0
+    assert 0 < result["repair_recovered_messages"] <= result["messages"]
