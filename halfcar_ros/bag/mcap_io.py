@@ -243,9 +243,7 @@ class McapWriter:
         start = min(min(t) for t in times)
         end = max(max(t) for t in times)
         content = (
-            struct.pack("<QQQI", start, end, len(records), crc)
-            + _string(self.compression)
-            + _U64.pack(len(payload))
+            struct.pack("<QQQI", start, end, len(records), crc) + _string(self.compression) + _U64.pack(len(payload))
         )
         chunk_head = _RECORD_PREFIX.pack(OP_CHUNK, len(content) + len(payload)) + content
         chunk_offset = self._pos
@@ -302,17 +300,21 @@ class McapWriter:
             groups.append((OP_CHANNEL, b"".join(self._channel_records)))
         counts = b"".join(_U16.pack(cid) + _U64.pack(n) for cid, n in self.channel_counts.items())
         start = self.start_time if self.message_count else 0
-        stats = struct.pack(
-            "<QHIIIIQQ",
-            self.message_count,
-            len(self._schemas),
-            len(self._channel_records),
-            0,
-            len(self._metadata_index),
-            len(self._chunks),
-            start,
-            self.end_time,
-        ) + _U32.pack(len(counts)) + counts
+        stats = (
+            struct.pack(
+                "<QHIIIIQQ",
+                self.message_count,
+                len(self._schemas),
+                len(self._channel_records),
+                0,
+                len(self._metadata_index),
+                len(self._chunks),
+                start,
+                self.end_time,
+            )
+            + _U32.pack(len(counts))
+            + counts
+        )
         groups.append((OP_STATISTICS, _record(OP_STATISTICS, stats)))
         if self._chunks:
             groups.append((OP_CHUNK_INDEX, b"".join(_chunk_index_record(c) for c in self._chunks)))

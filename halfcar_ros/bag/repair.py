@@ -112,8 +112,11 @@ class RepairReport:
             lines.append(
                 f"{f.name}: recording cut short (no MCAP summary/footer); recovered {f.messages} complete messages "
                 f"({topics}) from {f.chunks} complete chunks"
-                + (f" and {f.partial_chunk_messages} from a chunk cut off at the end" if f.partial_chunk_messages
-                   else "")
+                + (
+                    f" and {f.partial_chunk_messages} from a chunk cut off at the end"
+                    if f.partial_chunk_messages
+                    else ""
+                )
             )
             lines.append(f"{f.name}: {f.incomplete_bytes} bytes at the end of the file were incomplete and dropped")
             if f.bad_chunks:
@@ -331,8 +334,7 @@ def _consistent(info: dict[str, Any] | None, doc: dict[str, Any]) -> bool:
     assert isinstance(new, dict)
     try:
         old_counts = {
-            e["topic_metadata"]["name"]: int(e["message_count"])
-            for e in info.get("topics_with_message_count") or []
+            e["topic_metadata"]["name"]: int(e["message_count"]) for e in info.get("topics_with_message_count") or []
         }
         new_counts = {e["topic_metadata"]["name"]: e["message_count"] for e in new["topics_with_message_count"]}
         return bool(

@@ -253,9 +253,7 @@ class BagWriter:
     @property
     def message_count(self) -> int:
         """Messages written so far (flushed or pending)."""
-        return self._mcap.message_count + sum(
-            len(ch.index) // 2 for ch in self._mcap._channels.values()
-        )
+        return self._mcap.message_count + sum(len(ch.index) // 2 for ch in self._mcap._channels.values())
 
     # ------------------------------------------------------------------ close
     def close(self) -> None:

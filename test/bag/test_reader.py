@@ -121,8 +121,10 @@ def test_zstd_and_lz4_chunks(tmp_path, make_reference):
         expected, _stamps = rosbags_decode(ref.path)
         for topic in LAYOUTS:
             assert np.array_equal(bits(bag.rows[topic]), bits(ref.rows[topic]))
-            assert np.array_equal(bits(bag.topics[topic]["z_rf" if topic.endswith("road") else "t"]),
-                                  bits(expected[topic]["z_rf" if topic.endswith("road") else "t"]))
+            assert np.array_equal(
+                bits(bag.topics[topic]["z_rf" if topic.endswith("road") else "t"]),
+                bits(expected[topic]["z_rf" if topic.endswith("road") else "t"]),
+            )
 
 
 def test_incomplete_bag_is_refused_with_a_hint(tmp_path):

@@ -86,7 +86,7 @@ def test_sigkill_loses_at_most_the_last_flush_interval(tmp_path):
     expected = np.full((n, STATE.size), 0.5) * np.arange(n)[:, None]
     expected[:, 1] = np.arange(n)
     assert np.array_equal(bag.rows[STATE.name], expected)
-    assert np.array_equal(bag.timestamps[STATE.name], bag.timestamps[CLOCK_TOPIC][: n])
+    assert np.array_equal(bag.timestamps[STATE.name], bag.timestamps[CLOCK_TOPIC][:n])
     # every message handed to the writer before kill_time - flush_interval was recovered
     old_enough = [step for step, t in progress if t <= kill_ns - 1_000_000_000]
     assert old_enough, "the writer ran less than a flush interval"

@@ -92,8 +92,9 @@ def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
         rclpy.shutdown(context=context)
     bag = load_bag(out)
     assert np.array_equal(bag.rows[STATE.name], rows)
-    assert np.array_equal(bag.topics[CLOCK_TOPIC]["sec"] * 10**9 + bag.topics[CLOCK_TOPIC]["nanosec"],
-                          np.arange(300) * 1_000_000)
+    assert np.array_equal(
+        bag.topics[CLOCK_TOPIC]["sec"] * 10**9 + bag.topics[CLOCK_TOPIC]["nanosec"], np.arange(300) * 1_000_000
+    )
     assert bag.topics["/halfcar/status_test"]["data"].tolist() == ['{"event": "x"}']
     assert "/not_recorded" not in bag.topics
     qos = bag.qos[STATE.name][0]
