@@ -17,7 +17,8 @@
   road, from the parameters this node was given (pass it the run's params file).
 * Durability: the open chunk is written and flushed every ``flush_interval`` s (also while no
   messages arrive), so a SIGKILL loses at most that much; ``bag_repair`` completes such a bag.
-  SIGINT / SIGTERM close the bag completely (summary, footer, final ``metadata.yaml``).
+  SIGINT / SIGTERM close the bag completely (summary, footer, final ``metadata.yaml``), after
+  recording what is still queued in the middleware (:meth:`RecorderNode.drain`).
 * ``output`` must not exist (exit code 2, one line; never overwritten); empty: a new
   ``rosbag2_YYYY_MM_DD-HH_MM_SS`` directory in the working directory, as ``ros2 bag record`` names it.
 """
@@ -122,6 +123,7 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.output = Path(output)
         self.counts: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
+        self._callbacks: dict[str, Callable[[bytes], None]] = {}
         self._types: dict[str, str] = {}
         self._added: set[str] = set()
         for topic, msgtype in KNOWN_TYPES.items():
@@ -168,7 +170,9 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
             return
         self._types[topic] = msgtype
         self.counts[topic] = 0
-        self._subs[topic] = self.create_subscription(cls, topic, self._callback(topic), qos, raw=True)
+        callback = self._callback(topic)
+        self._callbacks[topic] = callback
+        self._subs[topic] = self.create_subscription(cls, topic, callback, qos, raw=True)
 
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         counts = self.counts
@@ -196,6 +200,36 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if self.bag is not None:
             self.bag.poll()
 
+    def drain(self) -> int:
+        """Record every message already received by the middleware but not yet handed to a callback.
+
+        At the end of a run the publishers have waited for their messages to be acknowledged, which
+        means they are in this node's reader queues -- not that the executor has delivered them.
+        """
+        total = 0
+        while self.bag is not None:
+            taken = 0
+            for topic, sub in self._subs.items():
+                if sub is None:
+                    continue
+                callback = self._callbacks[topic]
+                while True:
+                    try:
+                        with sub.handle:
+                            info = sub.handle.take_message(sub.msg_type, sub.raw)
+                    except Exception:  # the subscription is gone or the context shut down
+                        break
+                    if info is None:
+                        break
+                    callback(info[0])
+                    taken += 1
+            total += taken
+            if taken == 0:
+                break
+        if total:
+            self.extra["drained_at_close"] = total
+        return total
+
     def close_bag(self) -> None:
         """Write the last chunk, the MCAP summary and the final metadata.yaml (idempotent)."""
         bag, self.bag = self.bag, None
@@ -205,6 +239,7 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def finish(self) -> None:
         super().finish()
+        self.drain()
         self.close_bag()
 
     def destroy_node(self) -> None:

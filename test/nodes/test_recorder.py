@@ -196,3 +196,38 @@ def test_existing_output_directory_exits_2_with_one_line(tmp_path):
     err = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(err) == 1 and "already exists" in err[0], result.stderr
     assert list(out.iterdir()) == []
+
+
+def test_finish_records_what_is_still_queued(tmp_path, monkeypatch):
+    """Acknowledged but not yet delivered messages (the executor did not spin) are recorded at close."""
+    from std_msgs.msg import Float64MultiArray
+
+    from halfcar_ros.nodes.recorder import RecorderNode
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=37)
+    out = tmp_path / "drain"
+    recorder = source = None
+    try:
+        recorder = RecorderNode(
+            context=context, parameter_overrides=flat_overrides({"output": str(out), "sim.mode": "realtime"})
+        )
+        source = rclpy.create_node("source", context=context)
+        pub = source.create_publisher(Float64MultiArray, STATE.name, qos_for("realtime"))
+        deadline = time.monotonic() + 20
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.5)
+        rows = _rows(50)
+        for blob in STATE.encode_many(rows):
+            pub.publish(blob)
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+        recorder.finish()  # never spun: everything comes from the drain
+        assert recorder.extra.get("drained_at_close") == 50
+    finally:
+        for node in (recorder, source):
+            if node is not None:
+                node.destroy_node()
+        rclpy.shutdown(context=context)
+    assert np.array_equal(load_bag(out).rows[STATE.name], rows)
