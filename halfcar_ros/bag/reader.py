@@ -23,7 +23,7 @@ import mmap
 import os
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -469,26 +469,80 @@ def _load_file(
             raise BagError(file, str(exc)) from None
 
 
-def iter_raw_messages(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, bytes]]:
+def iter_raw_messages(
+    path: str | os.PathLike[str], topics: Sequence[str] | None = None
+) -> Iterator[tuple[str, int, bytes]]:
     """(topic, log time [ns], CDR bytes) of every message of a complete bag, in log-time order.
 
     Messages with equal log times keep their order in the file (the order they were written).
-
-    For a player: the bytes go straight to an rclpy publisher of the serialized message.
+    Streams chunk by chunk (memory: the chunks whose time ranges overlap, one chunk for bags
+    written by :class:`BagWriter`), for a player: the bytes go straight to an rclpy publisher of
+    the serialized message.  ``topics`` restricts the output to those topics.
     """
     _bag_dir, _info, files = bag_files(path)
-    entries: list[tuple[int, int, int, str, bytes]] = []
-    for index, file in enumerate(files):
-        data = file.read_bytes()
-        content = _read_mcap(memoryview(data), file, allow_incomplete=False)
-        for cid, ch in content.channels.items():
-            fr = _channel_frames(content.data.get(cid, _ChannelData()))
-            if fr.frame is not None:
-                blobs = [r.tobytes() for r in fr.frame]
-            else:
-                blobs = fr.blobs or []
-            for t, p, b in zip(fr.times.tolist(), fr.positions.tolist(), blobs, strict=True):
-                entries.append((t, index, p, ch.topic, b))
-    entries.sort(key=lambda e: (e[0], e[1], e[2]))  # log time, then file order
-    for t, _f, _p, topic, b in entries:
-        yield topic, t, b
+    wanted = set(topics) if topics is not None else None
+    for file in files:
+        with open(file, "rb") as f:
+            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        try:
+            yield from _stream_file(memoryview(mm), file, wanted)
+        finally:
+            try:
+                mm.close()
+            except BufferError:
+                pass
+
+
+def _stream_file(buf: memoryview, file: Path, wanted: set[str] | None) -> Iterator[tuple[str, int, bytes]]:
+    try:
+        result = scan(buf)
+    except McapFormatError as exc:
+        raise BagError(file, str(exc)) from None
+    if not result.has_footer:
+        raise BagError(file, "MCAP file has no footer (the recording was cut short); run bag_repair on the bag")
+    topic_of: dict[int, str] = {}
+    pending: list[tuple[int, int, str, bytes]] = []  # (log time, position, topic, data)
+    pending_end = -1
+
+    def take(records: memoryview, ordinal: int) -> list[tuple[int, int, str, bytes]]:
+        out = []
+        for opcode, start, end in iter_chunk_records(records):
+            if opcode == OP_MESSAGE:
+                cid, _seq, log_time, _pub, data = parse_message(records[start:end])
+                topic = topic_of.get(cid)
+                if topic is not None and (wanted is None or topic in wanted):
+                    out.append((log_time, (ordinal << 32) | start, topic, bytes(data)))
+            elif opcode == OP_CHANNEL:
+                c = parse_channel(records[start:end])
+                topic_of[c.id] = c.topic
+        return out
+
+    ordinal = 0
+    for opcode, start, end in result.records:
+        content = buf[start:end]
+        if opcode == OP_CHANNEL:
+            c = parse_channel(content)
+            topic_of[c.id] = c.topic
+            continue
+        if opcode == OP_CHUNK:
+            chunk = parse_chunk(content)
+            first = chunk.start_time
+            ordinal += 1
+            batch = take(memoryview(chunk.decompressed()), ordinal)
+        elif opcode == OP_MESSAGE:
+            ordinal += 1
+            batch = take(buf[start - 9 : end], ordinal)
+            first = batch[0][0] if batch else pending_end
+        else:
+            continue
+        if pending and first >= pending_end:  # nothing later can precede what is pending
+            pending.sort(key=lambda e: (e[0], e[1]))
+            for t, _p, topic, data in pending:
+                yield topic, t, data
+            pending = []
+        pending.extend(batch)
+        if batch:
+            pending_end = max(pending_end, max(e[0] for e in batch))
+    pending.sort(key=lambda e: (e[0], e[1]))
+    for t, _p, topic, data in pending:
+        yield topic, t, data

@@ -231,3 +231,30 @@ def test_benchmark_runs_and_reports_rates():
     assert result["messages"] == 61 * 6
     assert result["load_msgs_per_s"] > 0 and result["rosbags_msgs_per_s"] > 0 and result["write_msgs_per_s"] > 0
     assert 0 < result["repair_recovered_messages"] <= result["messages"]
+
+
+def test_out_of_order_timestamps_across_overlapping_chunks(tmp_path):
+    """Receive times need not be monotonic: both the loader and the stream come out in log-time order."""
+    from mcap.reader import make_reader
+
+    rng = np.random.default_rng(9)
+    stamps = rng.permutation(400) * 1000 + 5
+    rows = _state_rows(400)
+    with BagWriter(tmp_path / "b", chunk_size=3000) as bag:
+        bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY)
+        for t, blob in zip(stamps, STATE.encode_many(rows), strict=True):
+            bag.write(STATE.name, int(t), blob)
+    order = np.argsort(stamps)
+    loaded = load_bag(tmp_path / "b")
+    assert np.array_equal(loaded.timestamps[STATE.name], stamps[order])
+    assert np.array_equal(loaded.rows[STATE.name], rows[order])
+    streamed = list(iter_raw_messages(tmp_path / "b"))
+    with open(tmp_path / "b" / "b_0.mcap", "rb") as f:
+        reference = [(ch.topic, m.log_time, m.data) for _s, ch, m in make_reader(f).iter_messages(log_time_order=True)]
+    assert streamed == reference
+
+
+def _state_rows(n: int) -> np.ndarray:
+    rows = np.random.default_rng(n).standard_normal((n, STATE.size))
+    rows[:, 1] = np.arange(n)
+    return rows
