@@ -485,9 +485,9 @@ class PlantRunner:
 
     def state_values(
         self, road: Sequence[float], command_age: float = 0.0, passive_fallback: float = 0.0
-    ) -> list[float]:
+    ) -> tuple[float, ...]:
         """:meth:`state_row` on plain Python floats (the offline loop's hot path): ``road`` is a ROAD row as a list."""
-        return list(self._row(self._x, self._uf, self._ur, road, self._k, self.h, command_age, passive_fallback))
+        return self._row(self._x, self._uf, self._ur, road, self._k, self.h, command_age, passive_fallback)
 
     def advance(self, u_cmd: Sequence[float] | FloatArray, road_row: Sequence[float] | FloatArray) -> None:
         """Integrate step k -> k+1 with ``u_cmd = (u_f, u_r)`` [N] saturated to ±u_max and held.

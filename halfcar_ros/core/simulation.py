@@ -6,7 +6,7 @@ reproduces this run to round-off::
     for k in 0..N:
         road_row  = road.row(k)                  # road over [t_k, t_(k+1)]   (road_profile)
         state_row = plant.state_row(road_row)    # state at t_k               (plant_simulator)
-        power_row = monitor.update(state_row)    #                            (power_monitor)
+        power_row = monitor.update(state_row)    # (power_monitor; offline: vectorised after the loop)
         if k == N: stop
         u, cs_row = controller.step(state_row)   # command for step k         (controller)
         plant.advance(u, road_row)               # integrate [t_k, t_(k+1)]   (plant_simulator)
@@ -18,7 +18,7 @@ controller-state samples (t_0 .. t_(N-1)), with N = ``sim.steps``.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,7 +26,7 @@ import numpy as np
 from halfcar_ros.core.controllers import make_controller
 from halfcar_ros.core.params import Params
 from halfcar_ros.core.plant import PlantRunner
-from halfcar_ros.core.power import PowerMonitor
+from halfcar_ros.core.power import power_arrays
 from halfcar_ros.core.roads import make_road
 from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, LAYOUTS, POWER, ROAD, STATE, FloatArray
 
@@ -67,28 +67,24 @@ def simulate(params: Params, progress: ProgressCallback | None = None, progress_
     road = make_road(params)
     plant = PlantRunner(params)
     controller = make_controller(params)
-    monitor = PowerMonitor(params)
 
     road_rows = np.asarray(road.rows(n_steps + 1, dt), dtype=np.float64)
     if road_rows.shape != (n_steps + 1, ROAD.size):
         raise ValueError(f"road rows have shape {road_rows.shape}, expected {(n_steps + 1, ROAD.size)}")
     road_values = road_rows.tolist()
     # The hot loop runs on plain Python floats (the *_values methods); arrays are built once at the end.
-    state_values: list[list[float]] = []
-    power_values: list[Sequence[float]] = []
+    state_values: list[tuple[float, ...]] = []
     command_values: list[tuple[float, float, float, float]] = []
     cs_values: list[tuple[float, ...]] = []
     state_of = plant.state_values
     advance = plant.advance_values
     control = controller.step_values
-    power_of = monitor.update_values
 
     started = time.perf_counter()
     for k in range(n_steps + 1):
         road_row = road_values[k]
         state_row = state_of(road_row)
         state_values.append(state_row)
-        power_values.append(power_of(state_row))
         if k == n_steps:
             break
         u_f, u_r, cs_row = control(state_row)
@@ -101,7 +97,11 @@ def simulate(params: Params, progress: ProgressCallback | None = None, progress_
     if progress is not None:
         progress(n_steps, n_steps)
     state_rows = np.array(state_values, dtype=np.float64).reshape(-1, STATE.size)
-    power_rows = np.array(power_values, dtype=np.float64).reshape(-1, POWER.size)
+    # The power monitor is causal and has no effect on the loop, so it runs once over the whole
+    # state history: power_arrays is PowerMonitor.update's formulas vectorised (equal to round-off).
+    state_fields = {name: state_rows[:, i] for i, name in enumerate(STATE.fields)}
+    power_fields = power_arrays(state_fields, params)
+    power_rows = np.column_stack([power_fields[name] for name in POWER.fields])
     command_rows = np.array(command_values, dtype=np.float64).reshape(-1, COMMAND.size)
     cs_rows = np.array(cs_values, dtype=np.float64).reshape(-1, CONTROLLER_STATE.size)
     return RunResult(
