@@ -58,8 +58,10 @@ from halfcar_ros.bag.metadata import (
     QosProfile,
     load_metadata_text,
     parse_qos,
+    yaml_load,
 )
 from halfcar_ros.bag.writer import BagError
+from halfcar_ros.core.params import Params, params_from_mapping
 from halfcar_ros.topics import (
     CLOCK_TYPE,
     FLOAT64_MULTI_ARRAY,
@@ -109,12 +111,41 @@ class Bag:
         """The run's parameters as a params-file text, if the recorder stored them."""
         return self.custom_data.get(KEY_PARAMS)
 
+    def params(self) -> Params:
+        """The run's validated core parameters from ``custom_data`` (BagError if the bag has none).
+
+        A CSV road must still exist at its recorded (absolute) path: the parameters are validated
+        exactly as when the run was made.
+        """
+        text = self.params_yaml
+        if text is None:
+            raise BagError(self.path, f"custom_data has no {KEY_PARAMS} (not recorded by halfcar_ros?)")
+        source = f"{self.path}: custom_data {KEY_PARAMS}"
+        try:
+            doc = yaml_load(text)
+        except Exception as exc:
+            raise BagError(self.path, f"{KEY_PARAMS} is not valid YAML: {' '.join(str(exc).split())}") from None
+        flat: dict[str, object] = {}
+        if isinstance(doc, dict):
+            for section in doc.values():  # "/**" (and node sections, which dump_params_yaml does not write)
+                tree = section.get("ros__parameters", {}) if isinstance(section, dict) else {}
+                _flatten_into(tree, "", flat)
+        return params_from_mapping(flat, source)
+
     def field(self, topic: str, name: str) -> npt.NDArray[Any]:
         try:
             return self.topics[topic][name]
         except KeyError:
             known = ", ".join(self.topics.get(topic, {})) or "none"
             raise KeyError(f"{self.path}: topic {topic} has no field {name!r} (fields: {known})") from None
+
+
+def _flatten_into(tree: object, prefix: str, out: dict[str, object]) -> None:
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            _flatten_into(value, f"{prefix}{key}." if isinstance(value, dict) else f"{prefix}{key}", out)
+    elif prefix:
+        out[prefix] = tree
 
 
 # ----------------------------------------------------------------------------------------- files

@@ -64,3 +64,4 @@ def test_write_run_of_a_short_simulation(tmp_path):
     assert custom["halfcar_ros.mode"] == "offline"
     assert custom["halfcar_ros.controller"] == params.controller.algorithm
     assert yaml.safe_load(custom["halfcar_ros.params"])["/**"]["ros__parameters"]["sim"]["duration"] == 0.05
+    assert bag.params().flat() == params.flat()  # the run's parameters come back validated
