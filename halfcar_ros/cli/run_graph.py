@@ -218,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--fifo-priority",
         type=int,
         default=0,
-        help="realtime: run the plant and the controller under SCHED_FIFO at this priority (0: off)",
+        help="run the plant and the controller under SCHED_FIFO at this priority (0: off)",
     )
     parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
     parser.add_argument("--quiet", action="store_true", help="no progress output")

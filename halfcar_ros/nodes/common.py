@@ -72,7 +72,7 @@ EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 
 #: lockstep QoS history depth (messages kept by each writer for late or slow readers).
-LOCKSTEP_DEPTH = 1000
+LOCKSTEP_DEPTH = 10000
 #: realtime QoS history depth.
 REALTIME_DEPTH = 100
 #: lockstep: how long the plant waits for its peers (subscribers, the first road row, a command
@@ -92,7 +92,7 @@ _FIFO = ParamSpec(
     "sched_fifo_priority",
     0,
     "",
-    "realtime: run the process under SCHED_FIFO at this priority (1..99; 0: normal scheduling); "
+    "run the process under SCHED_FIFO at this priority (1..99; 0: normal scheduling); "
     "needs CAP_SYS_NICE, else a warning and normal scheduling",
     low=0,
     high=99,
@@ -844,7 +844,7 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
 
     sched_note = ""
     priority = int(local.get("sched_fifo_priority", 0) or 0)  # type: ignore[call-overload]
-    if priority and params.sim.mode == "realtime":
+    if priority:
         # before rclpy.init, so that the DDS threads created there inherit the policy
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))

@@ -11,8 +11,11 @@ lockstep protocol (the plant owns time)
 1. Start-up: wait until ``/halfcar/state`` has ``wait_for_subscribers`` matched subscribers
    (default 3: road_profile, controller and power_monitor; ``run_graph`` adds the recorder), ``/halfcar/command``
    has a publisher and road row 0 has arrived (at most :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`).
-2. Step k: when road row k is there, publish ``/clock`` = t_k and state k; when command k (matched
-   by its ``k`` field) is there too, ``advance(u_k, road_k)`` to k + 1, and repeat.
+2. Step k: when road row k is there, publish state k and ``/clock`` = t_k; when command k (matched
+   by its ``k`` field) is there too -- and, if a power monitor was present at start, its power
+   row k - :data:`POWER_LAG` (flow control: the power monitor can never fall so far behind that a
+   state leaves the writer's history, yet it stays off the critical path) -- ``advance(u_k,
+   road_k)`` to k + 1, and repeat.
 3. End: state N is published (the others stop on k = N: the controller computes no command for it,
    the power monitor answers it, the road stops), every reader's acknowledgement is awaited, the
    node exits 0.
@@ -47,11 +50,13 @@ import numpy as np
 
 from halfcar_ros.core.plant import PlantRunner
 from halfcar_ros.nodes.common import LOCKSTEP_DEPTH, STARTUP_TIMEOUT_S, make_node_class, run_node
-from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, STATE, FloatArray, encode_clock
+from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, POWER, ROAD, STATE, FloatArray, encode_clock
 
 HalfcarNode = make_node_class()
 
 _ZERO = np.zeros(2, dtype=np.float64)
+#: lockstep flow control: how many steps the power monitor may lag behind the plant (<< QoS depth).
+POWER_LAG = 100
 
 
 class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
@@ -78,6 +83,11 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.last_progress = time.monotonic()
         self.road_sub = self.subscribe(ROAD, self.on_road)
         self.command_sub = self.subscribe(COMMAND, self.on_command)
+        # lockstep flow control: when a power monitor is present at start, step k + 1 also waits
+        # for its power row k, so it can never fall behind (and lose a state from the history).
+        self.power_sub = self.subscribe(POWER, self.on_power) if self.lockstep else None
+        self.gate_power = False
+        self.power_k = -1
         # realtime bookkeeping
         self.applied_age = 0.0
         self.applied_fallback = 0.0
@@ -123,6 +133,14 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 return
             self.command = row
 
+    def on_power(self, row: FloatArray) -> None:
+        k = self.accept_index(POWER, row)
+        if k is None:
+            return
+        self.power_k = k
+        if self.gate_power:
+            self.pump()
+
     # -- lockstep ----------------------------------------------------------------------------
     def peers_ready(self) -> bool:
         """lockstep start-up condition (see the module docstring)."""
@@ -164,7 +182,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                     self.finish()
                     return
             command = self.command
-            if command is None:
+            if command is None or (self.gate_power and self.power_k < k - POWER_LAG):
                 return
             road = self.road_rows.pop(k)
             started = time.perf_counter()
@@ -176,11 +194,13 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def start(self) -> None:
         self.started = True
+        if self.power_sub is not None:
+            self.gate_power = self.power_sub.get_publisher_count() >= 1
         waited = time.monotonic() - self.wall_start_wait
         self.wall_first_state = time.monotonic()
         self.get_logger().info(
             f"peers present after {waited:.2f} s ({self.state_pub.publisher.get_subscription_count()} "
-            f"subscribers of {STATE.name}); starting"
+            f"subscribers of {STATE.name}, power gating {'on' if self.gate_power else 'off'}); starting"
         )
         self.status("started", waited_s=waited)
         self._next_progress = 1.0
@@ -188,12 +208,12 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
     def publish_state(self, road: FloatArray, age: float, fallback: float) -> None:
         runner = self.runner
         t = runner.t
+        row = runner.state_row(road, command_age=age, passive_fallback=fallback)
+        self.state_pub.publish_row(row)  # first: it is on the critical path (plant -> controller -> plant)
+        self.counters.msgs_out += 1
         if self.clock_pub is not None:
             self.clock_pub.publish(encode_clock(t))
             self.counters.msgs_out += 1
-        row = runner.state_row(road, command_age=age, passive_fallback=fallback)
-        self.state_pub.publish_row(row)
-        self.counters.msgs_out += 1
         self.state_published = True
         if t + 1e-12 >= self._next_progress:
             self.get_logger().info(f"progress t = {t:.3f} / {self.params.sim.duration:g} s")
@@ -210,11 +230,12 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             return
         if now - self.last_progress > self.params.sim.lockstep_timeout:
             k = self.runner.k
-            what = (
-                f"road row {k} on {ROAD.name} (is road_profile running?)"
-                if not self.state_published
-                else f"the command of step {k} on {COMMAND.name} (is the controller running?)"
-            )
+            if not self.state_published:
+                what = f"road row {k} on {ROAD.name} (is road_profile running?)"
+            elif self.command is None:
+                what = f"the command of step {k} on {COMMAND.name} (is the controller running?)"
+            else:
+                what = f"the power row of step {k - POWER_LAG} on {POWER.name} (is power_monitor running?)"
             self.fail(
                 f"lockstep timeout: no {what} within sim.lockstep_timeout = {self.params.sim.lockstep_timeout:g} s "
                 f"(t = {self.runner.t:.4f} s, step {k} of {self.n_steps})"
