@@ -295,3 +295,29 @@ def test_mcap_carries_rosbag2_serialized_metadata(reference):
     assert inner["version"] == 9 and inner["message_count"] == len(reference.order)
     assert inner["custom_data"] == reference.custom_data
     assert records["halfcar_ros.custom_data"] == reference.custom_data
+
+
+def test_mcap_stream_reader_validates_every_crc_and_record(reference):
+    """The mcap package's stream reader walks every record, checking chunk and summary CRCs."""
+    from mcap.records import Chunk, DataEnd, Footer, MessageIndex, Statistics, SummaryOffset
+    from mcap.stream_reader import StreamReader
+
+    with open(reference.path / "ref_0.mcap", "rb") as f:
+        records = list(StreamReader(f, emit_chunks=True, validate_crcs=True).records)
+    kinds = {type(r) for r in records}
+    assert {Chunk, MessageIndex, DataEnd, Statistics, SummaryOffset, Footer} <= kinds
+    assert isinstance(records[-1], Footer)
+    chunks = [r for r in records if isinstance(r, Chunk)]
+    assert all(c.uncompressed_crc != 0 for c in chunks)
+
+
+def test_summary_crc_follows_the_spec(reference):
+    """Footer summary_crc = CRC32 of the summary section through the footer's summary_offset_start field."""
+    import struct
+    import zlib
+
+    data = (reference.path / "ref_0.mcap").read_bytes()
+    footer = len(data) - 8 - (1 + 8 + 20)
+    assert data[footer] == 0x02 and data[-8:] == b"\x89MCAP0\r\n"
+    summary_start, _offsets_start, crc = struct.unpack_from("<QQI", data, footer + 9)
+    assert crc == zlib.crc32(data[summary_start : footer + 9 + 16])
