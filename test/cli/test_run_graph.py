@@ -147,3 +147,34 @@ def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
         timeout=60,
     )
     assert result.returncode == 2
+
+
+def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None:
+    """With the recorder: the bag (read back by the bag reader) holds exactly the offline run."""
+    import importlib.util
+
+    if importlib.util.find_spec("halfcar_ros.nodes.recorder") is None:
+        pytest.skip("recorder not written yet")
+    from halfcar_ros.bag.reader import load_bag
+    from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD
+
+    out = tmp_path / "bag"
+    result = subprocess.run(
+        [
+            *_run_graph(),
+            "--params", str(CONFIG), "--controller", "conventional", "--mode", "lockstep", "--duration", "1",
+            "--out", str(out), "--domain-id", "83", "--record", "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert (out / "metadata.yaml").is_file() and (out / "logs" / "summary.json").is_file()
+    bag = load_bag(out)
+    reference = simulate(load_params(CONFIG, overrides={"sim.duration": 1.0, "controller.algorithm": "conventional"}))
+    for layout in (ROAD, STATE, COMMAND, CONTROLLER_STATE, POWER):
+        got = bag.rows[layout.name]
+        want = reference.topics[layout.name]
+        assert got.shape == want.shape, layout.name
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9, err_msg=layout.name)
