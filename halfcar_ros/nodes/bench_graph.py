@@ -1,8 +1,8 @@
 """Benchmark of the node graph (a script, not a test): ping-pong, lockstep step time, realtime timing.
 
-    python -m halfcar_ros.bench_graph [--out DIR] [--realtime-seconds 30] [--quick]
+    python -m halfcar_ros.nodes.bench_graph [--out DIR] [--realtime-seconds 30] [--quick]
 
-(after ``colcon build`` and ``source install/setup.bash``; ``make bench`` calls :func:`run`).
+(after ``colcon build`` and ``source install/setup.bash``; ``make bench`` calls :func:`run_benchmark`).
 Side by side, in one run:
 
 * **ping-pong**: the bare rclpy round trip of a serialized ``Float64MultiArray`` of the state's
@@ -107,9 +107,9 @@ def ping_pong(kind: str, two_processes: bool, domain: int, pings: int = PINGS) -
     if two_processes:
         env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         proc = subprocess.Popen(
-            [sys.executable, "-m", "halfcar_ros.bench_graph", "pong", kind, str(domain)],
+            [sys.executable, "-m", "halfcar_ros.nodes.bench_graph", "pong", kind, str(domain)],
             env=env,
-            cwd=str(_ROOT.parent),
+            cwd=str(_ROOT.parent.parent),
         )
     else:
         pong_node = _make_ponger(context)
@@ -165,7 +165,7 @@ def _params_file() -> str:
             return str(path)
     except Exception:
         pass
-    return str(_ROOT.parent / "config" / "halfcar.yaml")
+    return str(_ROOT.parent.parent / "config" / "halfcar.yaml")
 
 
 def lockstep_inprocess(duration: float, domain: int) -> dict[str, float]:
@@ -256,6 +256,11 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "bench_graph.json").write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
     return results
+
+
+def run_benchmark(quick: bool = False, realtime_seconds: float = 30.0) -> dict[str, Any]:
+    """The entry point of ``make bench`` (``halfcar_ros.bench``): :func:`run` without writing a file."""
+    return run(None, realtime_seconds, quick)
 
 
 def main(argv: list[str] | None = None) -> int:
