@@ -1,0 +1,74 @@
+"""Realtime faults across processes: the controller killed mid-run and started again.
+
+The plant must fall back to passive (u = 0) within ``sim.command_timeout``, keep running, report
+the fault window, and close the loop again once a new controller answers (its estimates restart
+from ``controller.M_hat_0``/``I_hat_0``: the controller process keeps no state across a restart).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+from halfcar_ros.cli.run_graph import package_lib_dir
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "halfcar.yaml"
+ARGS = ["--ros-args", "--params-file", str(CONFIG), "-p", "sim.mode:=realtime", "-p", "sim.duration:=8.0"]
+
+
+def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
+    env = {
+        **os.environ,
+        "ROS_DOMAIN_ID": "84",
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "PYTHONUNBUFFERED": "1",
+        "HALFCAR_SUMMARY_DIR": str(tmp_path),
+    }
+    lib = package_lib_dir()
+    logs = {}
+
+    def start(name: str, tag: str) -> subprocess.Popen[bytes]:
+        logs[tag] = (tmp_path / f"{tag}.log").open("wb")
+        return subprocess.Popen([str(lib / name), *ARGS], stdout=logs[tag], stderr=subprocess.STDOUT, env=env)
+
+    procs = {name: start(name, name) for name in ("power_monitor", "road_profile", "controller", "plant_simulator")}
+    plant_log = tmp_path / "plant_simulator.log"
+    try:
+        deadline = time.monotonic() + 60
+        while b"starting" not in plant_log.read_bytes() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        started = time.monotonic()
+        assert b"starting" in plant_log.read_bytes(), plant_log.read_text()
+        time.sleep(2.5)
+        procs["controller"].send_signal(signal.SIGKILL)
+        killed_at = time.monotonic() - started
+        procs["controller"].wait(timeout=10)
+        time.sleep(1.5)
+        restarted_at = time.monotonic() - started
+        procs["controller_2"] = start("controller", "controller_2")
+        assert procs["plant_simulator"].wait(timeout=60) == 0, plant_log.read_text()
+        for name in ("power_monitor", "road_profile", "controller_2"):
+            assert procs[name].wait(timeout=30) == 0, (tmp_path / f"{name}.log").read_text()
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+        for log in logs.values():
+            log.close()
+    plant = json.loads((tmp_path / "plant_simulator.summary.json").read_text())
+    assert plant["steps_done"] == 8000  # kept running through the fault
+    windows = plant["fallback_windows"]
+    # one fallback window covers the outage: it starts within command_timeout (+ scheduling slack)
+    # after the kill and lasts at least until the new controller could have answered
+    outage = [w for w in windows if w[0] <= killed_at + 0.5 and w[1] >= restarted_at - 0.2]
+    assert outage, (killed_at, restarted_at, windows)
+    assert plant["fallback_steps"] >= 1000 * (restarted_at - killed_at - 0.6)
+    # the loop closed again: the restarted controller answered most of the remaining states
+    second = json.loads((tmp_path / "controller.summary.json").read_text())  # written by the second one
+    assert second["exit_code"] == 0 and second["steps_done"] > 1000
+    assert "passive fallback" in plant_log.read_text() and "command back" in plant_log.read_text()
