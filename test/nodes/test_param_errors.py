@@ -89,3 +89,45 @@ def test_command_line_overrides_are_checked_too(node: str, args: list[str], patt
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert re.search(pattern, result.stderr), result.stderr
+
+
+MORE_CASES = {
+    "missing_file": (None, "params file not found"),
+    "malformed_yaml": ("/**:\n  ros__parameters:\n    sim: {rate_hz: [1.0\n", "malformed YAML"),
+    "typo": ("/**:\n  ros__parameters:\n    sim:\n      rate_hx: 500.0\n", "did you mean 'sim.rate_hz'"),
+    "nan": ("/**:\n  ros__parameters:\n    vehicle:\n      M: .nan\n", "'vehicle.M'"),
+    "inverted_bounds": (
+        "/**:\n  ros__parameters:\n    controller:\n      M_min: 1600.0\n",
+        "'controller.M_min'",
+    ),
+    "estimate_outside_bounds": (
+        "/**:\n  ros__parameters:\n    controller:\n      M_hat_0: 2000.0\n",
+        "'controller.M_hat_0'",
+    ),
+    "unknown_section": ("plant_simulatr:\n  ros__parameters:\n    sim: {rate_hz: 500.0}\n", "did you mean"),
+}
+
+
+def test_more_bad_inputs_give_exit_2_and_one_line(tmp_path: Path) -> None:
+    procs = {}
+    for case, (text, _) in MORE_CASES.items():
+        path = tmp_path / f"{case}.yaml"
+        if text is not None:
+            path.write_text(text)
+        node = NODES[len(procs) % len(NODES)]
+        procs[case] = (
+            path,
+            subprocess.Popen(
+                [str(package_lib_dir() / node), "--ros-args", "--params-file", str(path)],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                env=_env(70),
+            ),
+        )
+    for case, (path, proc) in procs.items():
+        _, err = proc.communicate(timeout=60)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert proc.returncode == 2, (case, err)
+        assert len(lines) == 1, (case, err)
+        assert str(path) in lines[0] and MORE_CASES[case][1] in lines[0], (case, lines[0])
