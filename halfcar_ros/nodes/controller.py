@@ -48,6 +48,7 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.steps_done = 0
         self.states_skipped = 0
         self.compute_s = 0.0
+        self.publish_s = 0.0
         self.last_k = -1
 
     def on_state(self, row: FloatArray) -> None:
@@ -70,9 +71,12 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
         started = time.perf_counter()
         u, cs_row = self.controller.step(row)
         command = np.array((row[0], float(k), u[0], u[1]), dtype=np.float64)
+        stepped = time.perf_counter()
         self.cmd_pub.publish_row(command)
         self.cs_pub.publish_row(cs_row)
-        self.compute_s += time.perf_counter() - started
+        done = time.perf_counter()
+        self.compute_s += stepped - started
+        self.publish_s += done - stepped
         self.counters.msgs_out += 2
         self.steps_done += 1
 
@@ -98,12 +102,13 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
         out["steps_done"] = self.steps_done
         out["states_skipped"] = self.states_skipped
         out["compute_us_mean"] = 1e6 * self.compute_s / self.steps_done if self.steps_done else 0.0
+        out["publish_us_mean"] = 1e6 * self.publish_s / self.steps_done if self.steps_done else 0.0
         out["M_hat"] = float(self.controller.M_hat)
         out["I_hat"] = float(self.controller.I_hat)
         return out
 
     def summary_keys(self) -> tuple[str, ...]:
-        return ("algorithm", "states_skipped", "compute_us_mean", "M_hat", "I_hat")
+        return ("algorithm", "states_skipped", "compute_us_mean", "publish_us_mean", "M_hat", "I_hat")
 
 
 def main(argv: Sequence[str] | None = None) -> None:

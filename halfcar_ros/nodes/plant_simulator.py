@@ -41,6 +41,7 @@ in the shutdown summary.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -88,6 +89,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.power_sub = self.subscribe(POWER, self.on_power) if self.lockstep else None
         self.gate_power = False
         self.power_k = -1
+        self._power_gating_allowed = os.environ.get("HALFCAR_NO_POWER_GATING") != "1"  # benchmark switch
         # realtime bookkeeping
         self.applied_age = 0.0
         self.applied_fallback = 0.0
@@ -195,7 +197,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
     def start(self) -> None:
         self.started = True
         if self.power_sub is not None:
-            self.gate_power = self.power_sub.get_publisher_count() >= 1
+            self.gate_power = self._power_gating_allowed and self.power_sub.get_publisher_count() >= 1
         waited = time.monotonic() - self.wall_start_wait
         self.wall_first_state = time.monotonic()
         self.get_logger().info(

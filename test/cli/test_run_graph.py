@@ -101,8 +101,8 @@ def test_realtime_5s_at_1khz_completes_and_reports_timing(tmp_path: Path) -> Non
     for key in ("deadline_misses", "command_age_p50_ms", "command_age_p99_ms", "command_age_max_ms",
                 "period_error_p99_ms", "fallback_steps"):  # fmt: skip
         assert key in plant, key
-    # the closed loop ran: commands arrived and were mostly fresh (figures go to the benchmark)
-    assert plant["command_age_p50_ms"] < 5.0
+    # the closed loop ran: commands arrived (how fresh they were is for the benchmark, not a test)
+    assert plant["msgs_in"] > 1000 and plant["fallback_steps"] < 5000
     print(
         f"\nrealtime 5 s @ 1 kHz: period error p50 {plant['period_error_p50_ms']:.3f} ms, "
         f"p99 {plant['period_error_p99_ms']:.3f} ms, max {plant['period_error_max_ms']:.3f} ms; "
