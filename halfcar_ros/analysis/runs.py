@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from halfcar_ros.core.params import ParamError, Params, defaults, load_params
+from halfcar_ros.topics import CLOCK_TYPE, FLOAT64_MULTI_ARRAY
 
 Fields = dict[str, npt.NDArray[np.float64]]
 
@@ -112,8 +113,12 @@ def load_run(path: str | os.PathLike[str]) -> Run:
     controller = _first(custom, _CONTROLLER_KEYS) or params.controller.algorithm
     if controller != params.controller.algorithm and controller in ("passive", "conventional", "composite"):
         params = params.with_values(**{"controller.algorithm": controller})
+    # Numeric topics only (Float64MultiArray layouts and /clock); text topics such as /halfcar/status
+    # are events, not signals.
     topics: dict[str, Fields] = {
-        topic: {k: np.asarray(v, dtype=np.float64) for k, v in fields.items()} for topic, fields in bag.topics.items()
+        topic: {k: np.asarray(v, dtype=np.float64) for k, v in fields.items()}
+        for topic, fields in bag.topics.items()
+        if bag.msgtypes.get(topic) in (FLOAT64_MULTI_ARRAY, CLOCK_TYPE)
     }
     return Run(
         name=controller,
