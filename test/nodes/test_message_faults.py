@@ -186,7 +186,7 @@ def test_realtime_plant_rejects_bad_commands_and_road_rows_and_never_integrates_
             for blob in blobs:
                 cmd_pub.publish(blob)
             sent += len(blobs)
-            h.spin_until(lambda: plant.counters.msgs_in >= sent)
+            h.spin_until(lambda sent=sent: plant.counters.msgs_in >= sent)
         assert plant.done
         h.spin_until(lambda: len(h.status) >= 9 and any(e["event"] == "rejected" for e in h.status), 5.0)
         for _ in range(20):
