@@ -23,7 +23,7 @@ from pathlib import Path
 
 from halfcar_ros import __version__
 from halfcar_ros.cli.common import UsageError, run_main
-from halfcar_ros.core.params import ALGORITHMS, MODES, dump_params_yaml, load_params
+from halfcar_ros.core.params import ALGORITHMS, MODES, Params, dump_params_yaml, load_params
 
 SCENARIOS = {"seed": "halfcar.yaml", "bump": "bump.yaml", "iso_c": "iso_c.yaml"}
 MARKER = ".halfcar_demo"
@@ -79,7 +79,11 @@ def run(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", default="graph", choices=("graph", "offline"))
     parser.add_argument("--out", default="runs/demo")
     parser.add_argument("--controllers", default=",".join(ALGORITHMS))
+    parser.add_argument("--no-figures", action="store_true", help="skip the figures (faster)")
+    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's sim.duration)")
     args = parser.parse_args(argv)
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be positive, got {args.duration}")
     if args.mode not in MODES:
         raise UsageError(f"MODE '{args.mode}': allowed: {', '.join(MODES)}")
     controllers = [c for c in args.controllers.split(",") if c]
@@ -87,7 +91,9 @@ def run(argv: list[str] | None = None) -> int:
         if c not in ALGORITHMS:
             raise UsageError(f"controller '{c}': allowed: {', '.join(ALGORITHMS)}")
     params_file = resolve_scenario(args.scenario)
-    params = load_params(params_file)  # validate before anything runs
+    overrides = {"sim.duration": float(args.duration)} if args.duration is not None else {}
+    params = load_params(params_file, overrides=overrides)  # validate before anything runs
+    extra = ["--duration", f"{params.sim.duration!r}"]
     out = Path(args.out)
     prepare_output(out)
     started = time.monotonic()
@@ -111,6 +117,7 @@ def run(argv: list[str] | None = None) -> int:
                 args.mode,
                 "--out",
                 str(bag),
+                *extra,
             ]
         else:
             command = [
@@ -121,6 +128,7 @@ def run(argv: list[str] | None = None) -> int:
                 controller,
                 "--out",
                 str(bag),
+                *extra,
             ]
         result = subprocess.run(command, stdout=subprocess.PIPE, text=True)
         if result.returncode != 0:
@@ -129,10 +137,11 @@ def run(argv: list[str] | None = None) -> int:
         bags.append(bag)
     report = out / "report"
     stage(f"analysing {len(bags)} bags -> {report}", started)
-    result = subprocess.run(executable("analyze") + [str(b) for b in bags] + ["--out", str(report)], text=True)
+    figures = ["--no-figures"] if args.no_figures else []
+    result = subprocess.run([*executable("analyze"), *map(str, bags), "--out", str(report), *figures], text=True)
     if result.returncode != 0:
         raise SystemExit(f"demo: analysis failed (exit {result.returncode})")
-    write_report(report, params_file, args, bags, time.monotonic() - started)
+    write_report(report, params_file, params, args, bags, time.monotonic() - started)
     stage(f"done: {report / 'report.md'} (total {time.monotonic() - started:.1f} s)", started)
     return 0
 
@@ -147,9 +156,10 @@ def prepare_output(out: Path) -> None:
     (out / MARKER).write_text("made by halfcar_ros demo; replaced by the next demo run\n", encoding="utf-8")
 
 
-def write_report(report: Path, params_file: Path, args: argparse.Namespace, bags: list[Path], elapsed: float) -> None:
-    """report.md: what ran, the metrics table, the figures, the claims, the energy balance."""
-    params = load_params(params_file)
+def write_report(
+    report: Path, params_file: Path, params: Params, args: argparse.Namespace, bags: list[Path], elapsed: float
+) -> None:
+    """report.md: what ran, the metrics table, the figures, the claims, the energy balance, the run health."""
     metrics_md = (report / "metrics.md").read_text(encoding="utf-8") if (report / "metrics.md").exists() else ""
     claims_md = (report / "claims.md").read_text(encoding="utf-8") if (report / "claims.md").exists() else ""
     metrics = (
@@ -179,6 +189,10 @@ def write_report(report: Path, params_file: Path, args: argparse.Namespace, bags
         "## Energy balance: where the road's energy went",
         "",
         energy_balance_table(metrics),
+        "",
+        "## Run health (node summaries)",
+        "",
+        run_health(bags),
         "",
         "## Figures",
         "",
@@ -220,6 +234,25 @@ def energy_balance_table(metrics: dict[str, object]) -> str:
             cells.append(f"{value:.4g}" if isinstance(value, (int, float)) else "-")
         rows.append(f"| {name} | {unit} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
+
+
+def run_health(bags: list[Path]) -> str:
+    """Each run's node summary lines (messages in/out, rejected, deadline misses, fallbacks)."""
+    lines: list[str] = []
+    for bag in bags:
+        summary_file = next((p for p in (bag / "logs" / "summary.json", bag / "summary.json") if p.is_file()), None)
+        if summary_file is None:
+            lines.append(f"- `{bag.name}`: offline run (no nodes)")
+            continue
+        summary = json.loads(summary_file.read_text(encoding="utf-8"))
+        run = summary.get("run", {})
+        lines.append(
+            f"- `{bag.name}`: {run.get('mode', '?')}, wall time {run.get('wall_time_s', float('nan')):.1f} s, "
+            f"ok: {run.get('ok')}" + (f", error: {run['error']}" if run.get("error") else "")
+        )
+        for node, entry in summary.get("nodes", {}).items():
+            lines.append(f"  - {node}: {entry.get('summary_line', '')}")
+    return "\n".join(lines)
 
 
 def package_versions() -> dict[str, str]:
