@@ -15,11 +15,13 @@ here:
   and decoding one ``numpy.frombuffer``, which keeps the Python cost per message at a few
   microseconds.  Every received message is validated (:func:`decode_checked`): the layout label,
   the number of values and that every value is finite; a rejected message is counted by reason.
-* **QoS** (:func:`qos_for`).  lockstep: RELIABLE, TRANSIENT_LOCAL, KEEP_LAST
-  :data:`LOCKSTEP_DEPTH` -- nothing is dropped, and a reader that matches late still receives what
-  was published before (the road rows published ahead, the first state); realtime: RELIABLE,
-  VOLATILE, KEEP_LAST :data:`REALTIME_DEPTH` (a restarted node must not receive stale history).
-  A recorder that requests RELIABLE + VOLATILE is compatible with both.
+* **QoS** (:func:`qos_for`): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST :data:`LOCKSTEP_DEPTH`
+  (lockstep) or :data:`REALTIME_DEPTH` (realtime).  Nothing is dropped while a reader keeps up,
+  and a reader that matches late (discovery on a loaded machine takes seconds) still receives what
+  was published before it: the road rows published ahead, the first states, the recorder's first
+  second.  A node restarted in realtime receives up to ``REALTIME_DEPTH`` stale messages first:
+  the controller answers only the newest state it has, and the plant's command age check turns
+  stale answers into passive fallback.  A subscriber requesting VOLATILE is compatible too.
 * **End of run** (:meth:`Pub.wait`): before a node exits it waits until every reliable reader has
   acknowledged everything it published, so the last messages are not lost with the process.
 * **main()** (:func:`run_node`): pre-validates ``--params-file`` and ``-p name:=value`` with the
@@ -74,7 +76,7 @@ EXIT_BAD_INPUT = 2
 #: lockstep QoS history depth (messages kept by each writer for late or slow readers).
 LOCKSTEP_DEPTH = 10000
 #: realtime QoS history depth.
-REALTIME_DEPTH = 100
+REALTIME_DEPTH = 1000
 #: lockstep: how long the plant waits for its peers (subscribers, the first road row, a command
 #: publisher) before step 0; process start-up and discovery on a loaded machine take seconds.
 STARTUP_TIMEOUT_S = 60.0
@@ -436,7 +438,7 @@ def qos_for(mode: str) -> Any:
         history=HistoryPolicy.KEEP_LAST,
         depth=REALTIME_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.VOLATILE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
 
 
@@ -452,6 +454,7 @@ class Pub:
 
     def __init__(self, publisher: Any, layout: TopicLayout | None = None) -> None:
         self.publisher = publisher
+        self.topic = str(publisher.topic_name)
         self.codec = codec(layout) if layout is not None else None
         self.count = 0
         self.stalls = 0
@@ -668,6 +671,7 @@ def make_node_class() -> type:
                 "rejected_by_reason": dict(self.counters.rejected),
                 "deadline_misses": self.counters.deadline_misses,
                 "ack_stalls": sum(p.stalls for p in self._pubs),
+                "published": {p.topic: p.count for p in self._pubs},
                 "wall_time_s": round(end - self.wall_started, 6),
                 **self.extra,
             }
@@ -712,29 +716,41 @@ def _set_timer_slack(ns: int = 1) -> None:
         libc.prctl(29, ns, 0, 0, 0)  # PR_SET_TIMERSLACK
 
 
-@dataclass
 class LoopStats:
-    """Timing of a :class:`RateLoop`: per-tick lateness and period error [s]."""
+    """Timing of a :class:`RateLoop`: per-tick start and lateness [s], in preallocated arrays.
 
-    starts: list[float] = field(default_factory=list)
-    lateness: list[float] = field(default_factory=list)
-    deadline_misses: int = 0
+    ``capacity`` ticks are kept (no memory growth during a run); later ticks are counted only.
+    """
+
+    def __init__(self, capacity: int = 1_000_000) -> None:
+        self.starts = np.zeros(max(capacity, 2))
+        self.lateness = np.zeros(max(capacity, 2))
+        self.n = 0
+        self.ticks = 0
+        self.deadline_misses = 0
+
+    def add(self, start: float, late: float) -> None:
+        self.ticks += 1
+        if self.n < self.starts.size:
+            self.starts[self.n] = start
+            self.lateness[self.n] = late
+            self.n += 1
 
     def report(self, period: float) -> dict[str, float]:
-        if len(self.starts) < 2:
-            return {"ticks": float(len(self.starts))}
-        starts = np.asarray(self.starts)
+        if self.n < 2:
+            return {"ticks": float(self.ticks)}
+        starts = self.starts[: self.n]
         err = np.abs(np.diff(starts) - period)
-        late = np.asarray(self.lateness)
+        late = self.lateness[: self.n]
         return {
-            "ticks": float(len(starts)),
+            "ticks": float(self.ticks),
             "period_error_p50_ms": float(np.percentile(err, 50) * 1e3),
             "period_error_p99_ms": float(np.percentile(err, 99) * 1e3),
             "period_error_max_ms": float(err.max() * 1e3),
             "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
             "lateness_max_ms": float(late.max() * 1e3),
             "deadline_misses": float(self.deadline_misses),
-            "deadline_miss_fraction": float(self.deadline_misses / len(starts)),
+            "deadline_miss_fraction": float(self.deadline_misses / self.ticks),
         }
 
 
@@ -752,11 +768,10 @@ class RateLoop:
     ticks (simulated time must keep pace with wall time): it runs them back to back, each a miss.
     """
 
-    def __init__(self, rate_hz: float, busy_s: float = 0.0003, record: bool = True) -> None:
+    def __init__(self, rate_hz: float, busy_s: float = 0.0003, capacity: int = 1_000_000) -> None:
         self.period = 1.0 / rate_hz
         self.busy_s = min(busy_s, self.period / 2)
-        self.stats = LoopStats()
-        self.record = record
+        self.stats = LoopStats(capacity)
 
     def run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
         _set_timer_slack()
@@ -781,9 +796,7 @@ class RateLoop:
             counted = tick()
             end = perf()
             if counted:
-                if self.record:
-                    self.stats.starts.append(start)
-                    self.stats.lateness.append(start - due)
+                self.stats.add(start, start - due)
                 if end > due + period:
                     self.stats.deadline_misses += 1
             i += 1
@@ -872,7 +885,9 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
             node.extra["scheduling"] = sched_note
         node.get_logger().info(node.startup_text() + (f"; {sched_note}" if sched_note else ""))
         if params.sim.mode == "realtime" and node.tick_rate_hz() is not None:
-            loop = RateLoop(node.tick_rate_hz(), busy_s=node.BUSY_WAIT_S)
+            rate = node.tick_rate_hz()
+            capacity = int(params.sim.duration * rate) + 10
+            loop = RateLoop(rate, busy_s=node.BUSY_WAIT_S, capacity=capacity)
             node.rate_loop = loop
             loop.run(executor, node.tick, lambda: stop["flag"] or node.done)
             node.counters.deadline_misses = loop.stats.deadline_misses

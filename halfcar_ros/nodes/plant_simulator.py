@@ -93,9 +93,10 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         # realtime bookkeeping
         self.applied_age = 0.0
         self.applied_fallback = 0.0
-        self.ages: list[float] = []
+        self.ages = np.zeros(self.n_steps + 1)  # preallocated: no memory growth in long runs
         self.fallback_steps = 0
-        self.fallback_windows: list[list[float]] = []
+        self.fallback_windows: list[list[float]] = []  # [start, end] [s], the first 1000 episodes
+        self.fallback_episodes = 0
         self.road_holds = 0
         self.steps_done = 0
         self.step_wall_s = 0.0
@@ -272,14 +273,16 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         fallback = age > self.params.sim.command_timeout
         u = _ZERO if (fallback or command is None) else command[2:4]
         runner.advance(u, road)
-        self.ages.append(age)
+        self.ages[k] = age
         if fallback:
             self.fallback_steps += 1
             if not self.applied_fallback:
-                self.fallback_windows.append([t, t + self.h])
+                self.fallback_episodes += 1
+                if len(self.fallback_windows) < 1000:
+                    self.fallback_windows.append([t, t + self.h])
                 self.get_logger().warning(f"passive fallback at t = {t:.3f} s: command age {age * 1e3:.1f} ms")
                 self.status("fallback_start", t=t, age=age)
-            elif self.fallback_windows:
+            elif self.fallback_windows and len(self.fallback_windows) == self.fallback_episodes:
                 self.fallback_windows[-1][1] = t + self.h
         elif self.applied_fallback:
             self.get_logger().info(f"command back at t = {t:.3f} s (age {age * 1e3:.2f} ms)")
@@ -322,11 +325,12 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             out["step_time_us"] = 1e6 * (end - self.wall_first_state) / self.steps_done
             out["advance_us_mean"] = 1e6 * self.step_wall_s / self.steps_done if self.lockstep else None
         if not self.lockstep:
-            ages = np.asarray(self.ages) if self.ages else np.zeros(1)
+            ages = self.ages[: max(self.steps_done, 1)]
             out["command_age_p50_ms"] = float(np.percentile(ages, 50) * 1e3)
             out["command_age_p99_ms"] = float(np.percentile(ages, 99) * 1e3)
             out["command_age_max_ms"] = float(ages.max() * 1e3)
             out["fallback_steps"] = self.fallback_steps
+            out["fallback_episodes"] = self.fallback_episodes
             out["fallback_windows"] = self.fallback_windows[:100]
             out["road_holds"] = self.road_holds
         return out
