@@ -48,8 +48,8 @@ from pathlib import Path
 from typing import IO, Any
 
 from halfcar_ros.cli.common import UsageError, run_main
-from halfcar_ros.core.params import ALGORITHMS, MODES, ParamError, Params, dump_params_yaml, load_params
-from halfcar_ros.nodes.common import SUMMARY_DIR_ENV, format_override, parse_value
+from halfcar_ros.core.params import ALGORITHMS, MODES, ParamError, Params, dump_params_yaml
+from halfcar_ros.nodes.common import SUMMARY_DIR_ENV, RosArgs, format_override, parse_value, prevalidate
 
 PACKAGE = "halfcar_ros"
 #: The graph's nodes in start order (the recorder, when on, is started before them).
@@ -106,7 +106,7 @@ def default_domain_id() -> int:
 
 def recorder_command(exe: Path, params_file: Path, node_args: list[str], out_dir: Path) -> list[str]:
     """How the recorder is started (hook for the bag engineer's ``recorder``: ``output`` = the bag folder)."""
-    return [str(exe), "--ros-args", "--params-file", str(params_file), *node_args, "-p", f"output:={out_dir}"]
+    return [str(exe), "--ros-args", "--params-file", str(params_file), *node_args, "-p", f"recorder:output:={out_dir}"]
 
 
 @dataclass
@@ -239,7 +239,24 @@ def effective_params(args: argparse.Namespace) -> tuple[Params, dict[str, object
         overrides["sim.mode"] = args.mode
     if args.duration is not None:
         overrides["sim.duration"] = float(args.duration)
-    return load_params(args.params, node=None, overrides=overrides), overrides
+    # Validate exactly what each node will see (/** plus its own section, node-local parameters
+    # such as the controller's 'algorithm' alias included); the run is described by the plant's view.
+    views: dict[str, Params] = {}
+    for name in NODES:
+        ros_args = RosArgs([args.params], {}, {name: {**overrides, **node_overrides(name, args)}})
+        views[name] = prevalidate(name, ros_args)[0]
+    algorithm = views["controller"].controller.algorithm  # the law the controller node will run
+    return views["plant_simulator"].with_values(**{"controller.algorithm": algorithm}), overrides
+
+
+def node_overrides(name: str, args: argparse.Namespace) -> dict[str, object]:
+    """Overrides given to one node only (its node-local parameters)."""
+    extra: dict[str, object] = {}
+    if name == "controller" and args.controller:
+        extra["algorithm"] = args.controller  # wins over an 'algorithm' alias in the params file
+    if args.fifo_priority and name in ("plant_simulator", "controller"):
+        extra["sched_fifo_priority"] = args.fifo_priority
+    return extra
 
 
 def main_impl(argv: list[str] | None = None) -> int:
@@ -283,9 +300,15 @@ def main_impl(argv: list[str] | None = None) -> int:
         RCUTILS_COLORIZED_OUTPUT="0",
         **{SUMMARY_DIR_ENV: str(log_dir)},
     )
-    node_args: list[str] = []
-    for name, value in overrides.items():
-        node_args += ["-p", f"{name}:={format_override(value)}"]
+
+    # Overrides are given node by node (-p node:name:=value): rcl lets a node's own section of the
+    # params file win over a plain -p, and run_graph's options must win over the file.
+    def node_args(node: str) -> list[str]:
+        out: list[str] = []
+        for key, value in {**overrides, **node_overrides(node, args)}.items():
+            out += ["-p", f"{node}:{key}:={format_override(value)}"]
+        return out
+
     wait_for = 3 + (1 if record else 0) + max(0, args.extra_subscribers)
     duration = params.sim.duration
     timeout = args.timeout if args.timeout is not None else 120.0 + 20.0 * duration
@@ -322,14 +345,14 @@ def main_impl(argv: list[str] | None = None) -> int:
     recorder: Proc | None = None
     try:
         if record:
-            recorder = launch(RECORDER, recorder_command(exes[RECORDER], params_file, node_args, out))
+            recorder = launch(RECORDER, recorder_command(exes[RECORDER], params_file, node_args(RECORDER), out))
             failure = wait_ready(recorder, lambda: interrupted)
         if failure is None:
             for name in NODES:
-                extra = ["-p", f"wait_for_subscribers:={wait_for}"] if name == "plant_simulator" else []
-                if args.fifo_priority and name in ("plant_simulator", "controller"):
-                    extra += ["-p", f"sched_fifo_priority:={args.fifo_priority}"]
-                launch(name, [str(exes[name]), "--ros-args", "--params-file", str(params_file), *node_args, *extra])
+                extra = ["-p", f"{name}:wait_for_subscribers:={wait_for}"] if name == "plant_simulator" else []
+                launch(
+                    name, [str(exes[name]), "--ros-args", "--params-file", str(params_file), *node_args(name), *extra]
+                )
             failure = supervise(
                 [p for p in procs if p is not recorder], progress, timeout, started, lambda: interrupted
             )

@@ -207,10 +207,12 @@ class RosArgs:
 
     params_files: list[str] = field(default_factory=list)
     overrides: dict[str, object] = field(default_factory=dict)
+    #: ``-p node:name:=value`` overrides, by node name
+    node_overrides: dict[str, dict[str, object]] = field(default_factory=dict)
 
 
 def parse_ros_args(argv: Sequence[str]) -> RosArgs:
-    """Find ``--params-file FILE`` and ``-p|--param name:=value`` inside ``--ros-args`` sections.
+    """Find ``--params-file FILE`` and ``-p|--param [node:]name:=value`` inside ``--ros-args`` sections.
 
     Values are parsed as YAML, as rcl does (``3`` is an integer, ``3.0`` a double).
     """
@@ -231,7 +233,11 @@ def parse_ros_args(argv: Sequence[str]) -> RosArgs:
             name, sep, text = args[i + 1].partition(":=")
             if not sep:
                 raise ParamError("<command line>", args[i + 1], "expected -p name:=value")
-            out.overrides[name] = parse_value(text)
+            node, colon, param = name.rpartition(":")
+            if colon:
+                out.node_overrides.setdefault(node, {})[param] = parse_value(text)
+            else:
+                out.overrides[name] = parse_value(text)
             i += 1
         i += 1
     return out
@@ -266,20 +272,23 @@ def format_override(value: object) -> str:
 def prevalidate(node_name: str, ros_args: RosArgs) -> tuple[Params, dict[str, object]]:
     """Validate the params files and overrides as rclpy will apply them; raise ``ParamError``.
 
-    Files are merged in order (``/**`` then the node's own section of each), ``-p`` overrides win.
-    Each value is checked against its spec naming the file (or the command line) it came from.  A
-    relative ``road.csv_path`` is resolved against the directory of the file that sets it.
-    Returns the core parameters and the node-local values.
+    rcl's precedence: the node's own values (its section of each params file, then
+    ``-p node:name:=value``) win over the wildcard ones (``/**`` of each file, then
+    ``-p name:=value``); within each, later wins.  Each value is checked against its spec naming
+    the file (or the command line) it came from.  A relative ``road.csv_path`` is resolved against
+    the directory of the file that sets it.  Returns the core parameters and the node-local values.
     """
     cli = "<command line -p>"
-    merged: dict[str, tuple[object, str]] = {}
+    wildcard: dict[str, tuple[object, str]] = {}
+    specific: dict[str, tuple[object, str]] = {}
     for path in ros_args.params_files:
-        for name, value in read_params_file(path, node=node_name).items():
-            if name not in ROS_BUILTIN_PARAMETERS:
-                merged[name] = (value, path)
-    for name, value in ros_args.overrides.items():
-        if name not in ROS_BUILTIN_PARAMETERS:
-            merged[name] = (value, cli)
+        read_params_file(path, node=node_name)  # validates the file's structure
+        every, own = _file_sections(path, node_name)
+        wildcard.update((name, (value, path)) for name, value in every.items())
+        specific.update((name, (value, path)) for name, value in own.items())
+    wildcard.update((name, (value, cli)) for name, value in ros_args.overrides.items())
+    specific.update((name, (value, cli)) for name, value in ros_args.node_overrides.get(node_name, {}).items())
+    merged = {name: entry for name, entry in {**wildcard, **specific}.items() if name not in ROS_BUILTIN_PARAMETERS}
     local_specs = {spec.name: spec for spec in NODE_LOCAL.get(node_name, ())}
     flat: dict[str, object] = {}
     local: dict[str, object] = {}
@@ -294,9 +303,25 @@ def prevalidate(node_name: str, ros_args: RosArgs) -> tuple[Params, dict[str, ob
     csv = merged.get("road.csv_path")
     if csv is not None and csv[1] != cli:
         base_dir = Path(csv[1]).resolve().parent
-    source = ros_args.params_files[-1] if ros_args.params_files else (cli if ros_args.overrides else "<defaults>")
+    source = ros_args.params_files[-1] if ros_args.params_files else (cli if merged else "<defaults>")
     _apply_aliases(flat, local)
     return params_from_mapping(flat, source, base_dir=base_dir), local
+
+
+def _file_sections(path: str, node_name: str) -> tuple[dict[str, object], dict[str, object]]:
+    """The flattened ``/**`` section and the node's own section of a (valid) params file."""
+    from halfcar_ros.core.params import _flatten
+
+    document = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+    every: dict[str, object] = {}
+    own: dict[str, object] = {}
+    for key, section in document.items():
+        body = (section or {}).get("ros__parameters") or {}
+        if str(key) == "/**":
+            every.update(_flatten(body, "", path))
+        elif str(key).lstrip("/") == node_name:
+            own.update(_flatten(body, "", path))
+    return every, own
 
 
 # ---------------------------------------------------------------------------------------------
