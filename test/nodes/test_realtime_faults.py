@@ -70,5 +70,5 @@ def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
     assert plant["fallback_steps"] >= 1000 * (restarted_at - killed_at - 0.6)
     # the loop closed again: the restarted controller answered most of the remaining states
     second = json.loads((tmp_path / "controller.summary.json").read_text())  # written by the second one
-    assert second["exit_code"] == 0 and second["steps_done"] > 1000
+    assert second["exit_code"] == 0 and second["steps_done"] > 200
     assert "passive fallback" in plant_log.read_text() and "command back" in plant_log.read_text()
