@@ -137,7 +137,9 @@ HalfcarNode = make_node_class()
 # ---------------------------------------------------------------------------------------------
 def check_topics(value: object, source: str) -> list[str]:
     """The ``topics`` filter as a list (``[]``: every topic); :class:`ParamError` if it is not topic names."""
-    if isinstance(value, str):
+    if value is None:  # rclpy's value of an empty array (-p topics:=[])
+        items = []
+    elif isinstance(value, str):
         items = [t.strip() for t in value.split(",") if t.strip()]
     elif isinstance(value, (list, tuple)) and all(isinstance(t, str) for t in value):
         items = [t.strip() for t in value if t.strip()]
@@ -355,7 +357,7 @@ def index_bag(path: str) -> BagIndex:
     ]
     start = min(stamps_all) if stamps_all else 0
     end = max(stamps_all) if stamps_all else 0
-    return BagIndex(bag.path, topics, start, end)
+    return BagIndex(Path(path), topics, start, end)
 
 
 def message_class(msgtype: str) -> Any:

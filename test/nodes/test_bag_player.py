@@ -12,6 +12,7 @@ Domains 100-104 (this module's own), discovery OFF in one process, LOCALHOST acr
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -333,3 +334,63 @@ def test_fallback_depth_in_startup_line_and_subscriber_timeout(tmp_path: Path, r
     assert player.exit_code == 1 and player.error is not None
     assert f"{STATE.name} has 0" in player.error
     assert player.counts == {STATE.name: 0}
+
+
+def test_executables_player_into_power_monitor_process(run_bag: Path, tmp_path: Path, monkeypatch) -> None:
+    """As a user runs it: ``bag_player`` and ``power_monitor`` as two processes, the power collected here."""
+    from std_msgs.msg import Float64MultiArray
+
+    bag = load_bag(run_bag)
+    params_file = tmp_path / "run_params.yaml"
+    params_file.write_text(bag.params_yaml or "", encoding="utf-8")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=105)
+    collector = Collector(context, {POWER.name: Float64MultiArray}, _reader_qos())
+    executor = make_executor(context)
+    executor.add_node(collector.node)
+    env = _env(105)
+    monitor = subprocess.Popen(
+        [sys.executable, "-m", "halfcar_ros.nodes.power_monitor", "--ros-args", "--params-file", str(params_file)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
+    argv = [sys.executable, "-m", "halfcar_ros.nodes.bag_player", "--ros-args", "-p", f"bag:={run_bag}"]
+    for p in (f"topics:=[{STATE.name}]", "rate:=0.0", "wait_for_subscribers:=1", "durability:=transient_local"):
+        argv += ["-p", p]
+    player = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        done = _spin_until(executor, lambda: player.poll() is not None and monitor.poll() is not None, 40.0)
+        _spin_until(executor, lambda: len(collector.blobs[POWER.name]) == bag.rows[POWER.name].shape[0], 5.0)
+    finally:
+        for proc in (player, monitor):
+            if proc.poll() is None:
+                proc.kill()
+        executor.shutdown()
+        collector.node.destroy_node()
+        rclpy.shutdown(context=context)
+    outputs = {"player": player.communicate()[0], "monitor": monitor.communicate()[0]}
+    assert done, outputs
+    assert (player.returncode, monitor.returncode) == (0, 0), outputs
+    got = decode_rows(POWER, collector.blobs[POWER.name])
+    want = bag.rows[POWER.name]
+    assert got.shape == want.shape, outputs
+    print(f"two processes: max |replayed - recorded power| = {np.abs(got - want).max():.3g}")
+    np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9)
+
+
+def test_sigint_stops_a_looping_player_cleanly(run_bag: Path) -> None:
+    argv = [sys.executable, "-m", "halfcar_ros.nodes.bag_player", "--ros-args", "-p", f"bag:={run_bag}"]
+    argv += ["-p", "rate:=0.0", "-p", "loop:=true"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(106))
+    assert proc.stdout is not None
+    first = proc.stdout.readline()  # the start-up line: playing has begun
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    out = first + proc.communicate(timeout=20)[0]
+    assert proc.returncode == 0, out
+    summary = [line for line in out.splitlines() if "summary:" in line]
+    assert len(summary) == 1 and "stopped by signal" in summary[0], out
+    assert "passes" in summary[0]
