@@ -25,9 +25,14 @@
   history (``unknown`` / ``system_default`` or depth 0, as Fast DDS reports remote publishers) the
   publisher keeps the last :data:`FALLBACK_DEPTH` messages, and the start-up line says so.
   ``durability`` / ``reliability`` / ``qos_depth`` override the recorded policies for every topic
-  (e.g. ``durability:=transient_local`` to feed lockstep-mode nodes, whose subscriptions are
-  transient local, from an offline ``simulate`` bag, whose topics are recorded volatile; a
-  transient-local offer also serves volatile readers).
+  (e.g. ``durability:=transient_local`` to feed the graph's nodes, whose subscriptions are
+  transient local (``common.qos_for``), from an offline ``simulate`` bag, whose topics are
+  recorded volatile; a transient-local offer also serves volatile readers).  With ``rate 0`` a
+  reliable topic's KEEP_LAST depth is raised to its message count (:data:`MAX_SPEED_DEPTH`) so
+  that samples lost in the burst can be repaired from the writer.  A reader whose own history is
+  shorter than the burst and whose callbacks fall behind still loses messages (DDS keep-last
+  semantics; measured: a depth-100 reader in another process got 29252 of 30004 at rate 0, all
+  at rate 1): feed such readers at a finite ``rate``.
 * **Start and end.** Before the first message the player waits up to ``wait_timeout`` seconds until
   every played topic (not a generated /clock) has at least ``wait_for_subscribers`` matched
   subscriptions (0: do not wait); if they do not appear the run fails (exit code 1).  After the
