@@ -298,6 +298,29 @@ POWER = TopicLayout(
 
 CLOCK_TOPIC = "/clock"
 
+
+@dataclass(frozen=True)
+class GraphQos:
+    """The QoS every graph topic is offered and requested with, ROS-free (rosbag2 version-9 policy names).
+
+    The nodes build their ``rclpy`` profiles from it and the offline ``simulate`` records it as the
+    offered QoS, so a played-back offline bag matches the graph's readers.
+    """
+
+    history: str
+    depth: int
+    reliability: str
+    durability: str
+
+
+#: QoS per timing mode.  Reliable and transient-local in both: lockstep must never drop, and a
+#: reader that matches late (discovery on a loaded machine takes seconds) still receives the first
+#: road rows and states.  The depth is the slack a slow reader has before it loses messages.
+GRAPH_QOS: dict[str, GraphQos] = {
+    "lockstep": GraphQos("keep_last", 10000, "reliable", "transient_local"),
+    "realtime": GraphQos("keep_last", 1000, "reliable", "transient_local"),
+}
+
 #: Every Float64MultiArray topic of the graph, by name.
 LAYOUTS: dict[str, TopicLayout] = {layout.name: layout for layout in (ROAD, STATE, COMMAND, CONTROLLER_STATE, POWER)}
 

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from halfcar_ros.bag.metadata import run_custom_data
+from halfcar_ros.bag.metadata import QosProfile, run_custom_data
 from halfcar_ros.bag.writer import BagWriter, check_output_dir
 from halfcar_ros.core.params import dump_params_yaml
-from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, encode_clock
+from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, GRAPH_QOS, LAYOUTS, encode_clock
 
 if TYPE_CHECKING:
     from halfcar_ros.core.simulation import RunResult
@@ -61,11 +61,13 @@ def write_topic_rows(
         stamps[name] = np.rint(rows[:, 0] * 1e9).astype(np.int64).tolist() if len(rows) else []
         steps[name] = rows[:, 1].astype(np.int64).tolist() if len(rows) else []
         times[name] = rows[:, 0].tolist()
+    spec = GRAPH_QOS["lockstep"]  # the offline loop is the lockstep graph: record the QoS it offers
+    qos = QosProfile(history=spec.history, depth=spec.depth, reliability=spec.reliability, durability=spec.durability)
     with BagWriter(out, custom_data=custom_data) as bag:
         if clock:
-            bag.add_topic(CLOCK_TOPIC, CLOCK_TYPE)
+            bag.add_topic(CLOCK_TOPIC, CLOCK_TYPE, qos=qos)
         for name in order:
-            bag.add_topic(name, FLOAT64_MULTI_ARRAY)
+            bag.add_topic(name, FLOAT64_MULTI_ARRAY, qos=qos)
         # merge by step index: every topic's rows are sorted by k
         cursors = dict.fromkeys(order, 0)
         all_steps = sorted({k for name in order for k in steps[name]})

@@ -66,7 +66,7 @@ from halfcar_ros.core.params import (
     params_from_mapping,
     read_params_file,
 )
-from halfcar_ros.topics import LAYOUTS, FloatArray, TopicLayout
+from halfcar_ros.topics import GRAPH_QOS, LAYOUTS, FloatArray, TopicLayout
 
 #: Exit codes: bad input (parameters, files) as argparse uses; a run that failed.
 EXIT_OK = 0
@@ -74,9 +74,9 @@ EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 
 #: lockstep QoS history depth (messages kept by each writer for late or slow readers).
-LOCKSTEP_DEPTH = 10000
+LOCKSTEP_DEPTH = GRAPH_QOS["lockstep"].depth
 #: realtime QoS history depth.
-REALTIME_DEPTH = 1000
+REALTIME_DEPTH = GRAPH_QOS["realtime"].depth
 #: lockstep: how long the plant waits for its peers (subscribers, the first road row, a command
 #: publisher) before step 0; process start-up and discovery on a loaded machine take seconds.
 STARTUP_TIMEOUT_S = 60.0
@@ -449,21 +449,17 @@ def msg_to_row(layout: TopicLayout, msg: Any) -> FloatArray:
 # QoS and flow control
 # ---------------------------------------------------------------------------------------------
 def qos_for(mode: str) -> Any:
-    """The QoS of every /halfcar/* topic and /clock in ``mode`` (see the module docstring)."""
+    """The QoS of every /halfcar/* topic and /clock in ``mode``: :data:`halfcar_ros.topics.GRAPH_QOS`."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    if mode == "lockstep":
-        return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=LOCKSTEP_DEPTH,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
+    spec = GRAPH_QOS["lockstep" if mode == "lockstep" else "realtime"]
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=REALTIME_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        history=HistoryPolicy.KEEP_LAST if spec.history == "keep_last" else HistoryPolicy.KEEP_ALL,
+        depth=spec.depth,
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL
+        if spec.durability == "transient_local"
+        else DurabilityPolicy.VOLATILE,
     )
 
 

@@ -65,14 +65,15 @@ class Collector:
 
 
 def _reader_qos() -> Any:
-    """Reliable, volatile, deep: matches any reliable offer (volatile as recorded, or transient local)."""
+    """Reliable, transient local, deep: the graph's offer (topics.GRAPH_QOS), so a reader that matches late
+    still receives everything published before (discovery across processes takes a while)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=5000,
         reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.VOLATILE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
 
 
@@ -357,6 +358,9 @@ def test_executables_player_into_power_monitor_process(run_bag: Path, tmp_path: 
         text=True,
         env=env,
     )
+    # The monitor exits once its readers have acknowledged everything; make sure this test's collector
+    # is one of them (discovered) before any state is played.
+    assert _spin_until(executor, lambda: collector.node.count_publishers(POWER.name) >= 1, 30.0), "no power publisher"
     argv = [sys.executable, "-m", "halfcar_ros.nodes.bag_player", "--ros-args", "-p", f"bag:={run_bag}"]
     for p in (f"topics:=[{STATE.name}]", "rate:=0.0", "wait_for_subscribers:=1", "durability:=transient_local"):
         argv += ["-p", p]
