@@ -281,6 +281,16 @@ CASES: dict[str, Case] = {
         ["'flush_interval'", "got 0.0", "allowed: a floating-point number in (0, 60] [s]"],
         {"params.yaml": section("sim:\n  rate_hz: 1000.0")},
     ),
+    "bag_player_missing_bag": Case(
+        "bag_player",
+        ["--ros-args", "-p", "bag:={dir}/nobag"],
+        ["{dir}/nobag", "'bag'", "no such bag", "neither a bag directory nor an .mcap file"],
+    ),
+    "bag_player_negative_rate": Case(
+        "bag_player",
+        ["--ros-args", "-p", "bag:={dir}/nobag", "-p", "rate:=-1.0"],
+        ["'rate'", "got -1.0", "allowed: a floating-point number in [0, 1e+06]"],
+    ),
     # --- analyze and bag_repair ------------------------------------------------------------------
     "analyze_missing_bag": Case("analyze", ["{dir}/nobag", *OUT], ["{dir}/nobag", "no such file or folder"]),
     "analyze_not_a_bag": Case(
@@ -361,7 +371,7 @@ def test_there_are_at_least_20_cases_over_every_executable() -> None:
     assert len(CASES) >= 20
     exes = {case.exe for case in CASES.values()}
     assert {"simulate", "run_graph", "analyze", "bag_repair"} <= exes
-    assert {"road_profile", "plant_simulator", "controller", "power_monitor", "recorder"} <= exes
+    assert {"road_profile", "plant_simulator", "controller", "power_monitor", "recorder", "bag_player"} <= exes
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
