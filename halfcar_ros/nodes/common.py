@@ -22,6 +22,10 @@ here:
   second.  A node restarted in realtime receives up to ``REALTIME_DEPTH`` stale messages first:
   the controller answers only the newest state it has, and the plant's command age check turns
   stale answers into passive fallback.  A subscriber requesting VOLATILE is compatible too.
+* **Sim time** (lockstep): road_profile, controller and power_monitor have ``use_sim_time`` true,
+  their ROS clock set from the ``t`` of each ``/halfcar/state`` they receive rather than by a
+  ``/clock`` subscription (:func:`_sim_time_from_state`: one executor wake-up less per node and
+  step; the plant still publishes ``/clock`` every step for the bag and other tools).
 * **End of run** (:meth:`Pub.wait`): before a node exits it waits until every reliable reader has
   acknowledged everything it published, so the last messages are not lost with the process.
 * **main()** (:func:`run_node`): pre-validates ``--params-file`` and ``-p name:=value`` with the
@@ -524,6 +528,7 @@ def make_node_class() -> type:
     if _HalfcarNode is not None:
         return _HalfcarNode
     from rclpy.node import Node
+    from rclpy.time import Time
     from std_msgs.msg import String
 
     class HalfcarNode(Node):  # type: ignore[misc]
@@ -559,16 +564,20 @@ def make_node_class() -> type:
             self.error: str | None = None
             self.wall_started = time.monotonic()
             self.wall_finished: float | None = None
+            self.cpu_started = time.process_time()
+            self.cpu_finished: float | None = None
             self.extra: dict[str, Any] = {}
             self._pubs: list[Pub] = []
             self._status = self.create_publisher(String, STATUS_TOPIC, 100)
             self._status_sent = 0
             self._last_k: dict[str, int] = {}
             self.rate_loop: RateLoop | None = None
+            self._sim_clock: Any = None
             if self.lockstep and self.USE_SIM_TIME_IN_LOCKSTEP:
                 from rclpy.parameter import Parameter
 
                 self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+                self._sim_clock = _sim_time_from_state(self)
 
         # -- helpers -------------------------------------------------------------------------
         def publisher(self, topic: str, msg_type: Any = None) -> Pub:
@@ -586,6 +595,7 @@ def make_node_class() -> type:
             from std_msgs.msg import Float64MultiArray
 
             decode = codec(layout).decode
+            clock = self._sim_clock if layout.name == SIM_TIME_TOPIC else None
 
             def on_message(blob: bytes) -> None:
                 self.counters.msgs_in += 1
@@ -594,6 +604,8 @@ def make_node_class() -> type:
                 except MessageRejectedError as exc:
                     self.reject(exc.reason, exc.detail)
                     return
+                if clock is not None:
+                    clock.set_ros_time_override(Time(nanoseconds=round(float(row[0]) * 1e9)))
                 callback(row)
 
             return self.create_subscription(Float64MultiArray, layout.name, on_message, self.qos, raw=True)
@@ -653,6 +665,7 @@ def make_node_class() -> type:
             if not self.done:
                 self.done = True
                 self.wall_finished = time.monotonic()
+                self.cpu_finished = time.process_time()
 
         def flush(self, timeout_s: float = FINAL_ACK_TIMEOUT_S) -> bool:
             """Wait until every reliable reader has acknowledged everything published."""
@@ -694,6 +707,11 @@ def make_node_class() -> type:
                 "ack_stalls": sum(p.stalls for p in self._pubs),
                 "published": {p.topic: p.count for p in self._pubs},
                 "wall_time_s": round(end - self.wall_started, 6),
+                # CPU time of the whole process (every thread; in one process: every node) since
+                # the node was created, to its end: the cost that competes for the cores
+                "cpu_time_s": round(
+                    (self.cpu_finished if self.cpu_finished is not None else time.process_time()) - self.cpu_started, 6
+                ),
                 **self.extra,
             }
             if self.rate_loop is not None:
@@ -725,6 +743,34 @@ def make_node_class() -> type:
 
 
 _HalfcarNode: type | None = None
+
+#: lockstep: the topic whose ``t`` field drives the sim time of the nodes that use it (see
+#: :func:`_sim_time_from_state`).
+SIM_TIME_TOPIC = "/halfcar/state"
+
+
+def _sim_time_from_state(node: Any) -> Any:
+    """lockstep sim time without a ``/clock`` subscription: the node's clock, or None (keep /clock).
+
+    ``use_sim_time`` is true and the node's ROS clock runs on sim time, but it is set from the
+    ``t`` of every ``/halfcar/state`` row the node receives (in :meth:`HalfcarNode.subscribe`)
+    instead of by rclpy's ``TimeSource`` subscription to ``/clock``, whose subscription is removed
+    here.  The plant publishes ``/clock`` = t_k right after state k, so the time is the same (and
+    set one message earlier); what goes is one executor wake-up per node per step: measured in
+    one process, 3 x ~57 us of a 635 us step (``/clock`` deserialised into a message object, the
+    ``TimeSource`` callback, and the dispatch), against ~5 us to set the override.  In separate
+    processes it also removes three process wake-ups per step on a 2-core machine.  The plant
+    still publishes ``/clock`` every step (the bag records it; other tools follow it).  Only a
+    node that receives ``/halfcar/state`` may use this (road_profile, controller, power_monitor);
+    if rclpy's internals differ (no ``_time_source._clock_sub``), the ``/clock`` subscription stays.
+    """
+    source = getattr(node, "_time_source", None)
+    sub = getattr(source, "_clock_sub", None)
+    if sub is None:
+        return None
+    node.destroy_subscription(sub)
+    source._clock_sub = None  # type: ignore[union-attr]
+    return node.get_clock()
 
 
 # ---------------------------------------------------------------------------------------------

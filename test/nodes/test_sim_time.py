@@ -1,0 +1,73 @@
+"""lockstep sim time: the nodes that use it follow the ``t`` of ``/halfcar/state`` without a ``/clock`` subscription.
+
+The nodes' ROS clock must read t_k (the value the plant's ``/clock`` carries at step k) after
+state k, ``use_sim_time`` must be true, and no node other than the recorder subscribes ``/clock``
+(one executor wake-up less per node and step).  One Context, discovery OFF, domain 64.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from halfcar_ros.core.params import load_params  # noqa: E402
+from halfcar_ros.core.simulation import simulate  # noqa: E402
+from halfcar_ros.nodes.common import flat_overrides, make_executor, qos_for  # noqa: E402
+from halfcar_ros.topics import STATE  # noqa: E402
+
+CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml")
+
+
+def test_lockstep_nodes_clock_follows_state_time_without_clock_subscription() -> None:
+    from std_msgs.msg import Float64MultiArray
+
+    from halfcar_ros.nodes.controller import ControllerNode
+    from halfcar_ros.nodes.power_monitor import PowerMonitorNode
+    from halfcar_ros.nodes.road_profile import RoadProfileNode
+
+    overrides = {"sim.mode": "lockstep", "sim.duration": 0.005, "controller.algorithm": "composite"}
+    reference = simulate(load_params(CONFIG, overrides=overrides))
+    states = reference.topics[STATE.name]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=64)
+    executor = make_executor(context)
+    nodes = []
+    try:
+        for cls in (RoadProfileNode, ControllerNode, PowerMonitorNode):
+            node = cls(context=context, params_source=CONFIG, parameter_overrides=flat_overrides(overrides))
+            nodes.append(node)
+            executor.add_node(node)
+        player = rclpy.create_node("state_player", context=context)
+        nodes.append(player)
+        executor.add_node(player)
+        pub = player.create_publisher(Float64MultiArray, STATE.name, qos_for("lockstep"))
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 3:
+            assert time.monotonic() < deadline, "the nodes did not subscribe"
+            executor.spin_once(timeout_sec=0.01)
+        for node in nodes[:3]:
+            assert node.get_parameter("use_sim_time").value is True
+            subscribed = {name for name, _ in node.get_subscriber_names_and_types_by_node(node.get_name(), "/")}
+            assert "/clock" not in subscribed, node.get_name()
+            assert STATE.name in subscribed
+            assert node.get_clock().ros_time_is_active
+        for k in (0, 1, 2):
+            pub.publish(STATE.encode(states[k]))
+            deadline = time.monotonic() + 10.0
+            while not all(node.get_clock().now().nanoseconds == round(states[k, 0] * 1e9) for node in nodes[:3]):
+                assert time.monotonic() < deadline, f"clocks did not reach t_{k}"
+                executor.spin_once(timeout_sec=0.01)
+        assert states[2, 0] == pytest.approx(2 * reference.params.sim.dt)
+        assert np.isfinite(states[:3]).all()
+    finally:
+        executor.shutdown()
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.shutdown(context=context)
