@@ -565,6 +565,7 @@ def make_node_class() -> type:
             self.wall_started = time.monotonic()
             self.wall_finished: float | None = None
             self.cpu_started = time.process_time()
+            self.cpu_first_message: float | None = None
             self.cpu_finished: float | None = None
             self.extra: dict[str, Any] = {}
             self._pubs: list[Pub] = []
@@ -599,6 +600,8 @@ def make_node_class() -> type:
 
             def on_message(blob: bytes) -> None:
                 self.counters.msgs_in += 1
+                if self.cpu_first_message is None:
+                    self.cpu_first_message = time.process_time()
                 try:
                     row = decode(blob)
                 except MessageRejectedError as exc:
@@ -693,6 +696,7 @@ def make_node_class() -> type:
 
         def summary(self) -> dict[str, Any]:
             end = self.wall_finished if self.wall_finished is not None else time.monotonic()
+            cpu_end = self.cpu_finished if self.cpu_finished is not None else time.process_time()
             out: dict[str, Any] = {
                 "node": self.NODE_NAME,
                 "mode": self.mode,
@@ -709,9 +713,9 @@ def make_node_class() -> type:
                 "wall_time_s": round(end - self.wall_started, 6),
                 # CPU time of the whole process (every thread; in one process: every node) since
                 # the node was created, to its end: the cost that competes for the cores
-                "cpu_time_s": round(
-                    (self.cpu_finished if self.cpu_finished is not None else time.process_time()) - self.cpu_started, 6
-                ),
+                "cpu_time_s": round(cpu_end - self.cpu_started, 6),
+                # the same from the first message received (start-up and discovery left out)
+                "cpu_time_running_s": round(cpu_end - (self.cpu_first_message or cpu_end), 6),
                 **self.extra,
             }
             if self.rate_loop is not None:

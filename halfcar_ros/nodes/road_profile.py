@@ -7,8 +7,13 @@ The road (seed sine, bump, ISO 8608 class, CSV, flat; ``road.*`` parameters) is 
 t_k and t_(k+1).  The node stays :data:`LEAD` rows ahead of the plant, paced by the plant's
 ``/halfcar/state`` step index (the plant needs row k before it can publish state k):
 
-* lockstep: rows 0 .. LEAD-1 at start, then row k + LEAD on state k (TRANSIENT_LOCAL QoS, so the
-  rows published before the plant matched are delivered when it does);
+* lockstep: rows 0 .. LEAD + BATCH - 1 at start; then, on the state k at which fewer than LEAD
+  rows are left ahead, the next :data:`BATCH` rows (up to k + LEAD + BATCH - 1): one burst every
+  BATCH steps instead of one publish per step (TRANSIENT_LOCAL QoS, so the rows published before
+  the plant matched are delivered when it does).  The node still receives every state (it exits
+  on the final one), but does not publish on most of them: a publish to the plant and the
+  recorder costs 40-80 us of CPU in this process and wakes two others, on a 2-core machine where
+  the plant and controller need the cores;
 * realtime: on a wall-clock loop at ``min(sim.rate_hz, 100)`` Hz it publishes every row up to
   (latest state k) + LEAD (VOLATILE QoS: it starts once the plant's subscription has matched);
   the plant holds the road if a row is ever missing (counted, ``road_holds``).
@@ -30,6 +35,8 @@ HalfcarNode = make_node_class()
 
 #: Rows published ahead of the plant's step (well below the QoS depth).
 LEAD = 50
+#: lockstep: rows published per burst (at most LEAD + BATCH rows ahead).
+BATCH = 50
 
 
 class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
@@ -45,7 +52,7 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.latest_state_k = -1
         self.sub = self.subscribe(STATE, self.on_state)
         if self.lockstep:
-            self.publish_until(LEAD - 1)
+            self.publish_until(LEAD + BATCH - 1)
 
     def publish_until(self, k_max: int) -> None:
         """Publish every row not yet published up to ``min(k_max, N)``."""
@@ -60,8 +67,8 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if k is None:
             return
         self.latest_state_k = k
-        if self.lockstep:
-            self.publish_until(k + LEAD)
+        if self.lockstep and self.next_k <= k + LEAD:
+            self.publish_until(k + LEAD + BATCH - 1)
         if k >= self.n_steps:
             self.finish()
 
