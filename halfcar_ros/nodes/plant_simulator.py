@@ -16,6 +16,13 @@ lockstep protocol (the plant owns time)
    row k - :data:`POWER_LAG` (flow control: the power monitor can never fall so far behind that a
    state leaves the writer's history, yet it stays off the critical path) -- ``advance(u_k,
    road_k)`` to k + 1, and repeat.
+
+   The power rows of the flow control are *polled*, not delivered: their subscription belongs to
+   a helper node (``plant_simulator_power_gate``) that is in no executor, and the plant takes
+   what has arrived every :data:`POWER_POLL_STEPS` steps, when the gate blocks, and on the
+   watchdog tick (every 50 ms).  A delivered row cost the plant an executor wake-up per step
+   (measured across processes: plant CPU 380 -> 300 us per step, step time -10..20 %
+   without it); a take in a loop costs a few microseconds per row.
 3. End: state N is published (the others stop on k = N: the controller computes no command for it,
    the power monitor answers it, the road stops), every reader's acknowledgement is awaited, the
    node exits 0.
@@ -50,7 +57,14 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.core.plant import PlantRunner
-from halfcar_ros.nodes.common import LOCKSTEP_DEPTH, STARTUP_TIMEOUT_S, make_node_class, run_node
+from halfcar_ros.nodes.common import (
+    LOCKSTEP_DEPTH,
+    STARTUP_TIMEOUT_S,
+    MessageRejectedError,
+    codec,
+    make_node_class,
+    run_node,
+)
 from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, POWER, ROAD, STATE, FloatArray, encode_clock
 
 HalfcarNode = make_node_class()
@@ -58,6 +72,8 @@ HalfcarNode = make_node_class()
 _ZERO = np.zeros(2, dtype=np.float64)
 #: lockstep flow control: how many steps the power monitor may lag behind the plant (<< QoS depth).
 POWER_LAG = 100
+#: lockstep: the received power rows are taken every this many steps (< POWER_LAG).
+POWER_POLL_STEPS = 25
 
 
 class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
@@ -85,8 +101,24 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.road_sub = self.subscribe(ROAD, self.on_road)
         self.command_sub = self.subscribe(COMMAND, self.on_command)
         # lockstep flow control: when a power monitor is present at start, step k + 1 also waits
-        # for its power row k, so it can never fall behind (and lose a state from the history).
-        self.power_sub = self.subscribe(POWER, self.on_power) if self.lockstep else None
+        # for its power row k - POWER_LAG, so it can never fall behind (and lose a state from the
+        # history).  Polled from a helper node outside the executor (see the module docstring).
+        self._gate_node: Any = None
+        self.power_sub: Any = None
+        if self.lockstep:
+            from rclpy.node import Node
+            from std_msgs.msg import Float64MultiArray
+
+            self._gate_node = Node(
+                f"{self.NODE_NAME}_power_gate",
+                context=self.context,
+                start_parameter_services=False,
+                enable_rosout=False,
+            )
+            self.power_sub = self._gate_node.create_subscription(
+                Float64MultiArray, POWER.name, _ignore, self.qos, raw=True
+            )
+        self._power_decode = codec(POWER).decode
         self.gate_power = False
         self.power_k = -1
         self._power_gating_allowed = os.environ.get("HALFCAR_NO_POWER_GATING") != "1"  # benchmark switch
@@ -141,8 +173,29 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if k is None:
             return
         self.power_k = k
-        if self.gate_power:
-            self.pump()
+
+    def poll_power(self) -> None:
+        """Take every power row received so far (validated and counted like a delivered message)."""
+        sub = self.power_sub
+        if sub is None:
+            return
+        handle = sub.handle
+        decode = self._power_decode
+        while True:
+            try:
+                with handle:
+                    info = handle.take_message(sub.msg_type, True)
+            except Exception:  # the subscription is gone or the context shut down
+                return
+            if info is None:
+                return
+            self.counters.msgs_in += 1
+            try:
+                row = decode(info[0])
+            except MessageRejectedError as exc:
+                self.reject(exc.reason, exc.detail)
+                continue
+            self.on_power(row)
 
     # -- lockstep ----------------------------------------------------------------------------
     def peers_ready(self) -> bool:
@@ -185,8 +238,12 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                     self.finish()
                     return
             command = self.command
-            if command is None or (self.gate_power and self.power_k < k - POWER_LAG):
+            if command is None:
                 return
+            if self.gate_power and (k % POWER_POLL_STEPS == 0 or self.power_k < k - POWER_LAG):
+                self.poll_power()
+                if self.power_k < k - POWER_LAG:
+                    return
             road = self.road_rows.pop(k)
             started = time.perf_counter()
             runner.advance(command[2:4], road)
@@ -231,6 +288,8 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             if not self.started and now - self.wall_start_wait > STARTUP_TIMEOUT_S:
                 self.fail(f"lockstep start-up: waited {STARTUP_TIMEOUT_S:g} s for {self.waiting_for()}")
             return
+        if self.gate_power and self.command is not None:
+            self.pump()  # blocked on the power gate: poll_power takes what has arrived
         if now - self.last_progress > self.params.sim.lockstep_timeout:
             k = self.runner.k
             if not self.state_published:
@@ -306,6 +365,12 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
     def tick_rate_hz(self) -> float | None:
         return self.params.sim.rate_hz
 
+    def destroy_node(self) -> None:
+        if self._gate_node is not None:
+            gate, self._gate_node, self.power_sub = self._gate_node, None, None
+            gate.destroy_node()
+        super().destroy_node()
+
     # -- reporting ---------------------------------------------------------------------------
     def startup_text(self) -> str:
         s = self.params.sim
@@ -349,6 +414,10 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             "fallback_steps",
             "road_holds",
         )
+
+
+def _ignore(_blob: bytes) -> None:
+    """Callback of the polled power subscription (never called: its node is in no executor)."""
 
 
 def main(argv: Sequence[str] | None = None) -> None:
