@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import struct
+import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -73,6 +74,12 @@ def check_output_dir(path: str | os.PathLike[str]) -> Path:
         raise BagError(out, f"cannot create the bag directory: {probe} is not a directory")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise BagError(out, f"cannot create the bag directory: {probe} is not writable")
+    # os.access says yes to root everywhere, also where no folder can be made (/proc, a read-only
+    # mount): try it, so the error comes before a run rather than after it
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".halfcar_probe_", dir=probe))
+    except OSError as exc:
+        raise BagError(out, f"cannot create the bag directory in {probe} ({exc.strerror})") from None
     return out
 
 

@@ -144,6 +144,17 @@ CASES: dict[str, Case] = {
         ["--params", str(CONFIG), "--duration", "-1", *OUT],
         [str(CONFIG), "'sim.duration'", "got -1.0", "allowed: a floating-point number in (0, 1e+06] [s]"],
     ),
+    "simulate_out_under_a_file": Case(
+        "simulate",
+        ["--params", str(CONFIG), "--out", "{dir}/a_file/bag", "--quiet"],
+        ["{dir}/a_file/bag", "cannot create the bag directory", "is not a directory"],
+        {"a_file": "x"},
+    ),
+    "simulate_out_under_proc": Case(  # root may write anywhere, but no folder can be made in /proc
+        "simulate",
+        ["--params", str(CONFIG), "--out", "/proc/halfcar_ros_bad_input", "--quiet"],
+        ["/proc/halfcar_ros_bad_input", "cannot create the bag directory in /proc"],
+    ),
     # --- simulate: CSV road files ----------------------------------------------------------------
     "simulate_csv_missing": Case(
         "simulate",
