@@ -217,8 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--fifo-priority",
         type=int,
-        default=0,
-        help="run the plant and the controller under SCHED_FIFO at this priority (0: off)",
+        default=None,
+        help="run the plant and the controller under SCHED_FIFO at this priority (0: off; default: the "
+        "nodes' own, i.e. the plant at 50 in realtime where permitted)",
     )
     parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
@@ -254,7 +255,7 @@ def node_overrides(name: str, args: argparse.Namespace) -> dict[str, object]:
     extra: dict[str, object] = {}
     if name == "controller" and args.controller:
         extra["algorithm"] = args.controller  # wins over an 'algorithm' alias in the params file
-    if args.fifo_priority and name in ("plant_simulator", "controller"):
+    if args.fifo_priority is not None and name in ("plant_simulator", "controller"):
         extra["sched_fifo_priority"] = args.fifo_priority
     return extra
 
@@ -273,7 +274,7 @@ def main_impl(argv: list[str] | None = None) -> int:
         raise UsageError(f"--out {out}: parent folder {out.parent} does not exist")
     if not os.access(out.parent, os.W_OK):
         raise UsageError(f"--out {out}: parent folder {out.parent} is not writable")
-    if not 0 <= args.fifo_priority <= 99:
+    if args.fifo_priority is not None and not 0 <= args.fifo_priority <= 99:
         raise UsageError(f"--fifo-priority {args.fifo_priority}: allowed: an integer 0..99")
     domain_id = args.domain_id if args.domain_id is not None else default_domain_id()
     if not 0 <= domain_id <= 101:

@@ -178,8 +178,8 @@ def lockstep_inprocess(duration: float, domain: int) -> dict[str, float]:
     return {"step_time_us": float(plant["step_time_us"]), "steps": float(plant["steps_done"])}
 
 
-def run_graph(mode: str, duration: float, domain: int, fifo_priority: int = 0) -> dict[str, Any]:
-    """One ``run_graph`` run; the plant's summary."""
+def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None = 0) -> dict[str, Any]:
+    """One ``run_graph`` run; the plant's summary (``fifo_priority`` None: the nodes' default scheduling)."""
     from halfcar_ros.cli.run_graph import package_lib_dir
 
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
@@ -189,7 +189,8 @@ def run_graph(mode: str, duration: float, domain: int, fifo_priority: int = 0) -
                 str(package_lib_dir() / "run_graph"),
                 "--params", _params_file(), "--controller", "composite", "--mode", mode,
                 "--duration", str(float(duration)), "--out", str(out), "--domain-id", str(domain),
-                "--no-record", "--quiet", "--fifo-priority", str(fifo_priority),
+                "--no-record", "--quiet",
+                *(["--fifo-priority", str(fifo_priority)] if fifo_priority is not None else []),
             ],
             capture_output=True,
             text=True,
@@ -200,6 +201,12 @@ def run_graph(mode: str, duration: float, domain: int, fifo_priority: int = 0) -
         summary = json.loads((out / "summary.json").read_text())
     plant: dict[str, Any] = summary["nodes"]["plant_simulator"]
     plant["controller_compute_us_mean"] = summary["nodes"]["controller"].get("compute_us_mean")
+    steps = max(int(plant.get("steps_done") or 0), 1)
+    plant["cpu_us_per_step"] = {
+        name: round(1e6 * float(node["cpu_time_running_s"]) / steps, 1)
+        for name, node in summary["nodes"].items()
+        if node.get("cpu_time_running_s")
+    }
     return plant
 
 
@@ -219,6 +226,7 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
     lock["multi_process"] = {
         "step_time_us": multi.get("step_time_us"),
         "controller_compute_us_mean": multi.get("controller_compute_us_mean"),
+        "cpu_us_per_step_by_process": multi.get("cpu_us_per_step"),
     }
     best_pp = min(pp["two_processes_single"]["median_us"], pp["two_processes_events"]["median_us"])
     lock["multi_over_best_two_process_ping_pong"] = float(multi["step_time_us"]) / best_pp
@@ -240,6 +248,9 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         "road_holds",
         "ticks",
         "scheduling",
+        "gc_collections_by_generation",
+        "gc_pause_max_ms",
+        "cpu_us_per_step",
     )
     realtime: dict[str, Any] = {
         "duration_s": rt_s,
@@ -247,7 +258,9 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         "goal_p99_ms_max": 0.5,
         "goal_miss_fraction_max": 0.001,
     }
-    for label, priority, domain in (("normal_scheduling", 0, 96), ("sched_fifo_50", 50, 97)):
+    # normal scheduling for every node, and the default: the plant under SCHED_FIFO 50 where
+    # permitted (sched_fifo_priority -1 = auto), the other nodes normal
+    for label, priority, domain in (("normal_scheduling", 0, 96), ("default_plant_sched_fifo_auto", None, 97)):
         plant = run_graph("realtime", rt_s, domain, fifo_priority=priority)
         realtime[label] = {key: plant.get(key) for key in keys}
     results["realtime"] = realtime

@@ -104,6 +104,19 @@ _FIFO = ParamSpec(
     high=99,
 )
 
+#: SCHED_FIFO priority the plant takes by default in realtime mode (``sched_fifo_priority`` -1).
+AUTO_FIFO_PRIORITY = 50
+_PLANT_FIFO = ParamSpec(
+    "sched_fifo_priority",
+    -1,
+    "",
+    "run the process under SCHED_FIFO at this priority (1..99; 0: normal scheduling; -1: auto, "
+    f"{AUTO_FIFO_PRIORITY} in realtime mode and normal scheduling in lockstep); needs CAP_SYS_NICE, "
+    "else one log line and normal scheduling",
+    low=-1,
+    high=99,
+)
+
 #: Node-local parameters, declared by their node only (they are not physics and not in SCHEMA).
 NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
     "controller": (
@@ -117,7 +130,7 @@ NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
         ),
     ),
     "plant_simulator": (
-        _FIFO,
+        _PLANT_FIFO,
         ParamSpec(
             "wait_for_subscribers",
             3,
@@ -799,6 +812,21 @@ class LoopStats:
         self.n = 0
         self.ticks = 0
         self.deadline_misses = 0
+        #: garbage collections during the loop, by generation, and their pauses [s]
+        self.gc_collections = [0, 0, 0]
+        self.gc_pause_max = 0.0
+        self.gc_pause_total = 0.0
+        self._gc_started = 0.0
+
+    def on_gc(self, phase: str, info: dict[str, int]) -> None:
+        """``gc.callbacks`` hook: count collections and time their pauses."""
+        if phase == "start":
+            self._gc_started = time.perf_counter()
+            return
+        pause = time.perf_counter() - self._gc_started
+        self.gc_collections[min(int(info.get("generation", 0)), 2)] += 1
+        self.gc_pause_total += pause
+        self.gc_pause_max = max(self.gc_pause_max, pause)
 
     def add(self, start: float, late: float) -> None:
         self.ticks += 1
@@ -807,7 +835,7 @@ class LoopStats:
             self.lateness[self.n] = late
             self.n += 1
 
-    def report(self, period: float) -> dict[str, float]:
+    def report(self, period: float) -> dict[str, Any]:
         if self.n < 2:
             return {"ticks": float(self.ticks)}
         starts = self.starts[: self.n]
@@ -822,6 +850,9 @@ class LoopStats:
             "lateness_max_ms": float(late.max() * 1e3),
             "deadline_misses": float(self.deadline_misses),
             "deadline_miss_fraction": float(self.deadline_misses / self.ticks),
+            "gc_collections_by_generation": list(self.gc_collections),
+            "gc_pause_max_ms": self.gc_pause_max * 1e3,
+            "gc_pause_total_ms": self.gc_pause_total * 1e3,
         }
 
 
@@ -837,6 +868,18 @@ class RateLoop:
     Tick i is *late* by ``start_i - (t0 + i h)``; its deadline is the start of the next period, so a
     tick whose work ends after ``t0 + (i + 1) h`` is a deadline miss.  A late loop does not skip
     ticks (simulated time must keep pace with wall time): it runs them back to back, each a miss.
+
+    Where the misses come from (measured, 1 kHz graph, 2 shared cores): not the garbage collector
+    -- after ``gc.freeze()`` the loop's allocations balance and no collection ran in 10 s (the
+    summary reports ``gc_collections_by_generation`` and ``gc_pause_max_ms``), so the collector is
+    left enabled -- but scheduling latency: the plant sleeps until ``busy_s`` before each tick, and
+    when both cores are taken (the graph itself uses ~1.2-1.5 cores at 1 kHz: plant ~0.6 with the
+    busy-wait, controller ~0.27, road_profile ~0.18, power_monitor ~0.16, recorder ~0.3) it wakes
+    late.  Hence the plant's default ``sched_fifo_priority`` -1 (auto): SCHED_FIFO
+    :data:`AUTO_FIFO_PRIORITY` in realtime where permitted (else one log line and normal
+    scheduling).  Measured over 10 s runs at load 1-2: normal scheduling 0.8-3 % misses, p99 period
+    error 0.4-0.7 ms; auto SCHED_FIFO 0.05-0.66 % misses, p99 < 0.05 ms, and no more passive
+    fallback (the controller was not starved: the plant sleeps ~0.4 ms of every 1 ms).
     """
 
     def __init__(self, rate_hz: float, busy_s: float = 0.0003, capacity: int = 1_000_000) -> None:
@@ -848,6 +891,14 @@ class RateLoop:
         _set_timer_slack()
         gc.collect()
         gc.freeze()
+        gc.callbacks.append(self.stats.on_gc)
+        try:
+            self._run(executor, tick, should_stop)
+        finally:
+            with contextlib.suppress(ValueError):
+                gc.callbacks.remove(self.stats.on_gc)
+
+    def _run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
         period = self.period
         t0 = time.perf_counter() + period
         i = 0
@@ -927,7 +978,10 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
         stop["flag"] = True
 
     sched_note = ""
-    priority = int(local.get("sched_fifo_priority", 0) or 0)  # type: ignore[call-overload]
+    fifo_spec = {spec.name: spec for spec in NODE_LOCAL.get(node_name, ())}.get("sched_fifo_priority")
+    priority = int(local.get("sched_fifo_priority", fifo_spec.default if fifo_spec else 0) or 0)  # type: ignore[call-overload]
+    if priority < 0:  # auto (the plant): SCHED_FIFO in realtime, where permitted (see RateLoop)
+        priority = AUTO_FIFO_PRIORITY if params.sim.mode == "realtime" else 0
     if priority:
         # before rclpy.init, so that the DDS threads created there inherit the policy
         try:
