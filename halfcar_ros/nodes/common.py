@@ -587,6 +587,7 @@ def make_node_class() -> type:
             self._last_k: dict[str, int] = {}
             self.rate_loop: RateLoop | None = None
             self._sim_clock: Any = None
+            self._poll_node: Any = None
             if self.lockstep and self.USE_SIM_TIME_IN_LOCKSTEP:
                 from rclpy.parameter import Parameter
 
@@ -608,6 +609,39 @@ def make_node_class() -> type:
             """A raw subscription whose messages are validated, counted, and handed on as rows."""
             from std_msgs.msg import Float64MultiArray
 
+            on_message = self._message_handler(layout, callback)
+            return self.create_subscription(Float64MultiArray, layout.name, on_message, self.qos, raw=True)
+
+        def polled_subscription(self, layout: TopicLayout, callback: Callable[[FloatArray], None]) -> Polled:
+            """Like :meth:`subscribe`, but outside the executor: :meth:`Polled.poll` hands on what has arrived.
+
+            The subscription belongs to a helper node (``<node>_poll``, no parameter services, no
+            rosout) that is added to no executor, so a message costs no executor wake-up and no
+            callback dispatch until the node takes it; for an observer that needs the messages in
+            bursts (every few ms) rather than one by one.  The helper is destroyed with the node.
+            """
+            from rclpy.node import Node as RclpyNode
+            from std_msgs.msg import Float64MultiArray
+
+            if self._poll_node is None:
+                self._poll_node = RclpyNode(
+                    f"{self.get_name()}_poll", context=self.context, start_parameter_services=False, enable_rosout=False
+                )
+            handler = self._message_handler(layout, callback)
+            sub = self._poll_node.create_subscription(
+                Float64MultiArray, layout.name, _ignore_message, self.qos, raw=True
+            )
+            return Polled(sub, handler)
+
+        def destroy_node(self) -> None:
+            poll_node, self._poll_node = self._poll_node, None
+            if poll_node is not None:
+                poll_node.destroy_node()
+            super().destroy_node()
+
+        def _message_handler(
+            self, layout: TopicLayout, callback: Callable[[FloatArray], None]
+        ) -> Callable[[bytes], None]:
             decode = codec(layout).decode
             clock = self._sim_clock if layout.name == SIM_TIME_TOPIC else None
 
@@ -624,7 +658,7 @@ def make_node_class() -> type:
                     clock.set_ros_time_override(Time(nanoseconds=round(float(row[0]) * 1e9)))
                 callback(row)
 
-            return self.create_subscription(Float64MultiArray, layout.name, on_message, self.qos, raw=True)
+            return on_message
 
         def accept_index(self, layout: TopicLayout, row: FloatArray) -> int | None:
             """The step index of a valid row, or None (rejected) if it is out of order or repeated.
@@ -760,6 +794,37 @@ def make_node_class() -> type:
 
 
 _HalfcarNode: type | None = None
+
+
+def _ignore_message(_blob: bytes) -> None:
+    """Callback of a polled subscription (never called: its node is in no executor)."""
+
+
+class Polled:
+    """A subscription taken by hand (see ``HalfcarNode.polled_subscription``)."""
+
+    def __init__(self, subscription: Any, handler: Callable[[bytes], None]) -> None:
+        self.subscription = subscription
+        self.handler = handler
+
+    def poll(self) -> int:
+        """Hand every message received so far to the handler, in order; the number taken."""
+        sub = self.subscription
+        handle = sub.handle
+        taken = 0
+        while True:
+            try:
+                with handle:
+                    info = handle.take_message(sub.msg_type, True)
+            except Exception:  # the subscription is gone or the context shut down
+                return taken
+            if info is None:
+                return taken
+            taken += 1
+            self.handler(info[0])
+
+    def get_publisher_count(self) -> int:
+        return int(self.subscription.get_publisher_count())
 
 #: lockstep: the topic whose ``t`` field drives the sim time of the nodes that use it (see
 #: :func:`_sim_time_from_state`).

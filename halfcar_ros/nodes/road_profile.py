@@ -10,13 +10,18 @@ t_k and t_(k+1).  The node stays :data:`LEAD` rows ahead of the plant, paced by 
 * lockstep: rows 0 .. LEAD + BATCH - 1 at start; then, on the state k at which fewer than LEAD
   rows are left ahead, the next :data:`BATCH` rows (up to k + LEAD + BATCH - 1): one burst every
   BATCH steps instead of one publish per step (TRANSIENT_LOCAL QoS, so the rows published before
-  the plant matched are delivered when it does).  The node still receives every state (it exits
-  on the final one), but does not publish on most of them: a publish to the plant and the
-  recorder costs 40-80 us of CPU in this process and wakes two others, on a 2-core machine where
-  the plant and controller need the cores;
+  the plant matched are delivered when it does);
 * realtime: on a wall-clock loop at ``min(sim.rate_hz, 100)`` Hz it publishes every row up to
-  (latest state k) + LEAD (VOLATILE QoS: it starts once the plant's subscription has matched);
-  the plant holds the road if a row is ever missing (counted, ``road_holds``).
+  (latest state k) + LEAD (it starts once the plant's subscription has matched); the plant holds
+  the road if a row is ever missing (counted, ``road_holds``).
+
+The states are *polled* (``polled_subscription``: a subscription outside the executor, taken in
+bursts): every :data:`POLL_S` on a steady-clock timer in lockstep, at each tick in realtime.  The
+node only needs the newest step index, and a state delivered one by one cost this process an
+executor wake-up and a callback per step -- measured at 1 kHz realtime ~175 us of CPU per state,
+18 % of a core on a 2-core machine where the plant and the controller need the cores; a publish
+per step cost another 40-80 us (hence the bursts).  The lead (50..150 rows in lockstep, i.e.
+tens of ms of plant progress) is far longer than the poll period.
 
 It exits (code 0) when it has seen the final state (lockstep) or published row N (realtime).
 """
@@ -36,7 +41,9 @@ HalfcarNode = make_node_class()
 #: Rows published ahead of the plant's step (well below the QoS depth).
 LEAD = 50
 #: lockstep: rows published per burst (at most LEAD + BATCH rows ahead).
-BATCH = 50
+BATCH = 100
+#: lockstep: period of the steady-clock timer that polls the states [s].
+POLL_S = 0.004
 
 
 class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
@@ -50,9 +57,18 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.pub = self.publisher(ROAD.name)
         self.next_k = 0
         self.latest_state_k = -1
-        self.sub = self.subscribe(STATE, self.on_state)
+        self.sub = self.polled_subscription(STATE, self.on_state)
         if self.lockstep:
+            from rclpy.clock import Clock, ClockType
+
             self.publish_until(LEAD + BATCH - 1)
+            # steady clock: the node's own clock is sim time, which only moves with the states
+            self.poll_timer = self.create_timer(POLL_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def poll(self) -> None:
+        """Take the states received since the last poll."""
+        if not self.done:
+            self.sub.poll()
 
     def publish_until(self, k_max: int) -> None:
         """Publish every row not yet published up to ``min(k_max, N)``."""
@@ -73,6 +89,9 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.finish()
 
     def tick(self) -> bool:
+        self.sub.poll()
+        if self.done:
+            return True
         if self.next_k == 0 and self.pub.publisher.get_subscription_count() < 1:
             return False  # realtime: nobody to send the first rows to yet
         self.publish_until(self.latest_state_k + LEAD)

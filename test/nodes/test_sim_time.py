@@ -54,7 +54,10 @@ def test_lockstep_nodes_clock_follows_state_time_without_clock_subscription() ->
             executor.spin_once(timeout_sec=0.01)
         for node in nodes[:3]:
             assert node.get_parameter("use_sim_time").value is True
-            subscribed = {name for name, _ in node.get_subscriber_names_and_types_by_node(node.get_name(), "/")}
+            subscribed: set[str] = set()
+            for owner in (node.get_name(), f"{node.get_name()}_poll"):  # + its polled subscriptions, if any
+                if owner in node.get_node_names():
+                    subscribed |= {name for name, _ in node.get_subscriber_names_and_types_by_node(owner, "/")}
             assert "/clock" not in subscribed, node.get_name()
             assert STATE.name in subscribed
             assert node.get_clock().ros_time_is_active
