@@ -4,9 +4,13 @@
 
 Subscribes ``/halfcar/state`` and answers every state row k with power row k
 (:data:`halfcar_ros.topics.POWER`) from the core ``PowerMonitor`` (trapezoidal integration over
-the state samples).  The node is event-driven in both modes: it is an observer whose integrals
-need every state sample, and a timer would only add latency (in realtime its rate is the plant's).
-It exits (code 0) after the final state (k = N).
+the state samples).  It is an observer whose integrals need every state sample, in order; it
+takes them in bursts: the subscription is *polled* (``polled_subscription``, outside the executor)
+every :data:`POLL_S` on a steady-clock timer, in both modes, and every state taken is answered at
+once.  A state delivered one by one cost this process an executor wake-up and a callback
+dispatch per step on a 2-core machine where the plant and the controller need the cores; the
+poll period is far inside the slack (lockstep: the plant lets it lag ``plant_simulator.POWER_LAG`` = 100 steps;
+realtime: 1000 messages of QoS history).  It exits (code 0) after the final state (k = N).
 """
 
 from __future__ import annotations
@@ -21,6 +25,9 @@ from halfcar_ros.topics import POWER, STATE, FloatArray
 
 HalfcarNode = make_node_class()
 
+#: Period of the steady-clock timer that polls the states [s].
+POLL_S = 0.002
+
 
 class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
     """Answers each ``/halfcar/state`` row with a ``/halfcar/power`` row."""
@@ -31,9 +38,18 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         super().__init__(**kwargs)
         self.monitor = PowerMonitor(self.params)
         self.pub = self.publisher(POWER.name)
-        self.sub = self.subscribe(STATE, self.on_state)
         self.steps_done = -1
         self.last_row: FloatArray | None = None
+        self.sub = self.polled_subscription(STATE, self.on_state)
+        from rclpy.clock import Clock, ClockType
+
+        # steady clock: in lockstep the node's own clock is sim time, which only moves with the states
+        self.poll_timer = self.create_timer(POLL_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def poll(self) -> None:
+        """Answer the states received since the last poll."""
+        if not self.done:
+            self.sub.poll()
 
     def on_state(self, row: FloatArray) -> None:
         k = self.accept_index(STATE, row)
