@@ -15,7 +15,8 @@ Side by side, in one run:
   ``--realtime-seconds`` of ``run_graph --mode realtime`` (plus the command age).
 
 Goals (issue 3): multi-process lockstep step time <= 1.5 x the best two-process ping-pong; realtime
-p99 period error <= 0.5 ms with <= 0.1 % deadline misses.  ROS_DOMAIN_IDs 90..99 are used.
+p99 period error <= 0.5 ms with <= 0.1 % deadline misses.  ROS_DOMAIN_IDs 90..97 are used
+(:data:`DOMAIN_BASE`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from typing import Any
 import numpy as np
 
 PINGS = 2000
+#: ROS_DOMAIN_IDs DOMAIN_BASE .. DOMAIN_BASE + 7 are used ($HALFCAR_BENCH_DOMAIN_BASE, default 90).
+DOMAIN_BASE = int(os.environ.get("HALFCAR_BENCH_DOMAIN_BASE", "90"))
 WARMUP = 200
 PING_TOPIC = "/bench/ping"
 PONG_TOPIC = "/bench/pong"
@@ -218,11 +221,11 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
     pp: dict[str, Any] = {}
     for i, (kind, two) in enumerate((k, t) for t in (True, False) for k in ("single", "events")):
         key = f"{'two_processes' if two else 'one_process'}_{kind}"
-        pp[key] = ping_pong(kind, two, 90 + i, pings)
+        pp[key] = ping_pong(kind, two, DOMAIN_BASE + i, pings)
     results["ping_pong"] = pp
     lock: dict[str, Any] = {"duration_s": lock_s}
-    lock["one_process"] = lockstep_inprocess(lock_s, 94)
-    multi = run_graph("lockstep", lock_s, 95)
+    lock["one_process"] = lockstep_inprocess(lock_s, DOMAIN_BASE + 4)
+    multi = run_graph("lockstep", lock_s, DOMAIN_BASE + 5)
     lock["multi_process"] = {
         "step_time_us": multi.get("step_time_us"),
         "controller_compute_us_mean": multi.get("controller_compute_us_mean"),
@@ -260,7 +263,8 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
     }
     # normal scheduling for every node, and the default: the plant under SCHED_FIFO 50 where
     # permitted (sched_fifo_priority -1 = auto), the other nodes normal
-    for label, priority, domain in (("normal_scheduling", 0, 96), ("default_plant_sched_fifo_auto", None, 97)):
+    runs = (("normal_scheduling", 0, DOMAIN_BASE + 6), ("default_plant_sched_fifo_auto", None, DOMAIN_BASE + 7))
+    for label, priority, domain in runs:
         plant = run_graph("realtime", rt_s, domain, fifo_priority=priority)
         realtime[label] = {key: plant.get(key) for key in keys}
     results["realtime"] = realtime
