@@ -120,8 +120,7 @@ def test_metadata_yaml_is_rosbag2_version_9(reference):
 def test_type_hashes_match_the_installed_jazzy_interfaces(msgtype):
     pkg, _, name = msgtype.split("/")
     path = Path(sys.prefix) / "share" / pkg / "msg" / f"{name}.json"
-    if not path.is_file():
-        pytest.skip(f"{path} not installed")
+    assert path.is_file(), f"{path}: the Jazzy interface wheels install it"
     hashes = json.loads(path.read_text())["type_hashes"]
     assert TYPE_HASHES[msgtype] == next(h["hash_string"] for h in hashes if h["type_name"] == msgtype)
 

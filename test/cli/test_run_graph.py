@@ -151,10 +151,6 @@ def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
 
 def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None:
     """With the recorder: the bag (read back by the bag reader) holds exactly the offline run."""
-    import importlib.util
-
-    if importlib.util.find_spec("halfcar_ros.nodes.recorder") is None:
-        pytest.skip("recorder not written yet")
     from halfcar_ros.bag.reader import load_bag
     from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD
 

@@ -51,8 +51,7 @@ def test_executable_is_where_ros2_run_looks(exe: str) -> None:
 @pytest.mark.parametrize("exe", sorted(set(EXECUTABLES) - set(MY_NODES)))
 def test_tool_answers_help(exe: str) -> None:
     module = EXECUTABLES[exe].split(":")[0]
-    if importlib.util.find_spec(module) is None:
-        pytest.skip(f"{module} is not written yet")
+    assert importlib.util.find_spec(module) is not None, f"{exe}: module {module} missing"
     result = subprocess.run([str(_lib() / exe), "--help"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert "usage" in result.stdout.lower()

@@ -5,17 +5,12 @@ The long version is ``python -m halfcar_ros.nodes.soak --duration 600 --out DIR`
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
-
-import pytest
 
 from halfcar_ros.nodes.soak import MEMORY_GROWTH_MAX, soak
 
 
 def test_short_soak_loses_nothing_and_memory_stays_flat(tmp_path: Path) -> None:
-    if importlib.util.find_spec("halfcar_ros.nodes.recorder") is None:
-        pytest.skip("recorder not written yet")
     report = soak(20.0, tmp_path / "soak", domain_id=86, sample_s=1.0, warmup_s=5.0)
     assert report["run_graph_exit_code"] == 0, report.get("error")
     for topic in ("/halfcar/state", "/halfcar/road", "/halfcar/command", "/halfcar/controller_state", "/halfcar/power"):
