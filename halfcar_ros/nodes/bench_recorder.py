@@ -16,7 +16,8 @@
   ``perf_counter`` in 1 ms bursts), waiting for the acknowledgements and a short pause between
   levels.  At the end the recorder is stopped with SIGINT (it drains and closes the bag) and the
   bag is read back with :func:`halfcar_ros.bag.reader.load_bag`: a level is *lossless* when every
-  one of its ``k`` is in the bag exactly once.  Levels stop at the first lossy one.
+  one of its ``k`` is in the bag exactly once (the loss is known only from the bag, so every
+  level runs; they stop early only when this process cannot publish half the target rate).
   Reported per level: the target and the achieved publish rate, messages published / recorded /
   lost, and the recorder's receive rate (from the bag's receive time stamps).  The headline is
   the highest achieved publish rate with zero loss.
@@ -25,7 +26,7 @@
 * **Demand**: what the graph asks of the recorder, 6 messages per step (``/clock`` and the five
   ``/halfcar/*`` topics): 6 000 msgs/s in realtime at 1 kHz; in lockstep 6 / step time.
 
-Bounded in time: about 35 s full, 15 s quick (start-up of the recorder included).
+Bounded in time: about 40 s full, 15 s quick (start-up of the recorder included).
 """
 
 from __future__ import annotations
