@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="run the plant and the controller under SCHED_FIFO at this priority (0: off; default: the "
-        "nodes' own, i.e. the plant at 50 in realtime where permitted)",
+        "nodes' own, i.e. plant 50 and controller 49 in realtime where permitted)",
     )
     parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
     parser.add_argument("--quiet", action="store_true", help="no progress output")

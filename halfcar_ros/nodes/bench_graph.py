@@ -262,8 +262,8 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         "goal_miss_fraction_max": 0.001,
     }
     # normal scheduling for every node, and the default: the plant under SCHED_FIFO 50 where
-    # permitted (sched_fifo_priority -1 = auto), the other nodes normal
-    runs = (("normal_scheduling", 0, DOMAIN_BASE + 6), ("default_plant_sched_fifo_auto", None, DOMAIN_BASE + 7))
+    # permitted, the controller at 49 (sched_fifo_priority -1 = auto), the other nodes normal
+    runs = (("normal_scheduling", 0, DOMAIN_BASE + 6), ("default_sched_fifo_auto", None, DOMAIN_BASE + 7))
     for label, priority, domain in runs:
         plant = run_graph("realtime", rt_s, domain, fifo_priority=priority)
         realtime[label] = {key: plant.get(key) for key in keys}

@@ -94,33 +94,31 @@ SUMMARY_DIR_ENV = "HALFCAR_SUMMARY_DIR"
 # ---------------------------------------------------------------------------------------------
 # Parameters
 # ---------------------------------------------------------------------------------------------
-_FIFO = ParamSpec(
-    "sched_fifo_priority",
-    0,
-    "",
-    "run the process under SCHED_FIFO at this priority (1..99; 0: normal scheduling); "
-    "needs CAP_SYS_NICE, else a warning and normal scheduling",
-    low=0,
-    high=99,
-)
-
-#: SCHED_FIFO priority the plant takes by default in realtime mode (``sched_fifo_priority`` -1).
+#: SCHED_FIFO priority the plant takes by default in realtime mode (``sched_fifo_priority`` -1);
+#: the controller takes one less (the plant's tick preempts it, not the other way round).
 AUTO_FIFO_PRIORITY = 50
-_PLANT_FIFO = ParamSpec(
-    "sched_fifo_priority",
-    -1,
-    "",
-    "run the process under SCHED_FIFO at this priority (1..99; 0: normal scheduling; -1: auto, "
-    f"{AUTO_FIFO_PRIORITY} in realtime mode and normal scheduling in lockstep); needs CAP_SYS_NICE, "
-    "else one log line and normal scheduling",
-    low=-1,
-    high=99,
-)
+AUTO_FIFO_BY_NODE = {"plant_simulator": AUTO_FIFO_PRIORITY, "controller": AUTO_FIFO_PRIORITY - 1}
+
+
+def _auto_fifo(node: str) -> ParamSpec:
+    return ParamSpec(
+        "sched_fifo_priority",
+        -1,
+        "",
+        "run the process under SCHED_FIFO at this priority (1..99; 0: normal scheduling; -1: auto, "
+        f"{AUTO_FIFO_BY_NODE[node]} in realtime mode and normal scheduling in lockstep); needs CAP_SYS_NICE, "
+        "else one log line and normal scheduling",
+        low=-1,
+        high=99,
+    )
+
+
+_PLANT_FIFO = _auto_fifo("plant_simulator")
 
 #: Node-local parameters, declared by their node only (they are not physics and not in SCHEMA).
 NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
     "controller": (
-        _FIFO,
+        _auto_fifo("controller"),
         ParamSpec(
             "algorithm",
             "",
@@ -943,8 +941,11 @@ class RateLoop:
     late.  Hence the plant's default ``sched_fifo_priority`` -1 (auto): SCHED_FIFO
     :data:`AUTO_FIFO_PRIORITY` in realtime where permitted (else one log line and normal
     scheduling).  Measured over 10 s runs at load 1-2: normal scheduling 0.8-3 % misses, p99 period
-    error 0.4-0.7 ms; auto SCHED_FIFO 0.05-0.66 % misses, p99 < 0.05 ms, and no more passive
-    fallback (the controller was not starved: the plant sleeps ~0.4 ms of every 1 ms).
+    error 0.4-0.7 ms; auto SCHED_FIFO 0.05-0.66 % misses, p99 < 0.05 ms.  At load 10 (other users'
+    runs) a normal-priority controller starves and the plant stays in passive fallback (8000-9700
+    of 10000 steps); the controller's auto priority is therefore one below the plant's
+    (:data:`AUTO_FIFO_BY_NODE`; fallback 220-570 steps at the same load).  Neither starves the
+    rest: the plant sleeps ~0.4 ms of every 1 ms, the controller ~0.75 ms.
     """
 
     def __init__(self, rate_hz: float, busy_s: float = 0.0003, capacity: int = 1_000_000) -> None:
@@ -1045,8 +1046,8 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
     sched_note = ""
     fifo_spec = {spec.name: spec for spec in NODE_LOCAL.get(node_name, ())}.get("sched_fifo_priority")
     priority = int(local.get("sched_fifo_priority", fifo_spec.default if fifo_spec else 0) or 0)  # type: ignore[call-overload]
-    if priority < 0:  # auto (the plant): SCHED_FIFO in realtime, where permitted (see RateLoop)
-        priority = AUTO_FIFO_PRIORITY if params.sim.mode == "realtime" else 0
+    if priority < 0:  # auto (plant, controller): SCHED_FIFO in realtime, where permitted (see RateLoop)
+        priority = AUTO_FIFO_BY_NODE.get(node_name, 0) if params.sim.mode == "realtime" else 0
     if priority:
         # before rclpy.init, so that the DDS threads created there inherit the policy
         try:

@@ -45,7 +45,8 @@ State k's ``command_age`` and ``passive_fallback`` describe the command applied 
 that ended at t_k, like its ``u_f, u_r``.  Fallback windows, age percentiles and deadline misses are
 in the shutdown summary.  By default (``sched_fifo_priority`` -1) the plant runs under SCHED_FIFO
 50 in realtime where permitted: most deadline misses were scheduling latency on a busy machine
-(see :class:`~halfcar_ros.nodes.common.RateLoop`); ``sched_fifo_priority:=0`` turns it off.
+(see :class:`~halfcar_ros.nodes.common.RateLoop`; the controller takes 49);
+``sched_fifo_priority:=0`` turns it off.
 """
 
 from __future__ import annotations
