@@ -146,6 +146,9 @@ def _flatten(prefix: str, value: Any, rows: list[tuple[str, str]]) -> None:
             _flatten(f"{prefix}.{key}" if prefix else str(key), sub, rows)
     elif isinstance(value, float):
         rows.append((prefix, f"{value:.4g}"))
+    elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+        for i, item in enumerate(value):
+            _flatten(f"{prefix}[{i}]", item, rows)
     elif isinstance(value, list) and all(isinstance(v, (int, float)) for v in value):
         rows.append((prefix, ", ".join(f"{v:.3g}" for v in value)))
     else:
