@@ -8,8 +8,11 @@
   ``ament_index_python.get_package_prefix('halfcar_ros')/lib/halfcar_ros/<exe>`` (build with
   colcon and ``source install/setup.bash``), and starts it with
   ``--ros-args --params-file FILE -p controller.algorithm:=... -p sim.mode:=... -p sim.duration:=...``.
+* Validates the road too (a CSV road file is read and checked, exactly as road_profile will) and
+  that ``DIR`` can be created: every bad input is refused before any process starts.
 * Every process gets the run's own ``ROS_DOMAIN_ID`` (``--domain-id``, else ``$HALFCAR_DOMAIN_ID``,
-  else one derived from the pid in 50..99) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
+  else one derived from the pid in 50..99; allowed 0..232, Fast DDS's limit for its ports) and
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
 * Order: [recorder], power_monitor, controller, road_profile, plant_simulator.  The plant waits
   for its subscribers (lockstep and realtime), so the start order does not matter for the data.
 * Shows progress (simulated time / duration, from the plant's log), waits until the plant has
@@ -18,6 +21,12 @@
   started first and stopped (SIGINT) last.
 * If any node fails (non-zero exit), the others are stopped and run_graph exits 1 with the
   failing node's error line.
+* Fault injection (HIL fault tests): ``--kill NODE@T`` sends SIGKILL to NODE ``T`` s (wall clock)
+  after the plant has started stepping; ``--restart NODE@T`` starts it again (same command line;
+  its log is ``<node>.restart<i>.log``).  A node killed on purpose is not a failure of the run
+  (what the others do about it may be: a lockstep plant without its controller fails after
+  ``sim.lockstep_timeout``); ``summary.json`` lists the faults (``run.faults``: action, node,
+  time, wall-clock time) and the killed process as ``<node>.killed<i>``.
 * ``DIR`` gets ``<node>.log`` (each node's output), ``<node>.summary.json`` (each node's summary),
   ``summary.json`` (the run and all summaries) and ``params.yaml`` (the effective parameters).
   With ``--record`` the recorder writes the bag into ``DIR`` and the logs and summaries go to
@@ -49,6 +58,7 @@ from typing import IO, Any
 
 from halfcar_ros.cli.common import UsageError, run_main
 from halfcar_ros.core.params import ALGORITHMS, MODES, ParamError, Params, dump_params_yaml
+from halfcar_ros.core.roads import make_road
 from halfcar_ros.nodes.common import SUMMARY_DIR_ENV, RosArgs, format_override, parse_value, prevalidate
 
 PACKAGE = "halfcar_ros"
@@ -64,6 +74,10 @@ SIGTERM_GRACE_S = 5.0
 #: After the plant has finished, how long the other nodes get to finish by themselves [s].
 FINISH_GRACE_S = 15.0
 _PROGRESS = re.compile(r"progress t = ([0-9.]+)")
+#: The plant's log line when it starts stepping (the time origin of --kill/--restart).
+_PLANT_STARTED = re.compile(r"; starting\b")
+#: Largest ROS_DOMAIN_ID: Fast DDS's port formula (7400 + 250 * id + offsets) must stay below 65536.
+MAX_DOMAIN_ID = 232
 
 
 def package_lib_dir() -> Path:
@@ -97,9 +111,9 @@ def default_domain_id() -> int:
         try:
             value = int(env)
         except ValueError:
-            raise UsageError(f"HALFCAR_DOMAIN_ID='{env}': allowed: an integer 0..101") from None
-        if not 0 <= value <= 101:
-            raise UsageError(f"HALFCAR_DOMAIN_ID={value}: allowed: an integer 0..101")
+            raise UsageError(f"HALFCAR_DOMAIN_ID='{env}': allowed: an integer 0..{MAX_DOMAIN_ID}") from None
+        if not 0 <= value <= MAX_DOMAIN_ID:
+            raise UsageError(f"HALFCAR_DOMAIN_ID={value}: allowed: an integer 0..{MAX_DOMAIN_ID}")
         return value
     return 50 + os.getpid() % 50
 
@@ -107,6 +121,30 @@ def default_domain_id() -> int:
 def recorder_command(exe: Path, params_file: Path, node_args: list[str], out_dir: Path) -> list[str]:
     """How the recorder is started (hook for the bag engineer's ``recorder``: ``output`` = the bag folder)."""
     return [str(exe), "--ros-args", "--params-file", str(params_file), *node_args, "-p", f"recorder:output:={out_dir}"]
+
+
+@dataclass(frozen=True)
+class Fault:
+    """An injected fault: ``action`` ('kill' = SIGKILL, 'restart') of ``node`` at ``at_s`` after the plant started."""
+
+    action: str
+    node: str
+    at_s: float
+
+
+def parse_fault(action: str, text: str) -> Fault:
+    """``NODE@SECONDS`` -> :class:`Fault`; UsageError naming what is allowed."""
+    name, sep, at = text.partition("@")
+    allowed = (*NODES, RECORDER) if action == "kill" else NODES
+    if not sep or name not in allowed:
+        raise UsageError(f"--{action} {text}: allowed: NODE@SECONDS with NODE one of {', '.join(allowed)}")
+    try:
+        seconds = float(at)
+    except ValueError:
+        seconds = float("nan")
+    if not 0.0 <= seconds < float("inf"):
+        raise UsageError(f"--{action} {text}: SECONDS must be a finite number >= 0")
+    return Fault(action, name, seconds)
 
 
 @dataclass
@@ -118,6 +156,8 @@ class Proc:
     log_path: Path
     log: IO[bytes]
     started: float = field(default_factory=time.monotonic)
+    command: list[str] = field(default_factory=list)
+    killed: bool = False  # by an injected fault: its exit is not a failure of the run
     _read_pos: int = 0
 
     def poll(self) -> int | None:
@@ -221,6 +261,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the plant and the controller under SCHED_FIFO at this priority (0: off; default: the "
         "nodes' own, i.e. plant 50 and controller 49 in realtime where permitted)",
     )
+    parser.add_argument(
+        "--kill",
+        action="append",
+        default=[],
+        metavar="NODE@SECONDS",
+        help="fault injection: SIGKILL NODE this long after the plant started stepping (repeatable)",
+    )
+    parser.add_argument(
+        "--restart",
+        action="append",
+        default=[],
+        metavar="NODE@SECONDS",
+        help="fault injection: start NODE again (after a --kill) this long after the plant started (repeatable)",
+    )
     parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
@@ -265,6 +319,7 @@ def main_impl(argv: list[str] | None = None) -> int:
     params_file = Path(args.params).resolve()
     try:
         params, overrides = effective_params(args)
+        make_road(params)  # reads and checks a CSV road file, as road_profile will
     except ParamError as exc:
         raise ParamError(exc.source.replace(str(params_file), args.params), exc.param, exc.message) from None
     out = Path(args.out)
@@ -272,13 +327,16 @@ def main_impl(argv: list[str] | None = None) -> int:
         raise UsageError(f"--out {out} already exists; choose a new folder")
     if not out.parent.exists():
         raise UsageError(f"--out {out}: parent folder {out.parent} does not exist")
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: {out.parent} is not a folder")
     if not os.access(out.parent, os.W_OK):
         raise UsageError(f"--out {out}: parent folder {out.parent} is not writable")
+    faults = [parse_fault("kill", text) for text in args.kill] + [parse_fault("restart", t) for t in args.restart]
     if args.fifo_priority is not None and not 0 <= args.fifo_priority <= 99:
         raise UsageError(f"--fifo-priority {args.fifo_priority}: allowed: an integer 0..99")
     domain_id = args.domain_id if args.domain_id is not None else default_domain_id()
-    if not 0 <= domain_id <= 101:
-        raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..101")
+    if not 0 <= domain_id <= MAX_DOMAIN_ID:
+        raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..{MAX_DOMAIN_ID}")
     lib = package_lib_dir()
     exes = {name: executable(name) for name in NODES}
     record = args.record
@@ -288,9 +346,12 @@ def main_impl(argv: list[str] | None = None) -> int:
         exes[RECORDER] = executable(RECORDER)
 
     # Logs: DIR itself, or (recording: the recorder owns DIR) a temporary folder moved to DIR/logs.
-    log_dir = Path(tempfile.mkdtemp(prefix="run_graph_", dir=out.parent)) if record else out
-    if not record:
-        out.mkdir()
+    try:
+        log_dir = Path(tempfile.mkdtemp(prefix="run_graph_", dir=out.parent)) if record else out
+        if not record:
+            out.mkdir()
+    except OSError as exc:  # e.g. root under /proc, a read-only file system
+        raise UsageError(f"--out {out}: cannot create a folder in {out.parent} ({exc.strerror})") from None
     (log_dir / "params.yaml").write_text(dump_params_yaml(params), encoding="utf-8")
 
     env = dict(os.environ)
@@ -326,11 +387,11 @@ def main_impl(argv: list[str] | None = None) -> int:
     failure: str | None = None
     interrupted = False
 
-    def launch(name: str, command: list[str]) -> Proc:
-        log_path = log_dir / f"{name}.log"
+    def launch(name: str, command: list[str], log_name: str | None = None) -> Proc:
+        log_path = log_dir / f"{log_name or name}.log"
         log = log_path.open("wb")
         popen = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-        proc = Proc(name, popen, log_path, log)
+        proc = Proc(name, popen, log_path, log, command=command)
         procs.append(proc)
         return proc
 
@@ -344,6 +405,7 @@ def main_impl(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     recorder: Proc | None = None
+    injector = FaultInjector(faults, procs, launch)
     try:
         if record:
             recorder = launch(RECORDER, recorder_command(exes[RECORDER], params_file, node_args(RECORDER), out))
@@ -355,7 +417,7 @@ def main_impl(argv: list[str] | None = None) -> int:
                     name, [str(exes[name]), "--ros-args", "--params-file", str(params_file), *node_args(name), *extra]
                 )
             failure = supervise(
-                [p for p in procs if p is not recorder], progress, timeout, started, lambda: interrupted
+                [p for p in procs if p is not recorder], progress, timeout, started, lambda: interrupted, injector
             )
     finally:
         progress.end()
@@ -377,7 +439,9 @@ def main_impl(argv: list[str] | None = None) -> int:
             shutil.move(str(item), final_dir / item.name)
         with contextlib.suppress(OSError):
             log_dir.rmdir()
-    summary = write_run_summary(final_dir, params, procs, domain_id, record, time.monotonic() - started, failure)
+    summary = write_run_summary(
+        final_dir, params, procs, domain_id, record, time.monotonic() - started, failure, injector.done
+    )
     if not args.quiet:
         for name in (*NODES, RECORDER):
             node = summary["nodes"].get(name)
@@ -408,18 +472,75 @@ def wait_ready(recorder: Proc, interrupted: Any) -> str | None:
     return f"recorder did not report 'recording' within {RECORDER_READY_TIMEOUT_S:g} s"
 
 
-def supervise(graph: list[Proc], progress: Progress, timeout: float, started: float, interrupted: Any) -> str | None:
+class FaultInjector:
+    """Carries out the ``--kill``/``--restart`` faults, timed from the plant's start of stepping."""
+
+    def __init__(self, faults: list[Fault], procs: list[Proc], launch: Any) -> None:
+        self.pending = sorted(faults, key=lambda f: f.at_s)
+        self.procs = procs
+        self.launch = launch
+        self.origin: float | None = None
+        self.done: list[dict[str, Any]] = []
+        self.restarts: dict[str, int] = {}
+
+    def plant_started(self) -> None:
+        if self.origin is None:
+            self.origin = time.monotonic()
+
+    def poll(self, graph: list[Proc]) -> None:
+        if self.origin is None:
+            return
+        elapsed = time.monotonic() - self.origin
+        while self.pending and self.pending[0].at_s <= elapsed:
+            fault = self.pending.pop(0)
+            entry: dict[str, Any] = {"action": fault.action, "node": fault.node, "at_s": round(elapsed, 4),
+                                     "planned_s": fault.at_s, "wall_time": time.time()}  # fmt: skip
+            current = [p for p in self.procs if p.name == fault.node and p.poll() is None]
+            if fault.action == "kill":
+                for p in current:
+                    p.killed = True
+                    with contextlib.suppress(ProcessLookupError):
+                        p.popen.send_signal(signal.SIGKILL)
+                    entry["pid"] = p.popen.pid
+                if not current:
+                    entry["note"] = "not running"
+            elif current:
+                entry["note"] = "still running; not restarted"
+            else:
+                old = next(p for p in self.procs if p.name == fault.node)
+                i = self.restarts[fault.node] = self.restarts.get(fault.node, 0) + 1
+                new = self.launch(fault.node, old.command, f"{fault.node}.restart{i}")
+                graph.append(new)
+                entry["pid"] = new.popen.pid
+            self.done.append(entry)
+
+
+def supervise(
+    graph: list[Proc],
+    progress: Progress,
+    timeout: float,
+    started: float,
+    interrupted: Any,
+    injector: FaultInjector | None = None,
+) -> str | None:
     """Watch the graph until it has finished; the failure text, or None for a complete run."""
     plant = next(p for p in graph if p.name == "plant_simulator")
     plant_done_at: float | None = None
+    tail = ""
     while True:
         if interrupted():
             return "interrupted"
-        for match in _PROGRESS.finditer(plant.read_new()):
+        text = plant.read_new()
+        if injector is not None:
+            if _PLANT_STARTED.search(tail + text):
+                injector.plant_started()
+            tail = (tail + text)[-80:]
+            injector.poll(graph)
+        for match in _PROGRESS.finditer(text):
             progress.update(float(match.group(1)))
         for p in graph:
             code = p.poll()
-            if code is not None and code != 0:
+            if code is not None and code != 0 and not p.killed:
                 return f"{p.name} exited with code {code}: {p.error_line()}"
         if plant.poll() == 0 and plant_done_at is None:
             plant_done_at = time.monotonic()
@@ -437,23 +558,40 @@ _SUMMARY_LINE = re.compile(r"summary: (.*)$")
 
 
 def write_run_summary(
-    folder: Path, params: Params, procs: list[Proc], domain_id: int, record: bool, wall_s: float, failure: str | None
+    folder: Path,
+    params: Params,
+    procs: list[Proc],
+    domain_id: int,
+    record: bool,
+    wall_s: float,
+    failure: str | None,
+    faults: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """``summary.json``: the run and every node's summary (its JSON file and its summary log line)."""
+    """``summary.json``: the run and every node's summary (its JSON file and its summary log line).
+
+    A process killed by an injected fault writes no summary: it is listed as ``<node>.killed<i>``
+    (exit code, pid, log); ``<node>`` is the instance that ran to the end (e.g. the restarted one).
+    """
     nodes: dict[str, Any] = {}
+    killed: dict[str, int] = {}
     for p in procs:
         entry: dict[str, Any] = {"exit_code": p.poll()}
+        key = p.name
+        if p.killed:
+            killed[p.name] = killed.get(p.name, 0) + 1
+            key = f"{p.name}.killed{killed[p.name]}"
+            entry.update(killed=True, pid=p.popen.pid, log=p.log_path.name)
         path = folder / f"{p.name}.summary.json"
-        if path.is_file():
+        if path.is_file() and not p.killed:
             with contextlib.suppress(ValueError, OSError):
                 entry.update(json.loads(path.read_text("utf-8")))
-        log = folder / f"{p.name}.log"
+        log = folder / p.log_path.name
         if log.is_file():
             for line in log.read_text("utf-8", "replace").splitlines():
                 match = _SUMMARY_LINE.search(line)
                 if match:
                     entry["summary_line"] = match.group(1)
-        nodes[p.name] = entry
+        nodes[key] = entry
     summary = {
         "run": {
             "mode": params.sim.mode,
@@ -467,6 +605,7 @@ def write_run_summary(
             "wall_time_s": round(wall_s, 3),
             "ok": failure is None,
             "error": failure,
+            "faults": faults or [],
         },
         "nodes": nodes,
     }

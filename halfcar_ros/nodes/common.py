@@ -870,8 +870,10 @@ class LoopStats:
     """
 
     def __init__(self, capacity: int = 1_000_000) -> None:
-        self.starts = np.zeros(max(capacity, 2))
-        self.lateness = np.zeros(max(capacity, 2))
+        # np.full, not np.zeros: zeros come from calloc, whose pages the kernel maps only when first
+        # written, so RSS would grow tick by tick (16 B per tick: ~10 MB in a 10-minute soak)
+        self.starts = np.full(max(capacity, 2), 0.0)
+        self.lateness = np.full(max(capacity, 2), 0.0)
         self.n = 0
         self.ticks = 0
         self.deadline_misses = 0

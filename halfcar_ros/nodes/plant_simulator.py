@@ -128,7 +128,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         # realtime bookkeeping
         self.applied_age = 0.0
         self.applied_fallback = 0.0
-        self.ages = np.zeros(self.n_steps + 1)  # preallocated: no memory growth in long runs
+        self.ages = np.full(self.n_steps + 1, 0.0)  # preallocated and written (not calloc): flat RSS in long runs
         self.fallback_steps = 0
         self.fallback_windows: list[list[float]] = []  # [start, end] [s], the first 1000 episodes
         self.fallback_episodes = 0

@@ -1,0 +1,239 @@
+"""Run-time faults through ``run_graph`` (every node its own process, recorded): what a HIL rig meets.
+
+* realtime, the controller SIGKILLed mid-run and started again (``--kill controller@T
+  --restart controller@T2``): the plant falls back to passive within ``sim.command_timeout``
+  (measured in the bag: from the last command's time to the first passive state), keeps stepping,
+  the recorder keeps recording (no state missing), the plant summary lists the fallback window,
+  the analysis metrics (``hil_*``) show it, and after the restart the loop closes again -- with the
+  estimates restarted from ``controller.M_hat_0``/``I_hat_0`` (the controller keeps no state
+  across processes);
+* lockstep, the controller killed: the plant ends the run after ``sim.lockstep_timeout`` with a
+  clear error, run_graph exits 1 naming it, and the bag is closed and valid (our reader and
+  rosbags' AnyReader read it, with the same counts);
+* the recorder SIGKILLed mid-run: the run goes on; ``bag_repair`` recovers every message older
+  than the recorder's last flush (nothing missing up to there, at most ``flush_interval`` lost);
+* an output folder that cannot be created (under a regular file; under /proc, where even root
+  cannot create folders): one line and exit 2 before any node runs.
+
+Domains 114-117; LOCALHOST discovery (run_graph sets it).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, STATE
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "halfcar.yaml"
+
+
+def _run_graph(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(package_lib_dir() / "run_graph"), "--params", str(CONFIG), "--quiet", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def _summary(out: Path) -> dict[str, Any]:
+    path = out / "logs" / "summary.json"
+    loaded: dict[str, Any] = json.loads((path if path.is_file() else out / "summary.json").read_text())
+    return loaded
+
+
+def _fields(bag: Any, layout: Any) -> dict[str, np.ndarray]:
+    rows = bag.rows[layout.name]
+    return {name: rows[:, i] for i, name in enumerate(layout.fields)}
+
+
+def test_realtime_controller_killed_then_restarted(tmp_path: Path) -> None:
+    from halfcar_ros.analysis.runs import load_run
+    from halfcar_ros.bag.reader import load_bag
+    from halfcar_ros.core.metrics import run_metrics
+    from halfcar_ros.core.params import load_params
+
+    out = tmp_path / "rt"
+    duration, kill_at, restart_at = 12.0, 2.0, 3.0  # the restart takes 1-4 s on a loaded machine
+    # 0.2 s: on a loaded 2-core machine commands are now and then tens of ms late; the outage must
+    # stand out as the one long window (the default 5 ms is for a quiet rig)
+    timeout_s = 0.2
+    result = _run_graph(
+        "--mode", "realtime", "--controller", "composite", "--duration", str(duration), "--out", str(out),
+        "--record", "--domain-id", "114", "--kill", f"controller@{kill_at}", "--restart", f"controller@{restart_at}",
+        "-p", f"sim.command_timeout:={timeout_s}",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    params = load_params(CONFIG, overrides={"sim.mode": "realtime", "sim.command_timeout": timeout_s})
+    h = params.sim.dt
+    summary = _summary(out)
+    faults = summary["run"]["faults"]
+    assert [(f["action"], f["node"]) for f in faults] == [("kill", "controller"), ("restart", "controller")]
+    assert summary["nodes"]["controller.killed1"]["exit_code"] == -9
+    assert summary["nodes"]["controller"]["exit_code"] == 0  # the restarted one ran to the end
+    plant = summary["nodes"]["plant_simulator"]
+    assert plant["exit_code"] == 0 and plant["steps_done"] == round(duration / h)  # kept stepping
+
+    bag = load_bag(out)
+    st = _fields(bag, STATE)
+    stamps = bag.timestamps[STATE.name]
+    k = st["k"]
+    np.testing.assert_array_equal(k, np.arange(k.size))  # the recorder missed no state, fault or not
+    assert k.size == round(duration / h) + 1
+
+    def sim_time_at(wall_time: float) -> float:
+        """Simulated time of the state the recorder received at that wall-clock time."""
+        return float(st["t"][int(np.argmin(np.abs(stamps - wall_time * 1e9)))])
+
+    t_kill, t_restart = sim_time_at(faults[0]["wall_time"]), sim_time_at(faults[1]["wall_time"])
+    windows = plant["fallback_windows"]
+    fb_start, fb_end = max(windows, key=lambda w: w[1] - w[0])  # the outage: the longest fallback window
+    assert t_kill - 0.3 < fb_start < t_kill + timeout_s + 0.3, (t_kill, windows)
+    assert fb_end > t_restart, (t_restart, windows)  # passive until the new controller answered
+    fallback = st["passive_fallback"] != 0
+    assert plant["fallback_steps"] == int(fallback.sum())
+    # state k carries the fallback flag of the step that ended at t_k: the window's first state is at fb_start + h
+    first_fb = int(np.argmin(np.abs(st["t"] - fb_start - h)))
+    assert fallback[first_fb] and not fallback[first_fb - 1], st["t"][first_fb]
+    in_window = (st["t"] > fb_start + h / 2) & (st["t"] < fb_end + h / 2)
+    assert fallback[in_window].all()
+    assert (st["u_f"][fallback] == 0).all() and (st["u_r"][fallback] == 0).all()
+    # the status topic (recorded) announced the window: fallback_start at its start, fallback_end at its end
+    events = [json.loads(text) for text in bag.topics["/halfcar/status"]["data"]]
+    plant_events = [e for e in events if e.get("node") == "plant_simulator"]
+    assert any(e["event"] == "fallback_start" and abs(e["t"] - fb_start) < 1e-9 for e in plant_events), plant_events
+    assert any(e["event"] == "fallback_end" and abs(e["t"] - fb_end) < 1e-9 for e in plant_events), plant_events
+    # fallback latency (simulated time): from the last command of the killed controller to passive
+    # (received before the restart: the new controller's first answers may be to older states)
+    cmd = _fields(bag, COMMAND)
+    cmd_stamps = bag.timestamps[COMMAND.name]
+    last_cmd = cmd["t"][cmd_stamps < faults[1]["wall_time"] * 1e9].max()
+    latency = fb_start - last_cmd
+    assert timeout_s - h - 1e-9 <= latency <= timeout_s + 2 * h + 1e-9, latency
+    # the closed loop resumed after the restart: fresh commands applied again
+    after = st["t"] > fb_end + 0.3
+    assert after.sum() > 500 and (~fallback[after]).mean() > 0.9
+    assert np.abs(st["u_f"][after]).max() > 0
+    # the restarted controller's estimates start again from M_hat_0 / I_hat_0
+    cs = _fields(bag, CONTROLLER_STATE)
+    first_new = int(np.argmax(bag.timestamps[CONTROLLER_STATE.name] > faults[1]["wall_time"] * 1e9))
+    assert abs(cs["M_hat"][first_new] - params.controller.M_hat_0) < 1.0, cs["M_hat"][first_new]
+    assert abs(cs["I_hat"][first_new] - params.controller.I_hat_0) < 1.0, cs["I_hat"][first_new]
+    last_old = first_new - 1
+    # the analysis sees the fault: share of passive steps and the largest command age
+    run = load_run(out)
+    metrics = run_metrics(run.topics, run.params)
+    share = metrics["hil_passive_fallback_share"]["value"]
+    assert share == pytest.approx(fallback.mean()) and share >= (fb_end - fb_start) / duration - 0.01
+    assert metrics["hil_command_age_max"]["value"] >= fb_end - fb_start
+    print(
+        f"\nrealtime controller kill at t = {t_kill:.3f} s (sim): fallback at {fb_start:.3f} s, latency "
+        f"{latency * 1e3:.1f} ms after the last command (command_timeout {timeout_s * 1e3:g} ms); restart at "
+        f"{t_restart:.3f} s, loop closed again at {fb_end:.3f} s (+{fb_end - t_restart:.2f} s: process start-up and "
+        f"discovery); passive share {share:.3f}; {k.size} states recorded, none missing; M_hat "
+        f"{cs['M_hat'][last_old]:.2f} kg before the kill, {cs['M_hat'][first_new]:.2f} kg after the restart; "
+        f"{len(windows)} fallback windows in all"
+    )
+
+
+def test_lockstep_controller_killed_plant_stops_after_timeout_and_bag_is_valid(tmp_path: Path) -> None:
+    from rosbags.highlevel import AnyReader
+
+    from halfcar_ros.bag.reader import load_bag
+
+    out = tmp_path / "ls"
+    started = time.monotonic()
+    result = _run_graph(
+        "--mode", "lockstep", "--duration", "120", "--out", str(out), "--record", "--domain-id", "115",
+        "-p", "sim.lockstep_timeout:=1.0", "--kill", "controller@1.0",
+    )  # fmt: skip
+    elapsed = time.monotonic() - started
+    assert result.returncode == 1, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "plant_simulator exited with code 1" in lines[0] and "lockstep timeout" in lines[0], lines[0]
+    assert "is the controller running?" in lines[0] and "sim.lockstep_timeout = 1 s" in lines[0], lines[0]
+    assert elapsed < 60
+    summary = _summary(out)
+    assert summary["run"]["ok"] is False and summary["run"]["faults"][0]["node"] == "controller"
+    plant = summary["nodes"]["plant_simulator"]
+    assert plant["exit_code"] == 1 and "lockstep timeout" in plant["error"]
+    # the bag is complete (closed by the recorder on SIGINT) and valid for two independent readers
+    meta = (out / "metadata.yaml").read_text()
+    assert "PROVISIONAL" not in meta
+    bag = load_bag(out)
+    states = bag.rows[STATE.name]
+    n = states.shape[0]
+    assert 100 < n < 120_000
+    np.testing.assert_array_equal(states[:, 1], np.arange(n))
+    commands = bag.rows[COMMAND.name][:, 1]
+    np.testing.assert_array_equal(commands, np.arange(commands.size))
+    # the plant waited for the command of its last state n - 1.  What the killed controller had sent
+    # but the recorder not yet received died with its process (the recorder may lag a little): the
+    # recorded commands are a gap-free prefix, at most one more than the plant got
+    assert 0 < commands.size <= n, (commands.size, n)
+    counts: dict[str, int] = {}
+    with AnyReader([out]) as reader:
+        for connection, _t, raw in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            if connection.topic == STATE.name and counts[STATE.name] == n:
+                last = reader.deserialize(raw, connection.msgtype)
+    for topic in (STATE.name, COMMAND.name, POWER.name):
+        assert counts[topic] == bag.rows[topic].shape[0], topic
+    assert list(last.data) == states[-1].tolist()
+
+
+def test_recorder_killed_bag_repair_recovers_everything_before_the_last_flush(tmp_path: Path) -> None:
+    from halfcar_ros.bag.reader import load_bag
+
+    out = tmp_path / "rec"
+    kill_at, duration = 3.0, 5.0
+    result = _run_graph(
+        "--mode", "realtime", "--duration", str(duration), "--out", str(out), "--record", "--domain-id", "116",
+        "--kill", f"recorder@{kill_at}",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = _summary(out)
+    fault = summary["run"]["faults"][0]
+    assert fault["node"] == "recorder" and summary["nodes"]["recorder.killed1"]["exit_code"] == -9
+    assert summary["nodes"]["plant_simulator"]["exit_code"] == 0  # the run went on without its recorder
+    repair = subprocess.run(
+        [str(package_lib_dir() / "bag_repair"), str(out)], capture_output=True, text=True, timeout=60
+    )
+    assert repair.returncode == 0, repair.stdout + repair.stderr
+    bag = load_bag(out)
+    flush = 1.0  # the recorder's default flush_interval [s]
+    kill_ns = fault["wall_time"] * 1e9
+    for layout in (STATE, POWER):
+        rows, stamps = bag.rows[layout.name], bag.timestamps[layout.name]
+        k = rows[:, 1]
+        np.testing.assert_array_equal(k, np.arange(k.size), err_msg=layout.name)  # nothing missing up to the end
+        # every message older than the last flush (which was at most flush_interval before the kill)
+        assert stamps.max() >= kill_ns - (flush + 0.3) * 1e9, (layout.name, (kill_ns - stamps.max()) / 1e9)
+        assert stamps.max() <= kill_ns + 0.1e9
+    lost_s = (kill_ns - bag.timestamps[STATE.name].max()) / 1e9
+    print(f"\nrecorder SIGKILL: bag_repair recovered {bag.rows[STATE.name].shape[0]} states; last {lost_s:.3f} s lost")
+
+
+@pytest.mark.parametrize("where", ["under_a_file", "under_proc"])
+@pytest.mark.parametrize("record", ["--record", "--no-record"])
+def test_unwritable_output_is_one_line_before_any_node_runs(tmp_path: Path, where: str, record: str) -> None:
+    (tmp_path / "a_file").write_text("x")
+    out = tmp_path / "a_file" / "run" if where == "under_a_file" else Path("/proc/halfcar_ros_test_run")
+    started = time.monotonic()
+    result = _run_graph("--duration", "1", "--out", str(out), record, "--domain-id", "117", timeout=60)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("run_graph: error: --out") and str(out) in lines[0], lines
+    assert time.monotonic() - started < 20
+    assert "Traceback" not in result.stderr and result.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]  # no run_graph_* log folder, no node logs

@@ -1,0 +1,63 @@
+"""The soak, short: 20 s of the realtime graph at 1 kHz, recorded; no message lost, memory flat.
+
+The long version is ``python scripts/soak.py --minutes 10`` (goals: none lost, < 10 % memory growth
+after the first minute).  Here: memory growth counted from 5 s after every node is up, and bounded
+by 10 % of the process size or 20 MB, whichever is larger (a 15 s window shows allocator noise of
+a few MB; a leak of a few kB per step -- e.g. a list growing every tick -- is 15-50 MB).
+Deadline misses are reported, not asserted (they measure the loaded machine).  Domain 118.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from halfcar_ros.soak import NODE_NAMES, run
+
+
+def test_soak_20s_no_message_lost_memory_flat(tmp_path: Path) -> None:
+    out = tmp_path / "soak"
+    code = run(
+        [
+            "--seconds", "20", "--warmup", "5", "--sample-period", "1", "--out", str(out), "--domain-id", "118",
+            "--max-growth-pct", "10", "--max-growth-mb", "20", "--quiet",
+        ]
+    )  # fmt: skip
+    report = json.loads((out / "soak.json").read_text())
+    assert (out / "soak.md").is_file()
+    assert report["run_graph_exit_code"] == 0, report["run"]
+    topics = {row["topic"] for row in report["messages"]}
+    assert {"/halfcar/state", "/halfcar/command", "/halfcar/road", "/halfcar/power"} <= topics
+    for row in report["messages"]:
+        assert row["published"] > 0 and row["lost"] == 0, row
+    state = next(row for row in report["messages"] if row["topic"] == "/halfcar/state")
+    assert state["published"] == 20001
+    for name in NODE_NAMES:
+        entry = report["memory"][name]
+        assert entry["samples"] >= 5, (name, entry)
+        assert entry["ok"], (name, entry)
+    assert code == 0, report["verdicts"]
+    print("\n" + "\n".join(report["verdicts"]))
+
+
+def test_soak_arithmetic_on_a_known_series() -> None:
+    """The report's numbers on hand-made data: growth window, published counts, losses."""
+    from halfcar_ros.soak import ProcTrack, Sample, compare, growth, published_per_topic
+
+    track = ProcTrack(1, "plant_simulator", [Sample(t, kb) for t, kb in ((1, 1000), (6, 2000), (10, 2100), (20, 9000))])
+    g = growth(track, warmup_s=5.0, end_s=15.0)  # the sample at 20 s (shutdown) is outside the window
+    assert g["samples"] == 2 and g["growth_mb"] == round(100 / 1024, 2) and g["growth_pct"] == 5.0
+    nodes = {
+        "plant_simulator": {"published": {"/halfcar/state": 11}},
+        "controller": {"msgs_out": 20},  # no per-topic counts: half each
+        "road_profile": {"published": {"/halfcar/road": 11}},
+        "power_monitor": {"published": {"/halfcar/power": 11}},
+    }
+    published = published_per_topic(nodes)
+    assert published == {
+        "/halfcar/state": 11, "/halfcar/command": 10, "/halfcar/controller_state": 10,
+        "/halfcar/road": 11, "/halfcar/power": 11,
+    }  # fmt: skip
+    rows = {r["topic"]: r for r in compare(published, {"/halfcar/state": 11, "/halfcar/command": 9})}
+    assert rows["/halfcar/state"]["lost"] == 0 and rows["/halfcar/command"]["lost"] == 1
+    assert rows["/halfcar/power"]["lost"] == 11
