@@ -316,9 +316,13 @@ class GraphQos:
 #: QoS per timing mode.  Reliable and transient-local in both: lockstep must never drop, and a
 #: reader that matches late (discovery on a loaded machine takes seconds) still receives the first
 #: road rows and states.  The depth is the slack a slow reader has before it loses messages.
+#: realtime 10000 (10 s at 1 kHz), not 1000: in 20 s soaks the recorder matched the power monitor's
+#: or the controller's writer 2-2.5 s after they started publishing and lost the first 1000-1500
+#: messages; with 10000, 0 lost in 10 min.  The price: a controller restarted mid-run first
+#: receives up to 10 s of old states (it closes the loop ~4 s after its start instead of ~1 s).
 GRAPH_QOS: dict[str, GraphQos] = {
     "lockstep": GraphQos("keep_last", 10000, "reliable", "transient_local"),
-    "realtime": GraphQos("keep_last", 1000, "reliable", "transient_local"),
+    "realtime": GraphQos("keep_last", 10000, "reliable", "transient_local"),
 }
 
 #: Every Float64MultiArray topic of the graph, by name.

@@ -134,7 +134,8 @@ def test_realtime_controller_killed_then_restarted(tmp_path: Path) -> None:
     metrics = run_metrics(run.topics, run.params)
     share = metrics["hil_passive_fallback_share"]["value"]
     assert share == pytest.approx(fallback.mean()) and share >= (fb_end - fb_start) / duration - 0.01
-    assert metrics["hil_command_age_max"]["value"] >= fb_end - fb_start
+    # (the largest age: at least the outage; commands answering replayed states may shorten it)
+    assert metrics["hil_command_age_max"]["value"] >= t_restart - t_kill
     print(
         f"\nrealtime controller kill at t = {t_kill:.3f} s (sim): fallback at {fb_start:.3f} s, latency "
         f"{latency * 1e3:.1f} ms after the last command (command_timeout {timeout_s * 1e3:g} ms); restart at "
