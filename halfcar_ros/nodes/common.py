@@ -403,7 +403,9 @@ class Codec:
                 )
             if row.shape != (layout.size,):
                 raise MessageRejectedError("wrong_length", f"{layout.name}: {row.size} values, expected {layout.size}")
-        if not math.isfinite(float(row @ self.zeros)):
+        with np.errstate(invalid="ignore"):  # inf * 0 is nan: that is the test, not an accident
+            finite = math.isfinite(float(row @ self.zeros))
+        if not finite:
             bad = [layout.fields[i] for i in np.flatnonzero(~np.isfinite(row))]
             raise MessageRejectedError("non_finite", f"{layout.name}: non-finite value in {', '.join(bad)}")
         return row
