@@ -97,6 +97,7 @@ def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
     )
     assert bag.topics["/halfcar/status_test"]["data"].tolist() == ['{"event": "x"}']
     assert "/not_recorded" not in bag.topics
+
     qos = bag.qos[STATE.name][0]
     # as the rmw reports the offered profile (Fast DDS: history unknown, depth 0), as rosbag2 records it
     assert (qos.reliability, qos.durability) == ("reliable", "transient_local"), qos
@@ -104,6 +105,33 @@ def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
     assert "halfcar_ros.params" in bag.custom_data and "halfcar_ros.version" in bag.custom_data
     ts = bag.timestamps[STATE.name]
     assert abs(ts[0] - time.time_ns()) < 600e9, qos  # wall-clock receive times
+    _two_independent_readers_agree(out, rows)
+
+
+def _two_independent_readers_agree(out: Path, rows: np.ndarray) -> None:
+    """The live recording opens with rosbags' AnyReader and with mcap + mcap_ros2, every state field bit-exact."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    def bits(a: object) -> np.ndarray:
+        return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        states = [
+            reader.deserialize(raw, con.msgtype) for con, _, raw in reader.messages() if con.topic == STATE.name
+        ]
+    assert [m.layout.dim[0].label for m in states] == [STATE.label] * len(rows)
+    assert np.array_equal(bits([m.data for m in states]), bits(rows))
+    (mcap_file,) = out.glob("*.mcap")
+    with open(mcap_file, "rb") as f:
+        decoded = [
+            msg
+            for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+            if channel.topic == STATE.name
+        ]
+    assert np.array_equal(bits([list(m.data) for m in decoded]), bits(rows))
 
 
 def _env(domain: int) -> dict[str, str]:
