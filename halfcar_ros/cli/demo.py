@@ -130,9 +130,8 @@ def run(argv: list[str] | None = None) -> int:
                 str(bag),
                 *extra,
             ]
-        result = subprocess.run(command, stdout=subprocess.PIPE, text=True)
+        result = subprocess.run(command, text=True)  # its progress (simulated time / duration) shows through
         if result.returncode != 0:
-            print(result.stdout, end="")
             raise SystemExit(f"demo: run '{controller}' failed (exit {result.returncode}); see the message above")
         bags.append(bag)
     report = out / "report"
