@@ -371,7 +371,8 @@ def main_impl(argv: list[str] | None = None) -> int:
             out += ["-p", f"{node}:{key}:={format_override(value)}"]
         return out
 
-    wait_for = 3 + (1 if record else 0) + max(0, args.extra_subscribers)
+    # state subscribers: controller, power_monitor (+ road_profile in realtime; in lockstep it paces on /clock)
+    wait_for = (2 if params.sim.mode == "lockstep" else 3) + (1 if record else 0) + max(0, args.extra_subscribers)
     duration = params.sim.duration
     timeout = args.timeout if args.timeout is not None else 120.0 + 20.0 * duration
     if not args.quiet:

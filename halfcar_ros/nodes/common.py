@@ -22,10 +22,12 @@ here:
   second.  A node restarted in realtime receives up to ``REALTIME_DEPTH`` stale messages first:
   the controller answers only the newest state it has, and the plant's command age check turns
   stale answers into passive fallback.  A subscriber requesting VOLATILE is compatible too.
-* **Sim time** (lockstep): road_profile, controller and power_monitor have ``use_sim_time`` true,
-  their ROS clock set from the ``t`` of each ``/halfcar/state`` they receive rather than by a
-  ``/clock`` subscription (:func:`_sim_time_from_state`: one executor wake-up less per node and
-  step; the plant still publishes ``/clock`` every step for the bag and other tools).
+* **Sim time** (lockstep): road_profile, controller and power_monitor have ``use_sim_time`` true.
+  The controller's and the power monitor's ROS clock is set from the ``t`` of each
+  ``/halfcar/state`` they receive rather than by a ``/clock`` subscription
+  (:func:`_sim_time_from_state`: one executor wake-up less per node and step); road_profile, which
+  subscribes no state in lockstep, follows the plant's ``/clock`` (every ``clock_publish_every``
+  steps) through rclpy's ``TimeSource``.
 * **End of run** (:meth:`Pub.wait`): before a node exits it waits until every reliable reader has
   acknowledged everything it published, so the last messages are not lost with the process.
 * **main()** (:func:`run_node`): pre-validates ``--params-file`` and ``-p name:=value`` with the
@@ -131,12 +133,20 @@ NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
         _PLANT_FIFO,
         ParamSpec(
             "wait_for_subscribers",
-            3,
+            -1,
             "",
-            "lockstep: number of /halfcar/state subscribers (road_profile, controller, power_monitor; + recorder...) "
-            "to wait for before step 0",
-            low=0,
+            "number of /halfcar/state subscribers to wait for before step 0 (-1: the graph's own, i.e. "
+            "controller and power_monitor, and road_profile in realtime; run_graph adds the recorder)",
+            low=-1,
             high=1000,
+        ),
+        ParamSpec(
+            "clock_publish_every",
+            10,
+            "",
+            "lockstep: publish /clock at every this many steps (and at the final step); 1: every step",
+            low=1,
+            high=1_000_000,
         ),
     ),
 }
@@ -403,9 +413,8 @@ class Codec:
                 )
             if row.shape != (layout.size,):
                 raise MessageRejectedError("wrong_length", f"{layout.name}: {row.size} values, expected {layout.size}")
-        with np.errstate(invalid="ignore"):  # inf * 0 is nan: that is the test, not an accident
-            finite = math.isfinite(float(row @ self.zeros))
-        if not finite:
+        # inf * 0 is nan: that is the test (np.dot, unlike matmul, raises no RuntimeWarning for it)
+        if not math.isfinite(np.dot(row, self.zeros)):
             bad = [layout.fields[i] for i in np.flatnonzero(~np.isfinite(row))]
             raise MessageRejectedError("non_finite", f"{layout.name}: non-finite value in {', '.join(bad)}")
         return row
@@ -550,6 +559,9 @@ def make_node_class() -> type:
         NODE_NAME = "halfcar"
         #: lockstep: follow the plant's /clock (every node but the plant).
         USE_SIM_TIME_IN_LOCKSTEP = True
+        #: lockstep sim time from the ``t`` of the states received instead of ``/clock``
+        #: (:func:`_sim_time_from_state`; only for a node that subscribes ``/halfcar/state``).
+        SIM_TIME_FROM_STATE = True
         #: realtime: busy-wait this long before each tick of the RateLoop (0: sleep only).
         BUSY_WAIT_S = 0.0
 
@@ -592,7 +604,8 @@ def make_node_class() -> type:
                 from rclpy.parameter import Parameter
 
                 self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-                self._sim_clock = _sim_time_from_state(self)
+                if self.SIM_TIME_FROM_STATE:
+                    self._sim_clock = _sim_time_from_state(self)
 
         # -- helpers -------------------------------------------------------------------------
         def publisher(self, topic: str, msg_type: Any = None) -> Pub:
@@ -837,14 +850,12 @@ def _sim_time_from_state(node: Any) -> Any:
     ``use_sim_time`` is true and the node's ROS clock runs on sim time, but it is set from the
     ``t`` of every ``/halfcar/state`` row the node receives (in :meth:`HalfcarNode.subscribe`)
     instead of by rclpy's ``TimeSource`` subscription to ``/clock``, whose subscription is removed
-    here.  The plant publishes ``/clock`` = t_k right after state k, so the time is the same (and
-    set one message earlier); what goes is one executor wake-up per node per step: measured in
-    one process, 3 x ~57 us of a 635 us step (``/clock`` deserialised into a message object, the
-    ``TimeSource`` callback, and the dispatch), against ~5 us to set the override.  In separate
-    processes it also removes three process wake-ups per step on a 2-core machine.  The plant
-    still publishes ``/clock`` every step (the bag records it; other tools follow it).  Only a
-    node that receives ``/halfcar/state`` may use this (road_profile, controller, power_monitor);
-    if rclpy's internals differ (no ``_time_source._clock_sub``), the ``/clock`` subscription stays.
+    here.  The time is the one the plant's ``/clock`` carries at step k, on every step (the plant
+    publishes ``/clock`` only every ``clock_publish_every`` steps).  A ``/clock`` delivered every
+    step cost, measured in one process, 3 x ~57 us of a 635 us step (deserialised into a message
+    object, the ``TimeSource`` callback, the dispatch), against ~5 us to set the override.  Only a
+    node that receives ``/halfcar/state`` may use this (controller, power_monitor); if rclpy's
+    internals differ (no ``_time_source._clock_sub``), the ``/clock`` subscription stays.
     """
     source = getattr(node, "_time_source", None)
     sub = getattr(source, "_clock_sub", None)

@@ -9,25 +9,29 @@ offline run to round-off.  Subscribes ``/halfcar/road`` and ``/halfcar/command``
 lockstep protocol (the plant owns time)
 ---------------------------------------
 1. Start-up: wait until ``/halfcar/state`` has ``wait_for_subscribers`` matched subscribers
-   (default 3: road_profile, controller and power_monitor; ``run_graph`` adds the recorder), ``/halfcar/command``
+   (default -1: the controller and the power monitor, in realtime road_profile too; ``run_graph``
+   adds the recorder), ``/halfcar/command``
    has a publisher and road row 0 has arrived (at most :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`).
-2. Step k: when road row k is there, publish state k and ``/clock`` = t_k; when command k (matched
-   by its ``k`` field) is there too -- and, if a power monitor was present at start, its power
-   row k - :data:`POWER_LAG` (flow control: the power monitor can never fall so far behind that a
-   state leaves the writer's history, yet it stays off the critical path) -- ``advance(u_k,
-   road_k)`` to k + 1, and repeat.
-
-   The power rows of the flow control are *polled*, not delivered: their subscription belongs to
-   a helper node (``plant_simulator_power_gate``) that is in no executor, and the plant takes
-   what has arrived every :data:`POWER_POLL_STEPS` steps, when the gate blocks, and on the
-   watchdog tick (every 50 ms).  A delivered row cost the plant an executor wake-up per step
-   (measured across processes: plant CPU 380 -> 300 us per step, step time -10..20 %
-   without it); a take in a loop costs a few microseconds per row.
-3. End: state N is published (the others stop on k = N: the controller computes no command for it,
-   the power monitor answers it, the road stops), every reader's acknowledgement is awaited, the
-   node exits 0.
-4. A command or road row that does not arrive within ``sim.lockstep_timeout`` of the previous
+2. Step k: when road row k is there, publish state k; when command k (matched by its ``k``
+   field) is there too, ``advance(u_k, road_k)`` to k + 1, and repeat.
+3. ``/clock`` = t_k is published at every ``clock_publish_every``-th step (default 10: 100 Hz of sim
+   time at 1 kHz), at the final step, and on every watchdog tick (50 ms) while the plant waits for
+   a road row.  Nothing in the protocol depends on it: the controller and the power monitor take
+   their sim time from the states, and road_profile paces itself on it (it stays
+   ``road_profile.LEAD`` rows ahead; the republish while waiting unsticks a road whose ``/clock``
+   subscription matched late).  A ``/clock`` every step cost ~50 us of the critical path per step
+   (measured across processes, 2 cores) for readers that need 100 Hz at most.
+4. End: state N is published (the controller computes no command for it, the power monitor
+   answers it), every reader's acknowledgement is awaited, the node exits 0.
+5. A command or road row that does not arrive within ``sim.lockstep_timeout`` of the previous
    step ends the run: one error line naming what is missing, exit code 1.
+
+The road rows are *polled* (``polled_subscription``, outside the executor): the plant takes what
+has arrived when it needs row k and does not have it, and, while it waits for one, on a 1 ms
+steady timer.  The rows come in bursts of ``road_profile.BATCH``; delivered one by one they cost
+the plant an executor wake-up and a callback each, on the critical path.  No power rows are
+subscribed: the power monitor, like the recorder, has ``LOCKSTEP_DEPTH`` states of slack, and
+it fails the run loudly if it ever loses one (it never did: it polls every 2 ms).
 
 Commands and road rows are validated (layout label, length, finite values, step index): rejected
 ones are counted and never integrated.
@@ -35,7 +39,8 @@ ones are counted and never integrated.
 realtime
 --------
 A wall-clock loop at ``sim.rate_hz`` (``RateLoop``: absolute schedule on ``perf_counter``, sleep
-and a short busy-wait, see :mod:`halfcar_ros.nodes.common`).  Tick k: publish state k (road row k,
+and a short busy-wait, see :mod:`halfcar_ros.nodes.common`).  Tick k: take the road rows that
+have arrived (polled, as in lockstep), publish state k (road row k,
 or -- if it has not arrived -- the road held at the end of the newest row, counted as
 ``road_holds``), then advance with the newest command (zero-order hold).  The command's *age* at
 tick k is ``t_k - t_cmd`` where ``t_cmd`` is the ``t`` field of the command (the time of the
@@ -51,7 +56,6 @@ in the shutdown summary.  By default (``sched_fifo_priority`` -1) the plant runs
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from collections.abc import Sequence
@@ -60,23 +64,14 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.core.plant import PlantRunner
-from halfcar_ros.nodes.common import (
-    LOCKSTEP_DEPTH,
-    STARTUP_TIMEOUT_S,
-    MessageRejectedError,
-    codec,
-    make_node_class,
-    run_node,
-)
-from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, POWER, ROAD, STATE, FloatArray, encode_clock
+from halfcar_ros.nodes.common import LOCKSTEP_DEPTH, STARTUP_TIMEOUT_S, make_node_class, run_node
+from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, STATE, FloatArray, encode_clock
 
 HalfcarNode = make_node_class()
 
 _ZERO = np.zeros(2, dtype=np.float64)
-#: lockstep flow control: how many steps the power monitor may lag behind the plant (<< QoS depth).
-POWER_LAG = 100
-#: lockstep: the received power rows are taken every this many steps (< POWER_LAG).
-POWER_POLL_STEPS = 25
+#: lockstep: period of the steady timer that polls the road while the plant waits for a row [s].
+ROAD_WAIT_POLL_S = 0.001
 
 
 class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
@@ -91,7 +86,9 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         from rosgraph_msgs.msg import Clock
 
         self.runner = PlantRunner(self.params)
-        self.wait_for_subscribers = int(self.local_params.get("wait_for_subscribers", 3))
+        wait_for = int(self.local_params.get("wait_for_subscribers", -1))
+        self.wait_for_subscribers = wait_for if wait_for >= 0 else (2 if self.lockstep else 3)
+        self.clock_every = int(self.local_params.get("clock_publish_every", 10))
         self.state_pub = self.publisher(STATE.name)
         self.clock_pub = self.publisher(CLOCK_TOPIC, Clock) if self.lockstep else None
         self.road_rows: dict[int, FloatArray] = {}
@@ -101,30 +98,9 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.started = False
         self.wall_start_wait = time.monotonic()
         self.last_progress = time.monotonic()
-        self.road_sub = self.subscribe(ROAD, self.on_road)
+        self.road_sub = self.polled_subscription(ROAD, self.on_road)
         self.command_sub = self.subscribe(COMMAND, self.on_command)
-        # lockstep flow control: when a power monitor is present at start, step k + 1 also waits
-        # for its power row k - POWER_LAG, so it can never fall behind (and lose a state from the
-        # history).  Polled from a helper node outside the executor (see the module docstring).
-        self._gate_node: Any = None
-        self.power_sub: Any = None
-        if self.lockstep:
-            from rclpy.node import Node
-            from std_msgs.msg import Float64MultiArray
-
-            self._gate_node = Node(
-                f"{self.NODE_NAME}_power_gate",
-                context=self.context,
-                start_parameter_services=False,
-                enable_rosout=False,
-            )
-            self.power_sub = self._gate_node.create_subscription(
-                Float64MultiArray, POWER.name, _ignore, self.qos, raw=True
-            )
-        self._power_decode = codec(POWER).decode
-        self.gate_power = False
-        self.power_k = -1
-        self._power_gating_allowed = os.environ.get("HALFCAR_NO_POWER_GATING") != "1"  # benchmark switch
+        self.road_wait_timer: Any = None
         # realtime bookkeeping
         self.applied_age = 0.0
         self.applied_fallback = 0.0
@@ -152,8 +128,6 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.reject("out_of_window", f"{ROAD.name}: row {k} is too far ahead (plant at step {self.runner.k})")
             return
         self.road_rows[k] = row
-        if self.lockstep:
-            self.pump()
 
     def on_command(self, row: FloatArray) -> None:
         k_value = float(row[1])
@@ -171,42 +145,13 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 return
             self.command = row
 
-    def on_power(self, row: FloatArray) -> None:
-        k = self.accept_index(POWER, row)
-        if k is None:
-            return
-        self.power_k = k
-
-    def poll_power(self) -> None:
-        """Take every power row received so far (validated and counted like a delivered message)."""
-        sub = self.power_sub
-        if sub is None:
-            return
-        handle = sub.handle
-        decode = self._power_decode
-        while True:
-            try:
-                with handle:
-                    info = handle.take_message(sub.msg_type, True)
-            except Exception:  # the subscription is gone or the context shut down
-                return
-            if info is None:
-                return
-            self.counters.msgs_in += 1
-            try:
-                row = decode(info[0])
-            except MessageRejectedError as exc:
-                self.reject(exc.reason, exc.detail)
-                continue
-            self.on_power(row)
-
     # -- lockstep ----------------------------------------------------------------------------
     def peers_ready(self) -> bool:
         """lockstep start-up condition (see the module docstring)."""
         return (
             self.state_pub.publisher.get_subscription_count() >= self.wait_for_subscribers
             and self.command_sub.get_publisher_count() >= 1
-            and 0 in self.road_rows
+            and self.have_road(0)
         )
 
     def waiting_for(self) -> str:
@@ -216,9 +161,15 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             missing.append(f"{self.wait_for_subscribers} subscribers of {STATE.name} (have {have})")
         if self.command_sub.get_publisher_count() < 1:
             missing.append(f"a publisher of {COMMAND.name} (is the controller running?)")
-        if 0 not in self.road_rows:
+        if not self.have_road(0):
             missing.append(f"road row 0 on {ROAD.name} (is road_profile running?)")
         return ", ".join(missing) or "nothing"
+
+    def have_road(self, k: int) -> bool:
+        """Whether road row k is there, after taking the rows that have arrived if it was not."""
+        if k not in self.road_rows:
+            self.road_sub.poll()
+        return k in self.road_rows
 
     def pump(self) -> None:
         """Advance as far as the received road rows and commands allow."""
@@ -232,10 +183,10 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         while True:
             k = runner.k
             if not self.state_published:
-                road = self.road_rows.get(k)
-                if road is None:
+                if not self.have_road(k):
+                    self.wait_for_road()
                     return
-                self.publish_state(road, 0.0, 0.0)
+                self.publish_state(self.road_rows[k], 0.0, 0.0)
                 self.last_progress = time.monotonic()
                 if k >= self.n_steps:
                     self.finish()
@@ -243,10 +194,6 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             command = self.command
             if command is None:
                 return
-            if self.gate_power and (k % POWER_POLL_STEPS == 0 or self.power_k < k - POWER_LAG):
-                self.poll_power()
-                if self.power_k < k - POWER_LAG:
-                    return
             road = self.road_rows.pop(k)
             started = time.perf_counter()
             runner.advance(command[2:4], road)
@@ -255,15 +202,30 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.state_published = False
             self.steps_done += 1
 
+    def wait_for_road(self) -> None:
+        """lockstep: poll the road every :data:`ROAD_WAIT_POLL_S` until the row of the current step is there."""
+        if self.road_wait_timer is None:
+            from rclpy.clock import Clock, ClockType
+
+            self.road_wait_timer = self.create_timer(
+                ROAD_WAIT_POLL_S, self.on_road_wait, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
+        elif self.road_wait_timer.is_canceled():
+            self.road_wait_timer.reset()
+
+    def on_road_wait(self) -> None:
+        if self.done or self.state_published or self.have_road(self.runner.k):
+            self.road_wait_timer.cancel()
+            if not self.done:
+                self.pump()
+
     def start(self) -> None:
         self.started = True
-        if self.power_sub is not None:
-            self.gate_power = self._power_gating_allowed and self.power_sub.get_publisher_count() >= 1
         waited = time.monotonic() - self.wall_start_wait
         self.wall_first_state = time.monotonic()
         self.get_logger().info(
             f"peers present after {waited:.2f} s ({self.state_pub.publisher.get_subscription_count()} "
-            f"subscribers of {STATE.name}, power gating {'on' if self.gate_power else 'off'}); starting"
+            f"subscribers of {STATE.name}); starting"
         )
         self.status("started", waited_s=waited)
         self._next_progress = 1.0
@@ -274,13 +236,18 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         row = runner.state_row(road, command_age=age, passive_fallback=fallback)
         self.state_pub.publish_row(row)  # first: it is on the critical path (plant -> controller -> plant)
         self.counters.msgs_out += 1
-        if self.clock_pub is not None:
-            self.clock_pub.publish(encode_clock(t))
-            self.counters.msgs_out += 1
+        if self.clock_pub is not None and (runner.k % self.clock_every == 0 or runner.k >= self.n_steps):
+            self.publish_clock()
         self.state_published = True
         if t + 1e-12 >= self._next_progress:
             self.get_logger().info(f"progress t = {t:.3f} / {self.params.sim.duration:g} s")
             self._next_progress += 1.0
+
+    def publish_clock(self) -> None:
+        """lockstep: ``/clock`` = the current t_k."""
+        assert self.clock_pub is not None
+        self.clock_pub.publish(encode_clock(self.runner.t))
+        self.counters.msgs_out += 1
 
     def on_watchdog(self) -> None:
         if self.done:
@@ -291,16 +258,14 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             if not self.started and now - self.wall_start_wait > STARTUP_TIMEOUT_S:
                 self.fail(f"lockstep start-up: waited {STARTUP_TIMEOUT_S:g} s for {self.waiting_for()}")
             return
-        if self.gate_power and self.command is not None:
-            self.pump()  # blocked on the power gate: poll_power takes what has arrived
+        if not self.state_published:
+            self.publish_clock()  # waiting for a road row: tell road_profile where the plant is
         if now - self.last_progress > self.params.sim.lockstep_timeout:
             k = self.runner.k
             if not self.state_published:
                 what = f"road row {k} on {ROAD.name} (is road_profile running?)"
-            elif self.command is None:
-                what = f"the command of step {k} on {COMMAND.name} (is the controller running?)"
             else:
-                what = f"the power row of step {k - POWER_LAG} on {POWER.name} (is power_monitor running?)"
+                what = f"the command of step {k} on {COMMAND.name} (is the controller running?)"
             self.fail(
                 f"lockstep timeout: no {what} within sim.lockstep_timeout = {self.params.sim.lockstep_timeout:g} s "
                 f"(t = {self.runner.t:.4f} s, step {k} of {self.n_steps})"
@@ -319,6 +284,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         runner = self.runner
         k = runner.k
         t = runner.t
+        self.road_sub.poll()
         road = self.road_rows.pop(k, None)
         for old in [j for j in self.road_rows if j < k]:
             del self.road_rows[old]
@@ -368,12 +334,6 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
     def tick_rate_hz(self) -> float | None:
         return self.params.sim.rate_hz
 
-    def destroy_node(self) -> None:
-        if self._gate_node is not None:
-            gate, self._gate_node, self.power_sub = self._gate_node, None, None
-            gate.destroy_node()
-        super().destroy_node()
-
     # -- reporting ---------------------------------------------------------------------------
     def startup_text(self) -> str:
         s = self.params.sim
@@ -417,10 +377,6 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             "fallback_steps",
             "road_holds",
         )
-
-
-def _ignore(_blob: bytes) -> None:
-    """Callback of the polled power subscription (never called: its node is in no executor)."""
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -8,9 +8,12 @@ the state samples).  It is an observer whose integrals need every state sample, 
 takes them in bursts: the subscription is *polled* (``polled_subscription``, outside the executor)
 every :data:`POLL_S` on a steady-clock timer, in both modes, and every state taken is answered at
 once.  A state delivered one by one cost this process an executor wake-up and a callback
-dispatch per step on a 2-core machine where the plant and the controller need the cores; the
-poll period is far inside the slack (lockstep: the plant lets it lag ``plant_simulator.POWER_LAG`` = 100 steps;
-realtime: 1000 messages of QoS history).  It exits (code 0) after the final state (k = N).
+dispatch per step on a 2-core machine where the plant and the controller need the cores.  The
+slack is the QoS history (``LOCKSTEP_DEPTH`` / ``REALTIME_DEPTH`` states, seconds of plant
+progress against a 2 ms poll period); nothing waits for the power rows.  Should a state ever be
+lost in lockstep (the node was starved for longer than the history lasts), the node does not
+integrate across the gap: it ends with exit code 1 and one error line naming the missing steps.
+It exits (code 0) after the final state (k = N).
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.monitor = PowerMonitor(self.params)
         self.pub = self.publisher(POWER.name)
         self.steps_done = -1
+        self.jumped_to: float | None = None  # lockstep: the step of the latest state that jumped ahead
         self.last_row: FloatArray | None = None
         self.sub = self.polled_subscription(STATE, self.on_state)
         from rclpy.clock import Clock, ClockType
@@ -52,6 +56,22 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.sub.poll()
 
     def on_state(self, row: FloatArray) -> None:
+        if self.done:
+            return
+        k_value = float(row[1])
+        if self.lockstep and k_value.is_integer() and self.steps_done + 1 < k_value <= self.n_steps:
+            # a jump ahead: one stray message (rejected as out of order below) or lost states, if the
+            # states go on from there (or it is the final one)
+            if k_value == self.n_steps or (self.jumped_to is not None and k_value == self.jumped_to + 1):
+                last = (k_value if k_value == self.n_steps else self.jumped_to) - 1
+                self.fail(
+                    f"{STATE.name}: states {self.steps_done + 1}..{last:g} were lost (this node fell more than "
+                    "the QoS history behind the plant); the energy integrals would skip them"
+                )
+                return
+            self.jumped_to = k_value
+        else:
+            self.jumped_to = None
         k = self.accept_index(STATE, row)
         if k is None:
             return

@@ -156,7 +156,8 @@ def test_realtime_plant_rejects_bad_commands_and_road_rows_and_never_integrates_
             if k == 20:
                 road_pub.publish(ROAD.encode(row))  # repeated
                 sent += 1
-        h.spin_until(lambda: plant.counters.msgs_in >= sent)
+        # the plant polls its road rows (it takes them at each tick), so take them here as a tick would
+        h.spin_until(lambda: plant.road_sub.poll() >= 0 and plant.counters.msgs_in >= sent)
 
         good_u: set[tuple[float, float]] = {(0.0, 0.0)}
         for k in range(n + 1):
@@ -284,3 +285,33 @@ def test_lockstep_controller_and_power_monitor_reject_bad_states() -> None:
     got = np.array(commands)
     assert got.shape == (4, COMMAND.size)
     np.testing.assert_allclose(got, ref_commands[:4], rtol=0.0, atol=1e-9)
+
+
+def test_lockstep_power_monitor_fails_loudly_when_states_are_lost() -> None:
+    """States 3..5 never arrive (as if it fell further behind than the QoS history): exit code 1 and
+    one error naming them, instead of energy integrals that skip three steps; a single stray state
+    ahead (rejected as out of order, the sequence goes on) is not a loss."""
+    from halfcar_ros.nodes.power_monitor import PowerMonitorNode
+
+    overrides = {"sim.mode": "lockstep", "sim.duration": 0.02, "controller.algorithm": "passive"}
+    states = simulate(load_params(CONFIG, overrides=overrides)).topics[STATE.name]
+    h = Harness(114, "lockstep")
+    try:
+        power = h.add(
+            PowerMonitorNode(context=h.context, params_source=CONFIG, parameter_overrides=flat_overrides(overrides))
+        )
+        state_pub = h.publisher(STATE.name)
+        h.spin_until(lambda: state_pub.get_subscription_count() >= 1 and power._status.get_subscription_count() >= 1)
+        for k in (0, 1, 9, 2, 6, 7, 8):  # 9: a stray one; 6, 7: the states go on after 3..5 are missing
+            state_pub.publish(STATE.encode(states[k]))
+        h.spin_until(lambda: power.done)
+        h.spin_until(lambda: any(e["event"] == "error" for e in h.status), 5.0)
+    finally:
+        h.close()
+    assert power.exit_code == 1
+    assert power.steps_done == 2
+    assert power.counters.rejected["out_of_order"] == 2  # the stray 9 and the 6 that showed the gap
+    assert power.error == (
+        f"{STATE.name}: states 3..5 were lost (this node fell more than the QoS history behind the plant); "
+        "the energy integrals would skip them"
+    )
