@@ -839,6 +839,7 @@ class Polled:
     def get_publisher_count(self) -> int:
         return int(self.subscription.get_publisher_count())
 
+
 #: lockstep: the topic whose ``t`` field drives the sim time of the nodes that use it (see
 #: :func:`_sim_time_from_state`).
 SIM_TIME_TOPIC = "/halfcar/state"

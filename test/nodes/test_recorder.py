@@ -119,9 +119,7 @@ def _two_independent_readers_agree(out: Path, rows: np.ndarray) -> None:
         return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
 
     with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        states = [
-            reader.deserialize(raw, con.msgtype) for con, _, raw in reader.messages() if con.topic == STATE.name
-        ]
+        states = [reader.deserialize(raw, con.msgtype) for con, _, raw in reader.messages() if con.topic == STATE.name]
     assert [m.layout.dim[0].label for m in states] == [STATE.label] * len(rows)
     assert np.array_equal(bits([m.data for m in states]), bits(rows))
     (mcap_file,) = out.glob("*.mcap")

@@ -31,11 +31,10 @@ def test_lockstep_nodes_clock_follows_state_time_without_clock_subscription() ->
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray
 
-    from halfcar_ros.topics import CLOCK_TOPIC, encode_clock
-
     from halfcar_ros.nodes.controller import ControllerNode
     from halfcar_ros.nodes.power_monitor import PowerMonitorNode
     from halfcar_ros.nodes.road_profile import RoadProfileNode
+    from halfcar_ros.topics import CLOCK_TOPIC, encode_clock
 
     overrides = {"sim.mode": "lockstep", "sim.duration": 0.005, "controller.algorithm": "composite"}
     reference = simulate(load_params(CONFIG, overrides=overrides))
