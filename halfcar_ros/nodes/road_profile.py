@@ -26,6 +26,7 @@ it can publish state k):
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -61,6 +62,7 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
             from rclpy.clock import Clock, ClockType
 
             self.publish_until(LEAD + BATCH - 1)
+            self.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
             # steady clock: the node's own clock is sim time, which only moves with the plant
             self.poll_timer = self.create_timer(POLL_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
