@@ -622,6 +622,7 @@ def make_node_class() -> type:
             self.rate_loop: RateLoop | None = None
             self._sim_clock: Any = None
             self._poll_node: Any = None
+            self._fast_log: Callable[[str, str], None] | None = None
             if self.lockstep and self.USE_SIM_TIME_IN_LOCKSTEP:
                 from rclpy.parameter import Parameter
 
@@ -630,6 +631,13 @@ def make_node_class() -> type:
                     self._sim_clock = _sim_time_from_state(self)
 
         # -- helpers -------------------------------------------------------------------------
+        def log(self, severity: str, message: str) -> None:
+            """Log ``message`` at ``severity`` (info, warning, error) in ~10 us (see :func:`fast_logger`)."""
+            emit = self._fast_log
+            if emit is None:
+                emit = self._fast_log = fast_logger(self.get_logger())
+            emit(severity, message)
+
         def publisher(self, topic: str, msg_type: Any = None) -> Pub:
             """A publisher of serialized ``Float64MultiArray`` bytes (``publish_row``) on ``topic``."""
             if msg_type is None:
@@ -721,7 +729,7 @@ def make_node_class() -> type:
             self.counters.reject(reason)
             n = self.counters.rejected[reason]
             if n <= 3 or n % 1000 == 0:
-                self.get_logger().warning(f"rejected message ({reason}, #{n}): {detail}")
+                self.log("warning", f"rejected message ({reason}, #{n}): {detail}")
                 self.status("rejected", reason=reason, count=n, detail=detail)
 
         def status(self, event: str, **fields: Any) -> None:
@@ -741,7 +749,7 @@ def make_node_class() -> type:
                 return
             self.error = message
             self.exit_code = EXIT_FAILED
-            self.get_logger().error(message)
+            self.log("error", message)
             self.status("error", message=message)
             self.finish()
 
@@ -830,6 +838,35 @@ def make_node_class() -> type:
 
 
 _HalfcarNode: type | None = None
+
+
+_SEVERITY = {"debug": 10, "info": 20, "warning": 30, "error": 40, "fatal": 50}
+
+
+def fast_logger(logger: Any) -> Callable[[str, str], None]:
+    """``emit(severity, message)`` for an rclpy logger, through rcutils directly.
+
+    ``RcutilsLogger.info()`` finds its caller with ``inspect.getframeinfo``, which reads the source
+    file: measured 0.5 ms per call, up to 21 ms -- in a 1 kHz loop every progress line was a
+    deadline miss.  This calls the same rcutils function that ``RcutilsLogger.log`` ends in
+    (console, ``/rosout``, log file, the logger's level applied) with a fixed caller (this
+    module), ~10 us.  Falls back to the logger's own methods if rclpy's internals differ.
+    """
+    try:
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+
+        c_log = rclpy_implementation.rclpy_logging_rcutils_log
+    except (ImportError, AttributeError):  # pragma: no cover - another rclpy
+        c_log = None
+    name = str(logger.name)
+
+    def emit(severity: str, message: str) -> None:
+        if c_log is None:
+            getattr(logger, severity)(message)
+        else:
+            c_log(_SEVERITY[severity], name, message, "log", __file__, 0)
+
+    return emit
 
 
 def _ignore_message(_blob: bytes) -> None:
@@ -1121,7 +1158,7 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
         executor.add_node(node)
         if sched_note:
             node.extra["scheduling"] = sched_note
-        node.get_logger().info(node.startup_text() + (f"; {sched_note}" if sched_note else ""))
+        node.log("info", node.startup_text() + (f"; {sched_note}" if sched_note else ""))
         if params.sim.mode == "realtime" and node.tick_rate_hz() is not None:
             rate = node.tick_rate_hz()
             capacity = int(params.sim.duration * rate) + 10
@@ -1136,7 +1173,7 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
             node.finish()
         node.flush()
         code = node.exit_code
-        node.get_logger().info(node.summary_text())
+        node.log("info", node.summary_text())
         write_summary(node.summary())
     except KeyboardInterrupt:  # a second Ctrl-C during shutdown
         code = EXIT_OK

@@ -223,9 +223,10 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.started = True
         waited = time.monotonic() - self.wall_start_wait
         self.wall_first_state = time.monotonic()
-        self.get_logger().info(
+        self.log(
+            "info",
             f"peers present after {waited:.2f} s ({self.state_pub.publisher.get_subscription_count()} "
-            f"subscribers of {STATE.name}); starting"
+            f"subscribers of {STATE.name}); starting",
         )
         self.status("started", waited_s=waited)
         self._next_progress = 1.0
@@ -240,7 +241,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.publish_clock()
         self.state_published = True
         if t + 1e-12 >= self._next_progress:
-            self.get_logger().info(f"progress t = {t:.3f} / {self.params.sim.duration:g} s")
+            self.log("info", f"progress t = {t:.3f} / {self.params.sim.duration:g} s")
             self._next_progress += 1.0
 
     def publish_clock(self) -> None:
@@ -308,12 +309,12 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 self.fallback_episodes += 1
                 if len(self.fallback_windows) < 1000:
                     self.fallback_windows.append([t, t + self.h])
-                self.get_logger().warning(f"passive fallback at t = {t:.3f} s: command age {age * 1e3:.1f} ms")
+                self.log("warning", f"passive fallback at t = {t:.3f} s: command age {age * 1e3:.1f} ms")
                 self.status("fallback_start", t=t, age=age)
             elif self.fallback_windows and len(self.fallback_windows) == self.fallback_episodes:
                 self.fallback_windows[-1][1] = t + self.h
         elif self.applied_fallback:
-            self.get_logger().info(f"command back at t = {t:.3f} s (age {age * 1e3:.2f} ms)")
+            self.log("info", f"command back at t = {t:.3f} s (age {age * 1e3:.2f} ms)")
             self.status("fallback_end", t=t, age=age)
         self.applied_age = age
         self.applied_fallback = 1.0 if fallback else 0.0

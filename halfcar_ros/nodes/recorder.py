@@ -165,7 +165,7 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         try:
             cls = message_class(msgtype)
         except (ImportError, AttributeError, ValueError):
-            self.get_logger().warning(f"not recording {topic}: message type {msgtype} is not installed")
+            self.log("warning", f"not recording {topic}: message type {msgtype} is not installed")
             self._subs[topic] = None
             return
         self._types[topic] = msgtype
@@ -235,7 +235,7 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         bag, self.bag = self.bag, None
         if bag is not None:
             bag.close()
-            self.get_logger().info(f"bag closed: {self.output} ({sum(self.counts.values())} messages)")
+            self.log("info", f"bag closed: {self.output} ({sum(self.counts.values())} messages)")
 
     def finish(self) -> None:
         super().finish()

@@ -93,3 +93,35 @@ def test_codec_round_trip_and_rejections() -> None:
     with pytest.raises(MessageRejectedError, match="phi_dot") as info:
         decode_checked(STATE, encode_row(STATE, row))
     assert info.value.reason == "non_finite"
+
+
+def test_fast_logger_writes_through_rcutils_and_honours_the_level() -> None:
+    """``fast_logger`` (rcutils directly, not rclpy's frame-inspecting logger) prints like the node's logger."""
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("rclpy")
+    script = (
+        "import os, rclpy\n"
+        "from rclpy.logging import LoggingSeverity\n"
+        "from halfcar_ros.nodes.common import fast_logger\n"
+        "ctx = rclpy.Context(); rclpy.init(context=ctx, domain_id=115)\n"
+        "node = rclpy.create_node('fastlog_test', context=ctx)\n"
+        "emit = fast_logger(node.get_logger())\n"
+        "emit('info', 'first line')\n"
+        "node.get_logger().set_level(LoggingSeverity.WARN)\n"
+        "emit('info', 'below the level')\n"
+        "emit('warning', 'a warning')\n"
+        "emit('error', 'an error')\n"
+        "node.destroy_node(); rclpy.shutdown(context=ctx)\n"
+    )
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF", "RCUTILS_COLORIZED_OUTPUT": "0"}
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=60)
+    assert result.returncode == 0, result.stderr
+    lines = [ln for ln in (result.stdout + result.stderr).splitlines() if "[fastlog_test]" in ln]
+    assert [(ln.split("]")[0], ln.split(": ", 1)[1]) for ln in lines] == [
+        ("[INFO", "first line"),
+        ("[WARN", "a warning"),
+        ("[ERROR", "an error"),
+    ], lines
