@@ -75,8 +75,8 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.latest_state_k = k
         if self.next_k <= self.latest_state_k + LEAD:
             self.publish_until(self.latest_state_k + LEAD + BATCH - 1)
-        if self.next_k > self.n_steps:
-            self.finish()
+        if self.next_k > self.n_steps and self.pub.publisher.get_subscription_count() >= 1:
+            self.finish()  # every row is out, and (flush) the plant acknowledges them before the node exits
 
     def publish_until(self, k_max: int) -> None:
         """Publish every row not yet published up to ``min(k_max, N)``."""

@@ -121,6 +121,26 @@ def test_realtime_5s_at_1khz_completes_and_reports_timing(tmp_path: Path) -> Non
     )
 
 
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_run_shorter_than_the_road_lead_completes(tmp_path: Path, mode: str) -> None:
+    """50 steps: road_profile has every row out at once and must stay until the plant has them."""
+    out = tmp_path / mode
+    result = subprocess.run(
+        [
+            *_run_graph(),
+            "--params", str(CONFIG), "--controller", "composite", "--mode", mode, "--duration", "0.05",
+            "--out", str(out), "--domain-id", "83" if mode == "lockstep" else "84", "--no-record", "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    nodes = json.loads((out / "summary.json").read_text())["nodes"]
+    assert nodes["plant_simulator"]["steps_done"] == 50
+    assert nodes["road_profile"]["rows_published"] == 51
+
+
 def test_existing_output_folder_is_an_error(tmp_path: Path) -> None:
     result = subprocess.run(
         [*_run_graph(), "--params", str(CONFIG), "--out", str(tmp_path), "--no-record"],
