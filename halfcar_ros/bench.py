@@ -10,7 +10,6 @@ the start and the end of every section is recorded next to it.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from halfcar_ros import __version__
+from halfcar_ros.cli.common import OneLineParser
 from halfcar_ros.core.params import Params, defaults
 from halfcar_ros.core.plant import PlantRunner
 from halfcar_ros.core.roads import make_road
@@ -95,7 +95,7 @@ def bench_recorder(quick: bool) -> dict[str, Any]:
 
 
 def run(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="bench", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="bench")
     parser.add_argument("--quick", action="store_true", help="shorter runs (a smoke test of the benchmark)")
     parser.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated subset of {', '.join(SECTIONS)}")

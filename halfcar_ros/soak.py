@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from halfcar_ros.cli.common import UsageError, run_main
+from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 
 #: Node name -> the /halfcar topics its msgs_out counts (the fallback when no 'published' is reported).
 PUBLISHES: dict[str, tuple[str, ...]] = {
@@ -171,7 +171,7 @@ def compare(published: Mapping[str, int], recorded: Mapping[str, int]) -> list[d
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="soak", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="soak", description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=10.0, help="run length [min] (default 10)")
     parser.add_argument("--seconds", type=float, help="run length [s] (overrides --minutes)")
     parser.add_argument("--params", default=None, help="params file (default: config/halfcar.yaml of the package)")

@@ -21,12 +21,12 @@ import sys
 import time
 from pathlib import Path
 
-from halfcar_ros.cli.common import UsageError, run_main
+from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ParamError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="analyze", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="analyze", description=__doc__.split("\n\n")[0])
     parser.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directories (or .mcap files) of runs")
     parser.add_argument("--out", required=True, help="output folder for metrics.json, metrics.md, claims.md, figures")
     parser.add_argument("--force", action="store_true", help="write into an existing non-empty --out")

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import argparse
 
-from halfcar_ros.cli.common import run_main
+from halfcar_ros.cli.common import OneLineParser, run_main
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="bag_repair", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="bag_repair", description=__doc__.split("\n\n")[0])
     parser.add_argument("bag", help="bag directory (metadata.yaml + .mcap) of an interrupted recording")
     parser.add_argument("--no-backup", action="store_true", help="delete the original MCAP file after the repair")
     return parser

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from collections.abc import Callable
@@ -15,6 +16,13 @@ EXIT_BAD_INPUT = 2
 
 class UsageError(Exception):
     """Bad command-line input that is not a parameter: a one-line message, exit code 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line (``prog: error: ... (prog -h: usage)``), exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        fail(f"{message} ({self.prog} -h: usage)")
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> NoReturn:

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from halfcar_ros import __version__
-from halfcar_ros.cli.common import UsageError, run_main
+from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ALGORITHMS, MODES, Params, dump_params_yaml, load_params
 
 SCENARIOS = {"seed": "halfcar.yaml", "bump": "bump.yaml", "iso_c": "iso_c.yaml"}
@@ -73,7 +73,7 @@ def stage(text: str, started: float) -> None:
 
 
 def run(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="demo", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="seed", help=f"{', '.join(SCENARIOS)} or a params file")
     parser.add_argument("--mode", default="lockstep", help=f"timing mode: {', '.join(MODES)}")
     parser.add_argument("--backend", default="graph", choices=("graph", "offline"))

@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from halfcar_ros.cli.common import UsageError, run_main
+from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ALGORITHMS, MODES, ParamError, Params, dump_params_yaml
 from halfcar_ros.core.roads import make_road
 from halfcar_ros.nodes.common import SUMMARY_DIR_ENV, RosArgs, format_override, parse_value, prevalidate
@@ -225,7 +225,7 @@ class Progress:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="run_graph", description="Run the halfcar_ros node graph, one process per node, as ros2 run starts them."
     )
     parser.add_argument("--params", required=True, help="ROS 2 params file (e.g. config/halfcar.yaml)")
@@ -260,6 +260,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="run the plant and the controller under SCHED_FIFO at this priority (0: off; default: the "
         "nodes' own, i.e. plant 50 and controller 49 in realtime where permitted)",
+    )
+    parser.add_argument(
+        "--observer-nice",
+        type=int,
+        default=None,
+        help="niceness of road_profile and power_monitor (0..19; default: the nodes' own, i.e. 10 in lockstep "
+        "and 0 in realtime)",
     )
     parser.add_argument(
         "--kill",
@@ -311,12 +318,18 @@ def node_overrides(name: str, args: argparse.Namespace) -> dict[str, object]:
         extra["algorithm"] = args.controller  # wins over an 'algorithm' alias in the params file
     if args.fifo_priority is not None and name in ("plant_simulator", "controller"):
         extra["sched_fifo_priority"] = args.fifo_priority
+    if args.observer_nice is not None and name in ("road_profile", "power_monitor"):
+        extra["nice"] = args.observer_nice
     return extra
 
 
 def main_impl(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     params_file = Path(args.params).resolve()
+    if args.fifo_priority is not None and not 0 <= args.fifo_priority <= 99:
+        raise UsageError(f"--fifo-priority {args.fifo_priority}: allowed: an integer 0..99")
+    if args.observer_nice is not None and not 0 <= args.observer_nice <= 19:
+        raise UsageError(f"--observer-nice {args.observer_nice}: allowed: an integer 0..19")
     try:
         params, overrides = effective_params(args)
         make_road(params)  # reads and checks a CSV road file, as road_profile will
@@ -332,8 +345,6 @@ def main_impl(argv: list[str] | None = None) -> int:
     if not os.access(out.parent, os.W_OK):
         raise UsageError(f"--out {out}: parent folder {out.parent} is not writable")
     faults = [parse_fault("kill", text) for text in args.kill] + [parse_fault("restart", t) for t in args.restart]
-    if args.fifo_priority is not None and not 0 <= args.fifo_priority <= 99:
-        raise UsageError(f"--fifo-priority {args.fifo_priority}: allowed: an integer 0..99")
     domain_id = args.domain_id if args.domain_id is not None else default_domain_id()
     if not 0 <= domain_id <= MAX_DOMAIN_ID:
         raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..{MAX_DOMAIN_ID}")

@@ -14,13 +14,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from halfcar_ros.cli.common import UsageError, run_main
+from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ALGORITHMS, Params, ParamValue, load_params
 from halfcar_ros.core.simulation import ProgressCallback, RunResult, simulate
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="simulate", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="simulate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--params", required=True, help="ROS 2 params file (e.g. config/halfcar.yaml)")
     parser.add_argument("--controller", choices=ALGORITHMS, help="control law (default: controller.algorithm)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: sim.duration)")

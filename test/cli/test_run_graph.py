@@ -168,7 +168,10 @@ def test_bad_params_file_is_one_line_and_exit_2_before_any_node_starts(tmp_path:
     assert not out.exists()
 
 
-@pytest.mark.parametrize("option", [["--controller", "compsite"], ["--mode", "fast"]])
+@pytest.mark.parametrize(
+    "option",
+    [["--controller", "compsite"], ["--mode", "fast"], ["--observer-nice", "20"], ["--fifo-priority", "100"]],
+)
 def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
     result = subprocess.run(
         [*_run_graph(), "--params", str(CONFIG), "--out", str(tmp_path / "x"), *option],
@@ -177,6 +180,8 @@ def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
         timeout=60,
     )
     assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and option[0] in result.stderr, result.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None:
