@@ -10,9 +10,12 @@ Side by side, in one run:
   one process, with ``SingleThreadedExecutor`` and ``EventsExecutor`` (median and p99 over
   :data:`PINGS` round trips after a warm-up);
 * **lockstep step time**: wall time per plant step of the real graph, all four nodes in one process
-  (one Context, one EventsExecutor) and each node its own process (``run_graph``);
+  (one Context, one EventsExecutor) and each node its own process (``run_graph``; the median of
+  :data:`LOCKSTEP_RUNS` runs, and once with the observers at nice 0 instead of 10);
 * **realtime**: the plant's 1 kHz period error p50 / p99 / max and deadline misses over
-  ``--realtime-seconds`` of ``run_graph --mode realtime`` (plus the command age).
+  ``--realtime-seconds`` of ``run_graph --mode realtime`` (plus the command age): once with normal
+  scheduling, :data:`REALTIME_RUNS` times with the default (SCHED_FIFO), the median run reported
+  with every run's miss fraction.
 
 Goals (issue 3): multi-process lockstep step time <= 1.5 x the best two-process ping-pong; realtime
 p99 period error <= 0.5 ms with <= 0.1 % deadline misses.  ROS_DOMAIN_IDs 90..97 are used
@@ -34,6 +37,9 @@ from typing import Any
 import numpy as np
 
 PINGS = 2000
+#: lockstep runs of the default graph (the median is reported) and realtime runs of the default scheduling.
+LOCKSTEP_RUNS = 3
+REALTIME_RUNS = 3
 #: ROS_DOMAIN_IDs DOMAIN_BASE .. DOMAIN_BASE + 7 are used ($HALFCAR_BENCH_DOMAIN_BASE, default 90).
 DOMAIN_BASE = int(os.environ.get("HALFCAR_BENCH_DOMAIN_BASE", "90"))
 WARMUP = 200
@@ -181,8 +187,10 @@ def lockstep_inprocess(duration: float, domain: int) -> dict[str, float]:
     return {"step_time_us": float(plant["step_time_us"]), "steps": float(plant["steps_done"])}
 
 
-def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None = 0) -> dict[str, Any]:
-    """One ``run_graph`` run; the plant's summary (``fifo_priority`` None: the nodes' default scheduling)."""
+def run_graph(
+    mode: str, duration: float, domain: int, fifo_priority: int | None = 0, observer_nice: int | None = None
+) -> dict[str, Any]:
+    """One ``run_graph`` run; the plant's summary (``fifo_priority``/``observer_nice`` None: the nodes' defaults)."""
     from halfcar_ros.cli.run_graph import package_lib_dir
 
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
@@ -194,6 +202,7 @@ def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None
                 "--duration", str(float(duration)), "--out", str(out), "--domain-id", str(domain),
                 "--no-record", "--quiet",
                 *(["--fifo-priority", str(fifo_priority)] if fifo_priority is not None else []),
+                *(["--observer-nice", str(observer_nice)] if observer_nice is not None else []),
             ],
             capture_output=True,
             text=True,
@@ -225,15 +234,28 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
     results["ping_pong"] = pp
     lock: dict[str, Any] = {"duration_s": lock_s}
     lock["one_process"] = lockstep_inprocess(lock_s, DOMAIN_BASE + 4)
-    multi = run_graph("lockstep", lock_s, DOMAIN_BASE + 5)
+    # the default (observers at nice 10), LOCKSTEP_RUNS times (the step time varies by ~5 % run to
+    # run on a shared machine; the median is the figure), then once with the observers at nice 0
+    runs = [
+        run_graph("lockstep", lock_s, DOMAIN_BASE + 5, fifo_priority=None) for _ in range(1 if quick else LOCKSTEP_RUNS)
+    ]
+    steps_us = [float(r["step_time_us"]) for r in runs]
+    multi = runs[int(np.argsort(steps_us)[len(steps_us) // 2])]
     lock["multi_process"] = {
         "step_time_us": multi.get("step_time_us"),
+        "step_time_us_by_run": steps_us,
         "controller_compute_us_mean": multi.get("controller_compute_us_mean"),
         "cpu_us_per_step_by_process": multi.get("cpu_us_per_step"),
+    }
+    plain = run_graph("lockstep", lock_s, DOMAIN_BASE + 5, fifo_priority=None, observer_nice=0)
+    lock["multi_process_observers_nice_0"] = {
+        "step_time_us": plain.get("step_time_us"),
+        "cpu_us_per_step_by_process": plain.get("cpu_us_per_step"),
     }
     best_pp = min(pp["two_processes_single"]["median_us"], pp["two_processes_events"]["median_us"])
     lock["multi_over_best_two_process_ping_pong"] = float(multi["step_time_us"]) / best_pp
     lock["goal_ratio_max"] = 1.5
+    lock["goal_met"] = lock["multi_over_best_two_process_ping_pong"] <= 1.5
     results["lockstep"] = lock
     rt_s = 5.0 if quick else realtime_seconds
     keys = (
@@ -262,11 +284,23 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         "goal_miss_fraction_max": 0.001,
     }
     # normal scheduling for every node, and the default: the plant under SCHED_FIFO 50 where
-    # permitted, the controller at 49 (sched_fifo_priority -1 = auto), the other nodes normal
-    runs = (("normal_scheduling", 0, DOMAIN_BASE + 6), ("default_sched_fifo_auto", None, DOMAIN_BASE + 7))
-    for label, priority, domain in runs:
-        plant = run_graph("realtime", rt_s, domain, fifo_priority=priority)
-        realtime[label] = {key: plant.get(key) for key in keys}
+    # permitted, the controller at 49 (sched_fifo_priority -1 = auto), the other nodes normal.  The
+    # default REALTIME_RUNS times: the misses come in bursts (one stall of a few ms makes several
+    # late ticks in a row) and vary from run to run; the run with the median miss count is the figure.
+    plant = run_graph("realtime", rt_s, DOMAIN_BASE + 6, fifo_priority=0)
+    realtime["normal_scheduling"] = {key: plant.get(key) for key in keys}
+    rt_runs = [
+        run_graph("realtime", rt_s, DOMAIN_BASE + 7, fifo_priority=None) for _ in range(1 if quick else REALTIME_RUNS)
+    ]
+    misses = [float(r.get("deadline_miss_fraction") or 0.0) for r in rt_runs]
+    median_run = rt_runs[int(np.argsort(misses)[len(misses) // 2])]
+    realtime["default_sched_fifo_auto"] = {key: median_run.get(key) for key in keys}
+    realtime["default_sched_fifo_auto"]["deadline_miss_fraction_by_run"] = misses
+    realtime["default_sched_fifo_auto"]["period_error_p99_ms_by_run"] = [r.get("period_error_p99_ms") for r in rt_runs]
+    default = realtime["default_sched_fifo_auto"]
+    realtime["goal_met"] = bool(
+        (default.get("period_error_p99_ms") or 1e9) <= 0.5 and (default.get("deadline_miss_fraction") or 0.0) <= 0.001
+    )
     results["realtime"] = realtime
     if out is not None:
         folder = Path(out)
