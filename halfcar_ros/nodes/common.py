@@ -511,6 +511,28 @@ def qos_for(mode: str) -> Any:
     )
 
 
+#: realtime: history depth of a reader that only ever uses the newest message (:func:`latest_only_qos`).
+LATEST_ONLY_DEPTH = 10
+
+
+def latest_only_qos() -> Any:
+    """RELIABLE, VOLATILE, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: for a realtime reader that uses the newest message only.
+
+    The realtime controller's states: TRANSIENT_LOCAL would hand a controller started (or
+    restarted) mid-run the writer's whole history first -- up to ``REALTIME_DEPTH`` states, 10 s of
+    stale data that it had to take before the fresh ones (the loop closed 1.4-6 s after a restart).
+    It matches the TRANSIENT_LOCAL writer like any VOLATILE reader.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=LATEST_ONLY_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
 class Pub:
     """A publisher of serialized messages: ``publish_row`` encodes with the layout's :class:`Codec`.
 
@@ -648,12 +670,14 @@ def make_node_class() -> type:
             self._pubs.append(pub)
             return pub
 
-        def subscribe(self, layout: TopicLayout, callback: Callable[[FloatArray], None]) -> Any:
-            """A raw subscription whose messages are validated, counted, and handed on as rows."""
+        def subscribe(self, layout: TopicLayout, callback: Callable[[FloatArray], None], qos: Any = None) -> Any:
+            """A raw subscription whose messages are validated, counted, and handed on as rows (QoS: the graph's)."""
             from std_msgs.msg import Float64MultiArray
 
             on_message = self._message_handler(layout, callback)
-            return self.create_subscription(Float64MultiArray, layout.name, on_message, self.qos, raw=True)
+            return self.create_subscription(
+                Float64MultiArray, layout.name, on_message, self.qos if qos is None else qos, raw=True
+            )
 
         def polled_subscription(self, layout: TopicLayout, callback: Callable[[FloatArray], None]) -> Polled:
             """Like :meth:`subscribe`, but outside the executor: :meth:`Polled.poll` hands on what has arrived.

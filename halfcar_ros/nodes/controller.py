@@ -10,7 +10,9 @@ wins when set.
 
 * lockstep: answers every state k < N at once (the plant waits for command k);
 * realtime: a wall-clock loop at ``sim.rate_hz`` steps the law on the newest state received since
-  the previous tick (older unprocessed states are counted as ``states_skipped``).
+  the previous tick (older unprocessed states are counted as ``states_skipped``).  The state
+  subscription is VOLATILE (``latest_only_qos``): a controller (re)started mid-run gets the fresh
+  states only, not the writer's history.
 
 No command is computed for the final state (k = N), as in the offline loop; the node then exits
 (code 0).
@@ -26,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.core.controllers import make_controller
-from halfcar_ros.nodes.common import make_node_class, run_node
+from halfcar_ros.nodes.common import latest_only_qos, make_node_class, run_node
 from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE, FloatArray
 
 HalfcarNode = make_node_class()
@@ -43,7 +45,8 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.controller = make_controller(self.params)
         self.cmd_pub = self.publisher(COMMAND.name)
         self.cs_pub = self.publisher(CONTROLLER_STATE.name)
-        self.sub = self.subscribe(STATE, self.on_state)
+        # realtime: only the newest state matters; no history replayed to a (re)started controller
+        self.sub = self.subscribe(STATE, self.on_state, qos=None if self.lockstep else latest_only_qos())
         self.pending: FloatArray | None = None
         self.steps_done = 0
         self.states_skipped = 0

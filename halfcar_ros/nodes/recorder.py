@@ -9,6 +9,11 @@
   topics (e.g. ``/halfcar/status``) are found by polling the graph every ``discovery_period`` s
   and subscribed with a QoS adapted to their publishers (reliable only if every publisher is,
   transient local only if every publisher is).
+* ``state_last`` (default true): ``/halfcar/state`` is subscribed only once every other graph topic
+  (road, command, controller_state, power; ``/clock`` in lockstep) has a publisher, or
+  after ``match_timeout`` s with a warning.  The plant waits for its state subscribers (the
+  recorder among them) before its first step, so a run cannot end before a writer matched the
+  recorder (a 1 s lockstep run could: the bag then had no ``/halfcar/power``).
 * Each message is written as received (the CDR bytes, untouched) with its receive time
   (``time.time_ns()``, wall clock, as ``ros2 bag record`` stamps without sim time) by
   :class:`~halfcar_ros.bag.writer.BagWriter`.  The offered QoS profiles of a topic's publishers at
@@ -37,7 +42,7 @@ from halfcar_ros.bag.metadata import QosProfile, run_custom_data
 from halfcar_ros.bag.writer import BagError, BagWriter
 from halfcar_ros.core.params import ParamError, ParamSpec, dump_params_yaml
 from halfcar_ros.nodes.common import NODE_LOCAL, make_node_class, qos_for, run_node
-from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS
+from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, STATE
 
 #: The recorder's own parameters (not physics): registered as its node-local parameters.
 RECORDER_PARAMS: tuple[ParamSpec, ...] = (
@@ -47,6 +52,10 @@ RECORDER_PARAMS: tuple[ParamSpec, ...] = (
               high=60.0, low_open=True),
     ParamSpec("compression", "none", "", "MCAP chunk compression", choices=("none", "zstd", "lz4")),
     ParamSpec("discovery_period", 0.5, "s", "how often the graph is polled for new topics", low=0.01, high=60.0),
+    ParamSpec("state_last", True, "", "subscribe /halfcar/state only once every other graph topic has a publisher "
+              "(the plant starts when it sees the recorder's state subscription, so no topic is missed)"),
+    ParamSpec("match_timeout", 10.0, "s", "state_last: subscribe /halfcar/state anyway after this long (warning "
+              "naming the topics without a publisher)", low=0.0, high=600.0),
 )  # fmt: skip
 NODE_LOCAL.setdefault("recorder", RECORDER_PARAMS)
 
@@ -126,14 +135,58 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self._callbacks: dict[str, Callable[[bytes], None]] = {}
         self._types: dict[str, str] = {}
         self._added: set[str] = set()
+        self.state_last = bool(local.get("state_last", True)) and self.wants(STATE.name)
+        self.match_timeout = float(local.get("match_timeout", 10.0))
         for topic, msgtype in KNOWN_TYPES.items():
-            if self.wants(topic):
+            if self.wants(topic) and not (self.state_last and topic == STATE.name):
                 self._subscribe(topic, msgtype, qos_for(self.mode))
         self.discover()
+        self._gate_timer: Any = None
+        self._gate_started = time.monotonic()
+        if self.state_last:
+            self._gate_timer = self.create_timer(0.02, self.open_state_gate)
         self._poll_timer = self.create_timer(min(0.25, self.flush_interval / 2), self.poll)
         self._discovery_timer = self.create_timer(float(local.get("discovery_period", 0.5)), self.discover)
 
     # -- topics ------------------------------------------------------------------------------
+    def unmatched_topics(self) -> list[str]:
+        """state_last: the graph topics recorded here that have no publisher yet (/clock only in lockstep)."""
+        waiting = [
+            topic
+            for topic in KNOWN_TYPES
+            if topic != STATE.name
+            and (topic != CLOCK_TOPIC or self.lockstep)
+            and self._subs.get(topic) is not None
+            and self._subs[topic].get_publisher_count() < 1
+        ]
+        return waiting
+
+    def open_state_gate(self) -> None:
+        """state_last: subscribe /halfcar/state once every other topic has matched (or match_timeout passed).
+
+        The plant waits for its state subscribers before its first step, so the recorder's state
+        subscription coming last means every other writer (road_profile, controller,
+        power_monitor, the plant's /clock) has matched this recorder before anything is
+        published.  Without it a short run could end before discovery had matched, say,
+        power_monitor's writer to the recorder: the bag had no /halfcar/power at all.
+        """
+        if self.bag is None or self._gate_timer is None:
+            return
+        self.discover()
+        waiting = self.unmatched_topics()
+        waited = time.monotonic() - self._gate_started
+        if waiting and waited < self.match_timeout:
+            return
+        self._gate_timer.cancel()
+        self._gate_timer = None
+        if waiting:
+            self.log(
+                "warning",
+                f"no publisher of {', '.join(waiting)} after match_timeout = {self.match_timeout:g} s; "
+                f"subscribing {STATE.name} anyway (the bag will lack what they publish before they match)",
+            )
+        self._subscribe(STATE.name, KNOWN_TYPES[STATE.name], qos_for(self.mode))
+        self.extra["state_subscribed_after_s"] = round(waited, 3)
     def wants(self, topic: str) -> bool:
         if self.explicit_topics is not None:
             return topic in self.explicit_topics
@@ -144,8 +197,8 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if self.bag is None:
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subs or not self.wants(topic) or not types:
-                continue
+            if topic in self._subs or not self.wants(topic) or not types or (topic == STATE.name and self.state_last):
+                continue  # (with state_last, open_state_gate subscribes the states)
             self._subscribe(topic, types[0], self._adapted_qos(topic))
 
     def _adapted_qos(self, topic: str) -> Any:

@@ -56,7 +56,13 @@ def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
         recorder = RecorderNode(
             context=context,
             parameter_overrides=flat_overrides(
-                {"output": str(out), "flush_interval": 0.2, "discovery_period": 0.05, "sim.mode": "lockstep"}
+                {
+                    "output": str(out),
+                    "flush_interval": 0.2,
+                    "discovery_period": 0.05,
+                    "sim.mode": "lockstep",
+                    "state_last": False,  # only /halfcar/state and /clock have publishers here
+                }
             ),
         )
         source = rclpy.create_node("source", context=context)
@@ -144,7 +150,8 @@ def _env(domain: int) -> dict[str, str]:
 def _start_recorder(out: Path, domain: int, mode: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "halfcar_ros.nodes.recorder", "--ros-args",
-         "-p", f"output:={out}", "-p", f"sim.mode:={mode}", "-p", "flush_interval:=1.0"],
+         "-p", f"output:={out}", "-p", f"sim.mode:={mode}", "-p", "flush_interval:=1.0",
+         "-p", "state_last:=false"],  # only /halfcar/state is published here
         env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
 
@@ -237,7 +244,8 @@ def test_finish_records_what_is_still_queued(tmp_path, monkeypatch):
     recorder = source = None
     try:
         recorder = RecorderNode(
-            context=context, parameter_overrides=flat_overrides({"output": str(out), "sim.mode": "realtime"})
+            context=context,
+            parameter_overrides=flat_overrides({"output": str(out), "sim.mode": "realtime", "state_last": False}),
         )
         source = rclpy.create_node("source", context=context)
         pub = source.create_publisher(Float64MultiArray, STATE.name, qos_for("realtime"))
@@ -257,3 +265,58 @@ def test_finish_records_what_is_still_queued(tmp_path, monkeypatch):
                 node.destroy_node()
         rclpy.shutdown(context=context)
     assert np.array_equal(load_bag(out).rows[STATE.name], rows)
+
+
+def _state_gate(context, out: Path, complete: bool, match_timeout: float) -> tuple[list[str], dict]:
+    """One recorder with state_last; publishers of every topic but the states' (``complete``) or of some."""
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
+    from halfcar_ros.nodes.recorder import RecorderNode
+    from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD
+
+    overrides = {"output": str(out), "sim.mode": "lockstep", "discovery_period": 0.05, "match_timeout": match_timeout}
+    recorder = RecorderNode(context=context, parameter_overrides=flat_overrides(overrides))
+    source = rclpy.create_node(f"source_{out.name}", context=context)
+    executor = make_executor(context)
+    try:
+        executor.add_node(recorder)
+        executor.add_node(source)
+        qos = qos_for("lockstep")
+        state_pub = source.create_publisher(Float64MultiArray, STATE.name, qos)
+        pubs = [source.create_publisher(Float64MultiArray, t.name, qos) for t in (ROAD, COMMAND, CONTROLLER_STATE)]
+        unmatched_before: list[str] = []
+        if complete:
+            assert not _spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 1.0)
+            unmatched_before = recorder.unmatched_topics()
+            pubs += [
+                source.create_publisher(Float64MultiArray, POWER.name, qos),
+                source.create_publisher(Clock, CLOCK_TOPIC, qos),
+            ]
+        assert _spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 20.0)
+        assert recorder.unmatched_topics() == ([] if complete else [POWER.name, CLOCK_TOPIC])
+        recorder.finish()
+        return unmatched_before, dict(recorder.extra)
+    finally:
+        executor.shutdown()
+        source.destroy_node()
+        recorder.destroy_node()
+
+
+def test_state_is_subscribed_last_once_every_other_topic_has_a_publisher(tmp_path, monkeypatch):
+    """state_last: no /halfcar/state subscription (so a plant would not start) until road, command,
+    controller_state, power and /clock all have publishers; then it subscribes at once.
+    With topics missing, it subscribes after match_timeout (and warns which)."""
+    from halfcar_ros.topics import POWER
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=38)
+    try:
+        before, extra = _state_gate(context, tmp_path / "complete", complete=True, match_timeout=30.0)
+        assert before == [POWER.name, CLOCK_TOPIC]
+        assert extra["state_subscribed_after_s"] < 30.0
+        _, extra = _state_gate(context, tmp_path / "partial", complete=False, match_timeout=0.3)
+        assert extra["state_subscribed_after_s"] >= 0.3
+    finally:
+        rclpy.shutdown(context=context)
