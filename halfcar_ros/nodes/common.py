@@ -516,12 +516,13 @@ LATEST_ONLY_DEPTH = 10
 
 
 def latest_only_qos() -> Any:
-    """RELIABLE, VOLATILE, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: for a realtime reader that uses the newest message only.
+    """RELIABLE, TRANSIENT_LOCAL, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: a realtime reader that uses the newest message.
 
-    The realtime controller's states: TRANSIENT_LOCAL would hand a controller started (or
-    restarted) mid-run the writer's whole history first -- up to ``REALTIME_DEPTH`` states, 10 s of
-    stale data that it had to take before the fresh ones (the loop closed 1.4-6 s after a restart).
-    It matches the TRANSIENT_LOCAL writer like any VOLATILE reader.
+    The realtime controller's states.  With the graph's depth (``REALTIME_DEPTH``) a controller
+    started or restarted mid-run was handed up to 10 s of old states and took every one of them
+    through a Python callback before it reached the fresh ones; with depth 10 the middleware keeps
+    only the newest.  Still TRANSIENT_LOCAL (VOLATILE was tried): a controller that matches the
+    plant late must still receive the final state, or it never ends.
     """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -529,7 +530,7 @@ def latest_only_qos() -> Any:
         history=HistoryPolicy.KEEP_LAST,
         depth=LATEST_ONLY_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.VOLATILE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
 
 

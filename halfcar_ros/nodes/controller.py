@@ -11,8 +11,8 @@ wins when set.
 * lockstep: answers every state k < N at once (the plant waits for command k);
 * realtime: a wall-clock loop at ``sim.rate_hz`` steps the law on the newest state received since
   the previous tick (older unprocessed states are counted as ``states_skipped``).  The state
-  subscription is VOLATILE (``latest_only_qos``): a controller (re)started mid-run gets the fresh
-  states only, not the writer's history.
+  subscription keeps the newest 10 states only (``latest_only_qos``): a controller (re)started
+  mid-run is not made to work through the writer's 10 s of history first.
 
 No command is computed for the final state (k = N), as in the offline loop; the node then exits
 (code 0).
@@ -45,7 +45,7 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.controller = make_controller(self.params)
         self.cmd_pub = self.publisher(COMMAND.name)
         self.cs_pub = self.publisher(CONTROLLER_STATE.name)
-        # realtime: only the newest state matters; no history replayed to a (re)started controller
+        # realtime: only the newest state matters (a (re)started controller skips the old history)
         self.sub = self.subscribe(STATE, self.on_state, qos=None if self.lockstep else latest_only_qos())
         self.pending: FloatArray | None = None
         self.steps_done = 0

@@ -20,7 +20,8 @@ it can publish state k):
   (latest state k) + LEAD (it starts once the plant's subscription has matched); the states are
   *polled* (``polled_subscription``: outside the executor, taken at each tick: the node only needs
   the newest step index).  The plant holds the road if a row is ever missing (counted,
-  ``road_holds``).  It exits (code 0) after it published row N.
+  ``road_holds``).  It exits (code 0) when it has seen the final state (k = N): the plant waits for
+  its state subscription before it starts, so it must not leave early.
 """
 
 from __future__ import annotations
@@ -87,10 +88,12 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.next_k += 1
 
     def on_state(self, row: FloatArray) -> None:
-        """realtime: note the plant's step."""
+        """realtime: note the plant's step; the run ends with the final state (k = N)."""
         k = self.accept_index(STATE, row)
         if k is not None:
             self.latest_state_k = k
+            if k >= self.n_steps:
+                self.finish()
 
     def tick(self) -> bool:
         assert self.sub is not None
@@ -100,8 +103,6 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if self.next_k == 0 and self.pub.publisher.get_subscription_count() < 1:
             return False  # realtime: nobody to send the first rows to yet
         self.publish_until(self.latest_state_k + LEAD)
-        if self.next_k > self.n_steps:
-            self.finish()
         return True
 
     def tick_rate_hz(self) -> float | None:
