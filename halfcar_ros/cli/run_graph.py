@@ -262,13 +262,6 @@ def build_parser() -> argparse.ArgumentParser:
         "nodes' own, i.e. plant 50 and controller 49 in realtime where permitted)",
     )
     parser.add_argument(
-        "--observer-nice",
-        type=int,
-        default=None,
-        help="niceness of road_profile and power_monitor (0..19; default: the nodes' own, i.e. 10 in lockstep "
-        "and 0 in realtime)",
-    )
-    parser.add_argument(
         "--kill",
         action="append",
         default=[],
@@ -318,8 +311,6 @@ def node_overrides(name: str, args: argparse.Namespace) -> dict[str, object]:
         extra["algorithm"] = args.controller  # wins over an 'algorithm' alias in the params file
     if args.fifo_priority is not None and name in ("plant_simulator", "controller"):
         extra["sched_fifo_priority"] = args.fifo_priority
-    if args.observer_nice is not None and name in ("road_profile", "power_monitor"):
-        extra["nice"] = args.observer_nice
     return extra
 
 
@@ -328,8 +319,6 @@ def main_impl(argv: list[str] | None = None) -> int:
     params_file = Path(args.params).resolve()
     if args.fifo_priority is not None and not 0 <= args.fifo_priority <= 99:
         raise UsageError(f"--fifo-priority {args.fifo_priority}: allowed: an integer 0..99")
-    if args.observer_nice is not None and not 0 <= args.observer_nice <= 19:
-        raise UsageError(f"--observer-nice {args.observer_nice}: allowed: an integer 0..19")
     try:
         params, overrides = effective_params(args)
         make_road(params)  # reads and checks a CSV road file, as road_profile will

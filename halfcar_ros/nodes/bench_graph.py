@@ -11,7 +11,7 @@ Side by side, in one run:
   :data:`PINGS` round trips after a warm-up);
 * **lockstep step time**: wall time per plant step of the real graph, all four nodes in one process
   (one Context, one EventsExecutor) and each node its own process (``run_graph``; the median of
-  :data:`LOCKSTEP_RUNS` runs, and once with the observers at nice 0 instead of 10);
+  :data:`LOCKSTEP_RUNS` runs);
 * **realtime**: the plant's 1 kHz period error p50 / p99 / max and deadline misses over
   ``--realtime-seconds`` of ``run_graph --mode realtime`` (plus the command age): once with normal
   scheduling, :data:`REALTIME_RUNS` times with the default (SCHED_FIFO), the median run reported
@@ -187,10 +187,8 @@ def lockstep_inprocess(duration: float, domain: int) -> dict[str, float]:
     return {"step_time_us": float(plant["step_time_us"]), "steps": float(plant["steps_done"])}
 
 
-def run_graph(
-    mode: str, duration: float, domain: int, fifo_priority: int | None = 0, observer_nice: int | None = None
-) -> dict[str, Any]:
-    """One ``run_graph`` run; the plant's summary (``fifo_priority``/``observer_nice`` None: the nodes' defaults)."""
+def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None = 0) -> dict[str, Any]:
+    """One ``run_graph`` run; the plant's summary (``fifo_priority`` None: the nodes' default scheduling)."""
     from halfcar_ros.cli.run_graph import package_lib_dir
 
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
@@ -202,7 +200,6 @@ def run_graph(
                 "--duration", str(float(duration)), "--out", str(out), "--domain-id", str(domain),
                 "--no-record", "--quiet",
                 *(["--fifo-priority", str(fifo_priority)] if fifo_priority is not None else []),
-                *(["--observer-nice", str(observer_nice)] if observer_nice is not None else []),
             ],
             capture_output=True,
             text=True,
@@ -234,8 +231,8 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
     results["ping_pong"] = pp
     lock: dict[str, Any] = {"duration_s": lock_s}
     lock["one_process"] = lockstep_inprocess(lock_s, DOMAIN_BASE + 4)
-    # the default (observers at nice 10), LOCKSTEP_RUNS times (the step time varies by ~5 % run to
-    # run on a shared machine; the median is the figure), then once with the observers at nice 0
+    # LOCKSTEP_RUNS runs (the step time varies by a few % run to run on a shared machine; the
+    # median is the figure)
     runs = [
         run_graph("lockstep", lock_s, DOMAIN_BASE + 5, fifo_priority=None) for _ in range(1 if quick else LOCKSTEP_RUNS)
     ]
@@ -246,11 +243,6 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         "step_time_us_by_run": steps_us,
         "controller_compute_us_mean": multi.get("controller_compute_us_mean"),
         "cpu_us_per_step_by_process": multi.get("cpu_us_per_step"),
-    }
-    plain = run_graph("lockstep", lock_s, DOMAIN_BASE + 5, fifo_priority=None, observer_nice=0)
-    lock["multi_process_observers_nice_0"] = {
-        "step_time_us": plain.get("step_time_us"),
-        "cpu_us_per_step_by_process": plain.get("cpu_us_per_step"),
     }
     best_pp = min(pp["two_processes_single"]["median_us"], pp["two_processes_events"]["median_us"])
     lock["multi_over_best_two_process_ping_pong"] = float(multi["step_time_us"]) / best_pp

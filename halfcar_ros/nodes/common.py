@@ -117,30 +117,8 @@ def _auto_fifo(node: str) -> ParamSpec:
 
 _PLANT_FIFO = _auto_fifo("plant_simulator")
 
-#: lockstep: the niceness the observers take by default (``nice`` -1).  In lockstep the plant and
-#: the controller take turns on the critical path and leave about one core; an observer at nice 10
-#: still gets that core, but no longer preempts the loop when it wakes for a state (measured:
-#: lockstep step time -7..9 % on 2 cores, the observers losing nothing).  Not in realtime, where
-#: an observer must keep up against any other load on the machine.
-AUTO_NICE_LOCKSTEP = 10
-
-
-def _auto_nice(node: str) -> ParamSpec:
-    return ParamSpec(
-        "nice",
-        -1,
-        "",
-        f"niceness of the process (0..19; -1: auto, {AUTO_NICE_LOCKSTEP} in lockstep, where {node} is an observer "
-        "off the critical path, and 0 in realtime)",
-        low=-1,
-        high=19,
-    )
-
-
 #: Node-local parameters, declared by their node only (they are not physics and not in SCHEMA).
 NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
-    "road_profile": (_auto_nice("road_profile"),),
-    "power_monitor": (_auto_nice("power_monitor"),),
     "controller": (
         _auto_fifo("controller"),
         ParamSpec(
@@ -831,7 +809,6 @@ def make_node_class() -> type:
                 "cpu_time_s": round(cpu_end - self.cpu_started, 6),
                 # the same from the first message received (start-up and discovery left out)
                 "cpu_time_running_s": round(cpu_end - (self.cpu_first_message or cpu_end), 6),
-                "niceness": os.getpriority(os.PRIO_PROCESS, 0),
                 **self.extra,
             }
             if self.rate_loop is not None:
@@ -1156,14 +1133,6 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
             sched_note = f"SCHED_FIFO priority {priority}"
         except (OSError, AttributeError) as exc:
             sched_note = f"SCHED_FIFO {priority} not permitted ({exc}); normal scheduling"
-    nice_spec = {spec.name: spec for spec in NODE_LOCAL.get(node_name, ())}.get("nice")
-    niceness = int(local.get("nice", nice_spec.default if nice_spec else 0) or 0)  # type: ignore[call-overload]
-    if niceness < 0:  # auto (observers): nice in lockstep only
-        niceness = AUTO_NICE_LOCKSTEP if params.sim.mode == "lockstep" else 0
-    if niceness > os.getpriority(os.PRIO_PROCESS, 0):
-        # before rclpy.init, so that the DDS threads created there inherit it (never lowers it)
-        os.setpriority(os.PRIO_PROCESS, 0, niceness)
-        sched_note = f"nice {niceness}"
     context = rclpy.Context()
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)

@@ -187,6 +187,7 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
             )
         self._subscribe(STATE.name, KNOWN_TYPES[STATE.name], qos_for(self.mode))
         self.extra["state_subscribed_after_s"] = round(waited, 3)
+
     def wants(self, topic: str) -> bool:
         if self.explicit_topics is not None:
             return topic in self.explicit_topics

@@ -76,13 +76,6 @@ def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None
         assert summary["nodes"][name]["rejected"] == 0
         assert (out / f"{name}.log").is_file()
     assert summary["nodes"]["plant_simulator"]["steps_done"] == 2000
-    # lockstep scheduling: the observers run niced (off the critical path), the loop at the caller's niceness
-    own = os.getpriority(os.PRIO_PROCESS, 0)
-    assert summary["nodes"]["road_profile"]["niceness"] == max(own, 10)
-    assert summary["nodes"]["power_monitor"]["niceness"] == max(own, 10)
-    assert summary["nodes"]["plant_simulator"]["niceness"] == own
-    assert summary["nodes"]["controller"]["niceness"] == own
-    assert summary["nodes"]["recorder" if "recorder" in summary["nodes"] else "plant_simulator"]["niceness"] == own
     # /clock every clock_publish_every = 10 steps (0, 10, .., 2000; + one per 50 ms the plant waited
     # for a road row, which a loaded machine may cause): the road kept ahead from it alone
     assert 201 <= summary["nodes"]["plant_simulator"]["published"]["/clock"] < 300
@@ -170,7 +163,7 @@ def test_bad_params_file_is_one_line_and_exit_2_before_any_node_starts(tmp_path:
 
 @pytest.mark.parametrize(
     "option",
-    [["--controller", "compsite"], ["--mode", "fast"], ["--observer-nice", "20"], ["--fifo-priority", "100"]],
+    [["--controller", "compsite"], ["--mode", "fast"], ["--fifo-priority", "100"], ["--domain-id", "300"]],
 )
 def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
     result = subprocess.run(

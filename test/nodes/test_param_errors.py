@@ -76,7 +76,6 @@ def test_every_node_rejects_each_bad_value_with_exit_2_and_one_line(bad_files: d
         ("controller", ["-p", "algorithm:=compsite"], r"parameter 'algorithm'.*allowed: one of passive"),
         ("plant_simulator", ["-p", "sim.duration:=3"], r"parameter 'sim.duration'.*write 3.0"),
         ("road_profile", ["-p", "road.speeed:=20.0"], r"unknown parameter; did you mean 'road.speed'"),
-        ("power_monitor", ["-p", "nice:=25"], r"parameter 'nice'.*allowed: an integer in \[-1, 19\]"),
         ("plant_simulator", ["-p", "clock_publish_every:=0"], r"parameter 'clock_publish_every'.*allowed: an integer"),
     ],
 )
