@@ -239,8 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--param",
         action="append",
         default=[],
-        metavar="NAME:=VALUE",
-        help="extra parameter override passed to every node (repeatable)",
+        metavar="[NODE:]NAME:=VALUE",
+        help="parameter override for every node, or with NODE: for that node only (e.g. "
+        "plant_simulator:clock_publish_every:=1); repeatable",
     )
     parser.add_argument(
         "--record",
@@ -286,7 +287,13 @@ def effective_params(args: argparse.Namespace) -> tuple[Params, dict[str, object
     for item in args.param:
         name, sep, text = item.partition(":=")
         if not sep or not name:
-            raise UsageError(f"-p {item}: expected NAME:=VALUE")
+            raise UsageError(f"-p {item}: expected NAME:=VALUE or NODE:NAME:=VALUE")
+        node, colon, local_name = name.rpartition(":")
+        if colon:
+            if node not in (*NODES, RECORDER) or not local_name:
+                raise UsageError(f"-p {item}: NODE:NAME:=VALUE needs NODE one of {', '.join((*NODES, RECORDER))}")
+            args.node_params.setdefault(node, {})[local_name] = parse_value(text)
+            continue
         overrides[name] = parse_value(text)
     if args.controller:
         overrides["controller.algorithm"] = args.controller
@@ -305,8 +312,8 @@ def effective_params(args: argparse.Namespace) -> tuple[Params, dict[str, object
 
 
 def node_overrides(name: str, args: argparse.Namespace) -> dict[str, object]:
-    """Overrides given to one node only (its node-local parameters)."""
-    extra: dict[str, object] = {}
+    """Overrides given to one node only (its node-local parameters, ``-p NODE:NAME:=VALUE``)."""
+    extra: dict[str, object] = dict(getattr(args, "node_params", {}).get(name, {}))
     if name == "controller" and args.controller:
         extra["algorithm"] = args.controller  # wins over an 'algorithm' alias in the params file
     if args.fifo_priority is not None and name in ("plant_simulator", "controller"):
@@ -316,6 +323,7 @@ def node_overrides(name: str, args: argparse.Namespace) -> dict[str, object]:
 
 def main_impl(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.node_params = {}
     params_file = Path(args.params).resolve()
     if args.fifo_priority is not None and not 0 <= args.fifo_priority <= 99:
         raise UsageError(f"--fifo-priority {args.fifo_priority}: allowed: an integer 0..99")

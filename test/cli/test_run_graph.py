@@ -123,6 +123,7 @@ def test_a_run_shorter_than_the_road_lead_completes(tmp_path: Path, mode: str) -
             *_run_graph(),
             "--params", str(CONFIG), "--controller", "composite", "--mode", mode, "--duration", "0.05",
             "--out", str(out), "--domain-id", "83" if mode == "lockstep" else "84", "--no-record", "--quiet",
+            "-p", "plant_simulator:clock_publish_every:=1",  # NODE:NAME:=VALUE: that node only
         ],
         capture_output=True,
         text=True,
@@ -132,6 +133,7 @@ def test_a_run_shorter_than_the_road_lead_completes(tmp_path: Path, mode: str) -
     nodes = json.loads((out / "summary.json").read_text())["nodes"]
     assert nodes["plant_simulator"]["steps_done"] == 50
     assert nodes["road_profile"]["rows_published"] == 51
+    assert nodes["plant_simulator"]["published"].get("/clock", 0) == (51 if mode == "lockstep" else 0)
 
 
 def test_existing_output_folder_is_an_error(tmp_path: Path) -> None:
@@ -163,7 +165,14 @@ def test_bad_params_file_is_one_line_and_exit_2_before_any_node_starts(tmp_path:
 
 @pytest.mark.parametrize(
     "option",
-    [["--controller", "compsite"], ["--mode", "fast"], ["--fifo-priority", "100"], ["--domain-id", "300"]],
+    [
+        ["--controller", "compsite"],
+        ["--mode", "fast"],
+        ["--fifo-priority", "100"],
+        ["--domain-id", "300"],
+        ["-p", "plant_simulator:clock_publish_every:=0"],  # a node's own parameter, checked for that node
+        ["-p", "plantsim:clock_publish_every:=1"],  # no such node
+    ],
 )
 def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
     result = subprocess.run(
