@@ -222,9 +222,17 @@ def live_levels(rates: tuple[int, ...], level_s: float, workdir: Path, domain: i
         "levels": levels,
         "max_lossless_msgs_per_s": best,
         "all_lossless": all(level["lossless"] for level in levels),
-        "recorder_qos": "reliable, transient_local, keep_last 1000 (realtime)",
+        "recorder_qos": _qos_text(),
         "bag_messages": int(ks.size),
     }
+
+
+def _qos_text() -> str:
+    """The recorder's realtime QoS, from the one definition (``topics.GRAPH_QOS``)."""
+    from halfcar_ros.topics import GRAPH_QOS
+
+    q = GRAPH_QOS["realtime"]
+    return f"{q.reliability}, {q.durability}, {q.history} {q.depth} (realtime)"
 
 
 def run_benchmark(quick: bool = False, domain: int = DOMAIN_ID) -> dict[str, Any]:
