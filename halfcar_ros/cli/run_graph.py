@@ -27,7 +27,8 @@
   (what the others do about it may be: a lockstep plant without its controller fails after
   ``sim.lockstep_timeout``); ``summary.json`` lists the faults (``run.faults``: action, node,
   time, wall-clock time) and the killed process as ``<node>.killed<i>``.
-* ``DIR`` gets ``<node>.log`` (each node's output), ``<node>.summary.json`` (each node's summary),
+* ``DIR`` gets ``<node>.log`` (each node's output), ``ros/`` (rcl's log files, unless
+  ``ROS_LOG_DIR`` is set), ``<node>.summary.json`` (each node's summary),
   ``summary.json`` (the run and all summaries) and ``params.yaml`` (the effective parameters).
   With ``--record`` the recorder writes the bag into ``DIR`` and the logs and summaries go to
   ``DIR/logs``.
@@ -370,6 +371,8 @@ def main_impl(argv: list[str] | None = None) -> int:
         RCUTILS_COLORIZED_OUTPUT="0",
         **{SUMMARY_DIR_ENV: str(log_dir)},
     )
+    # rcl's own log files go with the run (DIR/logs/ros) instead of piling up in ~/.ros/log
+    env.setdefault("ROS_LOG_DIR", str(log_dir / "ros"))
 
     # Overrides are given node by node (-p node:name:=value): rcl lets a node's own section of the
     # params file win over a plain -p, and run_graph's options must win over the file.

@@ -75,6 +75,8 @@ def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None
         assert summary["nodes"][name]["exit_code"] == 0
         assert summary["nodes"][name]["rejected"] == 0
         assert (out / f"{name}.log").is_file()
+    if "ROS_LOG_DIR" not in os.environ:  # rcl's log files stay with the run, not in ~/.ros/log
+        assert len(list((out / "ros").glob("*.log"))) >= 4  # one per node process
     assert summary["nodes"]["plant_simulator"]["steps_done"] == 2000
     # /clock every clock_publish_every = 10 steps (0, 10, .., 2000; + one per 50 ms the plant waited
     # for a road row, which a loaded machine may cause): the road kept ahead from it alone
