@@ -18,7 +18,9 @@ from halfcar_ros.cli.run_graph import package_lib_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "halfcar.yaml"
-ARGS = ["--ros-args", "--params-file", str(CONFIG), "-p", "sim.mode:=realtime", "-p", "sim.duration:=8.0"]
+# 12 s: the restarted controller needs 1-4 s (start-up, discovery; longer while the plant's writer
+# still has the killed reader matched) before it answers, and must then answer > 200 states
+ARGS = ["--ros-args", "--params-file", str(CONFIG), "-p", "sim.mode:=realtime", "-p", "sim.duration:=12.0"]
 
 
 def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
@@ -61,7 +63,7 @@ def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
         for log in logs.values():
             log.close()
     plant = json.loads((tmp_path / "plant_simulator.summary.json").read_text())
-    assert plant["steps_done"] == 8000  # kept running through the fault
+    assert plant["steps_done"] == 12000  # kept running through the fault
     windows = plant["fallback_windows"]
     # one fallback window covers the outage: it starts within command_timeout (+ scheduling slack)
     # after the kill and lasts at least until the new controller could have answered
