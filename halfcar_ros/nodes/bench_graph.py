@@ -219,6 +219,11 @@ def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None
     return plant
 
 
+def _median_run(runs: list[dict[str, Any]], values: list[float]) -> dict[str, Any]:
+    """The run whose value is the median (the upper one of an even count)."""
+    return runs[int(np.argsort(values)[len(values) // 2])]
+
+
 def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bool = False) -> dict[str, Any]:
     """Every figure of the module docstring, as a dict (also written to ``<out>/bench_graph.json``)."""
     pings = 300 if quick else PINGS
@@ -237,7 +242,7 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         run_graph("lockstep", lock_s, DOMAIN_BASE + 5, fifo_priority=None) for _ in range(1 if quick else LOCKSTEP_RUNS)
     ]
     steps_us = [float(r["step_time_us"]) for r in runs]
-    multi = runs[int(np.argsort(steps_us)[len(steps_us) // 2])]
+    multi = _median_run(runs, steps_us)
     lock["multi_process"] = {
         "step_time_us": multi.get("step_time_us"),
         "step_time_us_by_run": steps_us,
@@ -285,7 +290,7 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         run_graph("realtime", rt_s, DOMAIN_BASE + 7, fifo_priority=None) for _ in range(1 if quick else REALTIME_RUNS)
     ]
     misses = [float(r.get("deadline_miss_fraction") or 0.0) for r in rt_runs]
-    median_run = rt_runs[int(np.argsort(misses)[len(misses) // 2])]
+    median_run = _median_run(rt_runs, misses)
     realtime["default_sched_fifo_auto"] = {key: median_run.get(key) for key in keys}
     realtime["default_sched_fifo_auto"]["deadline_miss_fraction_by_run"] = misses
     realtime["default_sched_fifo_auto"]["period_error_p99_ms_by_run"] = [r.get("period_error_p99_ms") for r in rt_runs]

@@ -172,8 +172,7 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         """
         if self.bag is None or self._gate_timer is None:
             return
-        self.discover()
-        waiting = self.unmatched_topics()
+        waiting = self.unmatched_topics()  # the graph topics were subscribed at start: no discovery needed
         waited = time.monotonic() - self._gate_started
         if waiting and waited < self.match_timeout:
             return
