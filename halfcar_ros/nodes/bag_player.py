@@ -51,8 +51,6 @@ parameters, while ``topics`` may be a string array; :func:`main` is therefore th
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import struct
 import sys
 import time
@@ -78,11 +76,16 @@ from halfcar_ros.nodes.common import (
     EXIT_OK,
     NODE_LOCAL,
     Pub,
+    build_node,
     check_local,
     format_override,
+    help_requested,
+    init_rclpy,
     make_executor,
     make_node_class,
+    one_line,
     parse_ros_args,
+    shutdown_quietly,
     write_summary,
 )
 from halfcar_ros.topics import (
@@ -662,10 +665,6 @@ class BagPlayerNode(HalfcarNode):  # type: ignore[misc, valid-type]
 # ---------------------------------------------------------------------------------------------
 # main
 # ---------------------------------------------------------------------------------------------
-def _one_line(text: object) -> str:
-    return " ".join(str(text).split())
-
-
 def player_usage() -> str:
     """``--help``: the command line and every player parameter with what it allows."""
     first = (__doc__ or "").strip().splitlines()[0]
@@ -684,40 +683,23 @@ def player_usage() -> str:
 def run(argv: Sequence[str] | None = None) -> int:
     """``main()`` of the player (as :func:`halfcar_ros.nodes.common.run_node`): returns the exit code."""
     args = list(sys.argv if argv is None else argv)
-    own = args[1 : args.index("--ros-args")] if "--ros-args" in args else args[1:]
-    if "-h" in own or "--help" in own:
+    if help_requested(args):
         print(player_usage())
         return EXIT_OK
     try:
         prevalidate_player(args)
         ros_args = parse_ros_args(args)
     except ParamError as exc:
-        print(f"{NODE_NAME}: error: {_one_line(exc)}", file=sys.stderr, flush=True)
+        print(f"{NODE_NAME}: error: {one_line(exc)}", file=sys.stderr, flush=True)
         return EXIT_BAD_INPUT
 
-    import rclpy
-    from rclpy.exceptions import ParameterException
-    from rclpy.signals import SignalHandlerOptions
-
-    stop = {"flag": False}
-
-    def on_signal(_signum: int, _frame: object) -> None:
-        stop["flag"] = True
-
-    context = rclpy.Context()
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    context, stop = init_rclpy(args)
     node: Any = None
     executor: Any = None
     code = EXIT_OK
     try:
-        try:
-            source = ros_args.params_files[-1] if ros_args.params_files else None
-            base_dir = Path(source).resolve().parent if source else None
-            node = BagPlayerNode(context=context, params_source=source, base_dir=base_dir)
-        except (ParamError, ParameterException) as exc:
-            print(f"{NODE_NAME}: error: {_one_line(exc)}", file=sys.stderr, flush=True)
+        node = build_node(NODE_NAME, BagPlayerNode, ros_args, context)
+        if node is None:
             return EXIT_BAD_INPUT
         executor = make_executor(context)
         executor.add_node(node)
@@ -734,17 +716,10 @@ def run(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # a second Ctrl-C during shutdown
         code = EXIT_OK
     except BagError as exc:  # the bag changed or broke while playing
-        print(f"{NODE_NAME}: error: {_one_line(exc)}", file=sys.stderr, flush=True)
+        print(f"{NODE_NAME}: error: {one_line(exc)}", file=sys.stderr, flush=True)
         code = EXIT_FAILED
     finally:
-        with contextlib.suppress(Exception):
-            if executor is not None:
-                executor.shutdown()
-        with contextlib.suppress(Exception):
-            if node is not None:
-                node.destroy_node()
-        with contextlib.suppress(Exception):
-            rclpy.shutdown(context=context)
+        shutdown_quietly(executor, node, context)
     return code
 
 

@@ -1084,7 +1084,8 @@ def make_executor(context: Any) -> Any:
 # ---------------------------------------------------------------------------------------------
 # main()
 # ---------------------------------------------------------------------------------------------
-def _one_line(text: str) -> str:
+def one_line(text: object) -> str:
+    """``text`` with every run of whitespace (newlines too) as one space."""
     return " ".join(str(text).split())
 
 
@@ -1097,29 +1098,69 @@ def usage(node_name: str, doc: str) -> str:
     )
 
 
+def help_requested(args: Sequence[str]) -> bool:
+    """``-h``/``--help`` among the executable's own arguments (before ``--ros-args``)."""
+    own = args[1 : list(args).index("--ros-args")] if "--ros-args" in args else args[1:]
+    return "-h" in own or "--help" in own
+
+
+def init_rclpy(args: Sequence[str]) -> tuple[Any, dict[str, bool]]:
+    """``rclpy.init`` on a new Context without rclpy's signal handlers; SIGINT/SIGTERM set ``stop["flag"]``."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = {"flag": False}
+
+    def on_signal(_signum: int, _frame: object) -> None:
+        stop["flag"] = True
+
+    context = rclpy.Context()
+    rclpy.init(args=list(args), context=context, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    return context, stop
+
+
+def build_node(prog: str, factory: Callable[..., Any], ros_args: RosArgs, context: Any) -> Any:
+    """The node from ``factory`` with the last params file as its source, or None after a one-line error."""
+    from rclpy.exceptions import ParameterException
+
+    try:
+        source = ros_args.params_files[-1] if ros_args.params_files else None
+        base_dir = Path(source).resolve().parent if source else None
+        return factory(context=context, params_source=source, base_dir=base_dir)
+    except (ParamError, ParameterException) as exc:
+        print(f"{prog}: error: {one_line(str(exc))}", file=sys.stderr, flush=True)
+        return None
+
+
+def shutdown_quietly(executor: Any, node: Any, context: Any) -> None:
+    """Shut the executor down, destroy the node, shut rclpy down: each step even if the one before failed."""
+    import rclpy
+
+    with contextlib.suppress(Exception):
+        if executor is not None:
+            executor.shutdown()
+    with contextlib.suppress(Exception):
+        if node is not None:
+            node.destroy_node()
+    with contextlib.suppress(Exception):
+        rclpy.shutdown(context=context)
+
+
 def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | None = None, doc: str = "") -> int:
     """``main()`` of a node: validate parameters, spin, stop cleanly; return the exit code."""
     args = list(sys.argv if argv is None else argv)
     prog = node_name
-    own = args[1 : args.index("--ros-args")] if "--ros-args" in args else args[1:]
-    if "-h" in own or "--help" in own:
+    if help_requested(args):
         print(usage(node_name, doc))
         return EXIT_OK
     try:
         ros_args = parse_ros_args(args)
         params, local = prevalidate(node_name, ros_args)
     except ParamError as exc:
-        print(f"{prog}: error: {_one_line(str(exc))}", file=sys.stderr, flush=True)
+        print(f"{prog}: error: {one_line(str(exc))}", file=sys.stderr, flush=True)
         return EXIT_BAD_INPUT
-
-    import rclpy
-    from rclpy.exceptions import ParameterException
-    from rclpy.signals import SignalHandlerOptions
-
-    stop = {"flag": False}
-
-    def on_signal(signum: int, _frame: object) -> None:
-        stop["flag"] = True
 
     sched_note = ""
     fifo_spec = {spec.name: spec for spec in NODE_LOCAL.get(node_name, ())}.get("sched_fifo_priority")
@@ -1133,20 +1174,13 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
             sched_note = f"SCHED_FIFO priority {priority}"
         except (OSError, AttributeError) as exc:
             sched_note = f"SCHED_FIFO {priority} not permitted ({exc}); normal scheduling"
-    context = rclpy.Context()
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    context, stop = init_rclpy(args)
     node = None
     executor = None
     code = EXIT_OK
     try:
-        try:
-            source = ros_args.params_files[-1] if ros_args.params_files else None
-            base_dir = Path(source).resolve().parent if source else None
-            node = factory(context=context, params_source=source, base_dir=base_dir)
-        except (ParamError, ParameterException) as exc:
-            print(f"{prog}: error: {_one_line(str(exc))}", file=sys.stderr, flush=True)
+        node = build_node(prog, factory, ros_args, context)
+        if node is None:
             return EXIT_BAD_INPUT
         executor = make_executor(context)
         executor.add_node(node)
@@ -1172,14 +1206,7 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
     except KeyboardInterrupt:  # a second Ctrl-C during shutdown
         code = EXIT_OK
     finally:
-        with contextlib.suppress(Exception):
-            if executor is not None:
-                executor.shutdown()
-        with contextlib.suppress(Exception):
-            if node is not None:
-                node.destroy_node()
-        with contextlib.suppress(Exception):
-            rclpy.shutdown(context=context)
+        shutdown_quietly(executor, node, context)
     return code
 
 
