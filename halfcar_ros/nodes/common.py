@@ -11,10 +11,11 @@ here:
   (:data:`NODE_LOCAL`) are declared by their node only.
 * **Messages.** Topics are ``std_msgs/msg/Float64MultiArray`` in the layouts of
   :mod:`halfcar_ros.topics`.  The nodes publish and subscribe *serialized* CDR bytes
-  (``publish(bytes)``, ``raw=True`` subscriptions): encoding a row is one ``bytes`` concatenation
-  and decoding one ``numpy.frombuffer``, which keeps the Python cost per message at a few
-  microseconds.  Every received message is validated (:func:`decode_checked`): the layout label,
-  the number of values and that every value is finite; a rejected message is counted by reason.
+  (``publish(bytes)``, ``raw=True`` subscriptions): encoding a row is one ``struct.pack`` and
+  decoding one ``struct.unpack_from`` (:class:`Codec`), which keeps the Python cost per message at
+  one or two microseconds; the plant's and the controller's hot paths work on tuples of floats.
+  Every received message is validated (:func:`decode_checked`): the layout label, the number of
+  values and that every value is finite; a rejected message is counted by reason.
 * **QoS** (:func:`qos_for`): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST :data:`LOCKSTEP_DEPTH`
   (lockstep) or :data:`REALTIME_DEPTH` (realtime).  Nothing is dropped while a reader keeps up,
   and a reader that matches late (discovery on a loaded machine takes seconds) still receives what
@@ -49,6 +50,7 @@ import json
 import math
 import os
 import signal
+import struct
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -364,9 +366,13 @@ class MessageRejectedError(ValueError):
 class Codec:
     """Fast encode/validate-decode of one layout's serialized messages (cached per layout).
 
-    The CDR prefix (header, layout label, sizes) is compared as byte slices, skipping the
-    alignment padding bytes (serializers need not zero them); finiteness is one dot product
-    (``NaN * 0`` and ``inf * 0`` are NaN).
+    The hot paths (plant and controller in lockstep, ~2 us per message) work on tuples of Python
+    floats (:meth:`decode_values`, :meth:`encode_values`): the CDR prefix (header, layout label,
+    sizes) is compared in one ``startswith`` (and, only if that fails, as byte slices that skip the
+    alignment padding bytes, which serializers need not zero), the values are one
+    ``struct.unpack_from``, and finiteness is one ``sum``: ``s - s`` is 0.0 for a finite sum and NaN
+    for any NaN or infinite value (a finite row whose sum overflows is checked value by value).
+    :meth:`decode` and :meth:`encode` are the same on numpy rows.
     """
 
     def __init__(self, layout: TopicLayout) -> None:
@@ -374,6 +380,7 @@ class Codec:
         self.prefix = layout.cdr_prefix
         self.offset = len(self.prefix)
         self.width = self.offset + 8 * layout.size
+        self.values_struct = struct.Struct(f"<{layout.size}d")
         mask = layout.cdr_prefix_mask.tolist()
         segments: list[tuple[int, int, bytes]] = []
         i = 0
@@ -387,18 +394,27 @@ class Codec:
             else:
                 i += 1
         self.segments = tuple(segments)
-        self.zeros = np.zeros(layout.size, dtype=np.float64)
 
     def encode(self, row: FloatArray) -> bytes:
         if row.dtype != np.float64 or row.shape != (self.layout.size,):
             return self.layout.encode(row)
         return self.prefix + row.tobytes()
 
+    def encode_values(self, values: Sequence[float]) -> bytes:
+        """Serialized message of ``values`` (exactly ``layout.size`` floats; ``struct.error`` otherwise)."""
+        return self.prefix + self.values_struct.pack(*values)
+
     def decode(self, blob: bytes) -> FloatArray:
-        """The row of a valid message (a read-only view of ``blob``); :class:`MessageRejectedError` otherwise."""
+        """The row of a valid message as a new numpy array; :class:`MessageRejectedError` otherwise."""
+        return np.array(self.decode_values(blob), dtype=np.float64)
+
+    def decode_values(self, blob: bytes) -> tuple[float, ...]:
+        """The values of a valid message; :class:`MessageRejectedError` otherwise."""
         layout = self.layout
-        if len(blob) == self.width and all(blob[a:b] == ref for a, b, ref in self.segments):
-            row: FloatArray = np.frombuffer(blob, dtype=np.float64, offset=self.offset)
+        if len(blob) == self.width and (
+            blob.startswith(self.prefix) or all(blob[a:b] == ref for a, b, ref in self.segments)
+        ):
+            values: tuple[float, ...] = self.values_struct.unpack_from(blob, self.offset)
         else:
             from halfcar_ros.topics import decode_float64_multi_array
 
@@ -413,11 +429,12 @@ class Codec:
                 )
             if row.shape != (layout.size,):
                 raise MessageRejectedError("wrong_length", f"{layout.name}: {row.size} values, expected {layout.size}")
-        # inf * 0 is nan: that is the test (np.dot, unlike matmul, raises no RuntimeWarning for it)
-        if not math.isfinite(np.dot(row, self.zeros)):
-            bad = [layout.fields[i] for i in np.flatnonzero(~np.isfinite(row))]
+            values = tuple(row.tolist())
+        total = sum(values)
+        if total - total != 0.0 and not all(map(math.isfinite, values)):
+            bad = [name for name, value in zip(layout.fields, values, strict=True) if not math.isfinite(value)]
             raise MessageRejectedError("non_finite", f"{layout.name}: non-finite value in {', '.join(bad)}")
-        return row
+        return values
 
 
 _CODECS: dict[str, Codec] = {}
@@ -434,6 +451,11 @@ def codec(layout: TopicLayout) -> Codec:
 def encode_row(layout: TopicLayout, row: FloatArray | Sequence[float]) -> bytes:
     """Serialized CDR bytes of one ``Float64MultiArray`` message of ``layout`` (publish with ``publish(bytes)``)."""
     return codec(layout).encode(np.asarray(row, dtype=np.float64))
+
+
+def encode_values(layout: TopicLayout, values: Sequence[float]) -> bytes:
+    """Serialized CDR bytes of one message of ``layout`` from a sequence of exactly ``layout.size`` floats."""
+    return codec(layout).encode_values(values)
 
 
 def decode_checked(layout: TopicLayout, blob: bytes) -> FloatArray:
@@ -536,6 +558,12 @@ class Pub:
     def publish_row(self, row: FloatArray) -> None:
         assert self.codec is not None
         self.publisher.publish(self.codec.encode(row))
+        self.count += 1
+
+    def publish_values(self, values: Sequence[float]) -> None:
+        """Publish one row given as ``layout.size`` Python floats (the hot paths)."""
+        assert self.codec is not None
+        self.publisher.publish(self.codec.encode_values(values))
         self.count += 1
 
     def wait(self, timeout_s: float) -> bool:
@@ -649,16 +677,23 @@ def make_node_class() -> type:
             self._pubs.append(pub)
             return pub
 
-        def subscribe(self, layout: TopicLayout, callback: Callable[[FloatArray], None], qos: Any = None) -> Any:
-            """A raw subscription whose messages are validated, counted, and handed on as rows (QoS: the graph's)."""
+        def subscribe(
+            self, layout: TopicLayout, callback: Callable[[Any], None], qos: Any = None, values: bool = False
+        ) -> Any:
+            """A raw subscription whose messages are validated, counted, and handed on (QoS: the graph's).
+
+            The callback gets a numpy row, or with ``values`` a tuple of floats (the hot paths).
+            """
             from std_msgs.msg import Float64MultiArray
 
-            on_message = self._message_handler(layout, callback)
+            on_message = self._message_handler(layout, callback, values)
             return self.create_subscription(
                 Float64MultiArray, layout.name, on_message, self.qos if qos is None else qos, raw=True
             )
 
-        def polled_subscription(self, layout: TopicLayout, callback: Callable[[FloatArray], None]) -> Polled:
+        def polled_subscription(
+            self, layout: TopicLayout, callback: Callable[[Any], None], values: bool = False
+        ) -> Polled:
             """Like :meth:`subscribe`, but outside the executor: :meth:`Polled.poll` hands on what has arrived.
 
             The subscription belongs to a helper node (``<node>_poll``, no parameter services, no
@@ -673,7 +708,7 @@ def make_node_class() -> type:
                 self._poll_node = RclpyNode(
                     f"{self.get_name()}_poll", context=self.context, start_parameter_services=False, enable_rosout=False
                 )
-            handler = self._message_handler(layout, callback)
+            handler = self._message_handler(layout, callback, values)
             sub = self._poll_node.create_subscription(
                 Float64MultiArray, layout.name, _ignore_message, self.qos, raw=True
             )
@@ -686,9 +721,9 @@ def make_node_class() -> type:
             super().destroy_node()
 
         def _message_handler(
-            self, layout: TopicLayout, callback: Callable[[FloatArray], None]
+            self, layout: TopicLayout, callback: Callable[[Any], None], values: bool = False
         ) -> Callable[[bytes], None]:
-            decode = codec(layout).decode
+            decode = codec(layout).decode_values if values else codec(layout).decode
             clock = self._sim_clock if layout.name == SIM_TIME_TOPIC else None
 
             def on_message(blob: bytes) -> None:
@@ -706,7 +741,7 @@ def make_node_class() -> type:
 
             return on_message
 
-        def accept_index(self, layout: TopicLayout, row: FloatArray) -> int | None:
+        def accept_index(self, layout: TopicLayout, row: Sequence[float] | FloatArray) -> int | None:
             """The step index of a valid row, or None (rejected) if it is out of order or repeated.
 
             Indices must increase; in lockstep they must increase by exactly one (first 0), and

@@ -4,7 +4,8 @@
 
 Subscribes ``/halfcar/state``; publishes ``/halfcar/command`` (``t, k, u_f, u_r``: the command of
 step k, computed from state k) and ``/halfcar/controller_state`` (estimates, errors, references)
-from the core ``make_controller(params).step(state_row)``.  ``controller.algorithm`` selects the
+from the core ``make_controller(params).step_values(state)`` (the state taken as a tuple of
+floats: no numpy on the path from a state to its command).  ``controller.algorithm`` selects the
 law (passive, conventional, composite); the node-local parameter ``algorithm`` is an alias that
 wins when set.
 
@@ -25,11 +26,9 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
 from halfcar_ros.core.controllers import make_controller
 from halfcar_ros.nodes.common import latest_only_qos, make_node_class, run_node
-from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE, FloatArray
+from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE
 
 HalfcarNode = make_node_class()
 
@@ -46,15 +45,15 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.cmd_pub = self.publisher(COMMAND.name)
         self.cs_pub = self.publisher(CONTROLLER_STATE.name)
         # realtime: only the newest state matters (a (re)started controller skips the old history)
-        self.sub = self.subscribe(STATE, self.on_state, qos=None if self.lockstep else latest_only_qos())
-        self.pending: FloatArray | None = None
+        self.sub = self.subscribe(STATE, self.on_state, qos=None if self.lockstep else latest_only_qos(), values=True)
+        self.pending: tuple[float, ...] | None = None
         self.steps_done = 0
         self.states_skipped = 0
         self.compute_s = 0.0
         self.publish_s = 0.0
         self.last_k = -1
 
-    def on_state(self, row: FloatArray) -> None:
+    def on_state(self, row: tuple[float, ...]) -> None:
         k = self.accept_index(STATE, row)
         if k is None:
             return
@@ -65,18 +64,17 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 self.states_skipped += 1
             self.pending = row
 
-    def process(self, row: FloatArray) -> None:
+    def process(self, row: tuple[float, ...]) -> None:
         k = int(row[1])
         self.last_k = k
         if k >= self.n_steps:
             self.finish()
             return
         started = time.perf_counter()
-        u, cs_row = self.controller.step(row)
-        command = np.array((row[0], float(k), u[0], u[1]), dtype=np.float64)
+        u_f, u_r, cs_row = self.controller.step_values(row)
         stepped = time.perf_counter()
-        self.cmd_pub.publish_row(command)
-        self.cs_pub.publish_row(cs_row)
+        self.cmd_pub.publish_values((row[0], row[1], u_f, u_r))
+        self.cs_pub.publish_values(cs_row)
         done = time.perf_counter()
         self.compute_s += stepped - started
         self.publish_s += done - stepped

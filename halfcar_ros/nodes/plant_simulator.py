@@ -34,7 +34,9 @@ subscribed: the power monitor, like the recorder, has ``LOCKSTEP_DEPTH`` states 
 it fails the run loudly if it ever loses one (it never did: it polls every 2 ms).
 
 Commands and road rows are validated (layout label, length, finite values, step index): rejected
-ones are counted and never integrated.
+ones are counted and never integrated.  Both are taken as tuples of floats
+(:meth:`~halfcar_ros.nodes.common.Codec.decode_values`) and the state goes out from the core's
+``state_values``: no numpy on the path from a command to the next state.
 
 realtime
 --------
@@ -65,11 +67,13 @@ import numpy as np
 
 from halfcar_ros.core.plant import PlantRunner
 from halfcar_ros.nodes.common import LOCKSTEP_DEPTH, STARTUP_TIMEOUT_S, make_node_class, run_node
-from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, STATE, FloatArray, encode_clock
+from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, STATE, encode_clock
 
 HalfcarNode = make_node_class()
 
-_ZERO = np.zeros(2, dtype=np.float64)
+#: A validated ROAD or COMMAND row as Python floats (``Codec.decode_values``).
+Row = tuple[float, ...]
+
 #: lockstep: period of the steady timer that polls the road while the plant waits for a row [s].
 ROAD_WAIT_POLL_S = 0.001
 
@@ -91,15 +95,15 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.clock_every = int(self.local_params.get("clock_publish_every", 10))
         self.state_pub = self.publisher(STATE.name)
         self.clock_pub = self.publisher(CLOCK_TOPIC, Clock) if self.lockstep else None
-        self.road_rows: dict[int, FloatArray] = {}
-        self.last_road: FloatArray | None = None
-        self.command: FloatArray | None = None  # lockstep: command of the current step; realtime: newest
+        self.road_rows: dict[int, Row] = {}
+        self.last_road: Row | None = None
+        self.command: Row | None = None  # lockstep: command of the current step; realtime: newest
         self.state_published = False
         self.started = False
         self.wall_start_wait = time.monotonic()
         self.last_progress = time.monotonic()
-        self.road_sub = self.polled_subscription(ROAD, self.on_road)
-        self.command_sub = self.subscribe(COMMAND, self.on_command)
+        self.road_sub = self.polled_subscription(ROAD, self.on_road, values=True)
+        self.command_sub = self.subscribe(COMMAND, self.on_command, values=True)
         self.road_wait_timer: Any = None
         # realtime bookkeeping
         self.applied_age = 0.0
@@ -117,7 +121,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.watchdog = self.create_timer(0.05, self.on_watchdog)
 
     # -- messages ----------------------------------------------------------------------------
-    def on_road(self, row: FloatArray) -> None:
+    def on_road(self, row: Row) -> None:
         k = self.accept_index(ROAD, row)
         if k is None:
             return
@@ -129,8 +133,8 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             return
         self.road_rows[k] = row
 
-    def on_command(self, row: FloatArray) -> None:
-        k_value = float(row[1])
+    def on_command(self, row: Row) -> None:
+        k_value = row[1]
         k = int(k_value)
         if self.lockstep:
             current = self.runner.k
@@ -196,7 +200,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 return
             road = self.road_rows.pop(k)
             started = time.perf_counter()
-            runner.advance(command[2:4], road)
+            runner.advance_values(command[2], command[3], road)
             self.step_wall_s += time.perf_counter() - started
             self.command = None
             self.state_published = False
@@ -231,11 +235,11 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.status("started", waited_s=waited)
         self._next_progress = 1.0
 
-    def publish_state(self, road: FloatArray, age: float, fallback: float) -> None:
+    def publish_state(self, road: Row, age: float, fallback: float) -> None:
         runner = self.runner
         t = runner.t
-        row = runner.state_row(road, command_age=age, passive_fallback=fallback)
-        self.state_pub.publish_row(row)  # first: it is on the critical path (plant -> controller -> plant)
+        # first: it is on the critical path (plant -> controller -> plant)
+        self.state_pub.publish_values(runner.state_values(road, age, fallback))
         self.counters.msgs_out += 1
         if self.clock_pub is not None and (runner.k % self.clock_every == 0 or runner.k >= self.n_steps):
             self.publish_clock()
@@ -298,10 +302,12 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.finish()
             return True
         command = self.command
-        age = t - (float(command[0]) if command is not None else 0.0)
+        age = t - (command[0] if command is not None else 0.0)
         fallback = age > self.params.sim.command_timeout
-        u = _ZERO if (fallback or command is None) else command[2:4]
-        runner.advance(u, road)
+        if fallback or command is None:
+            runner.advance_values(0.0, 0.0, road)
+        else:
+            runner.advance_values(command[2], command[3], road)
         self.ages[k] = age
         if fallback:
             self.fallback_steps += 1
@@ -321,16 +327,10 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.steps_done += 1
         return True
 
-    def held_road(self, k: int) -> FloatArray:
+    def held_road(self, k: int) -> Row:
         """The road held at the end of the newest row received, as the ROAD row of step k."""
-        row = np.zeros(ROAD.size, dtype=np.float64)
-        row[0] = k * self.h
-        row[1] = float(k)
-        if self.last_road is not None:
-            end = self.last_road[6:10]
-            row[2:6] = end
-            row[6:10] = end
-        return row
+        end = tuple(self.last_road[6:10]) if self.last_road is not None else (0.0, 0.0, 0.0, 0.0)
+        return (k * self.h, float(k), *end, *end)
 
     def tick_rate_hz(self) -> float | None:
         return self.params.sim.rate_hz

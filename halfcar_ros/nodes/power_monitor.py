@@ -24,7 +24,7 @@ from typing import Any
 
 from halfcar_ros.core.power import PowerMonitor
 from halfcar_ros.nodes.common import make_node_class, run_node
-from halfcar_ros.topics import POWER, STATE, FloatArray
+from halfcar_ros.topics import POWER, STATE
 
 HalfcarNode = make_node_class()
 
@@ -43,8 +43,8 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.pub = self.publisher(POWER.name)
         self.steps_done = -1
         self.jumped_to: float | None = None  # lockstep: the step of the latest state that jumped ahead
-        self.last_row: FloatArray | None = None
-        self.sub = self.polled_subscription(STATE, self.on_state)
+        self.last_row: list[float] | None = None
+        self.sub = self.polled_subscription(STATE, self.on_state, values=True)
         from rclpy.clock import Clock, ClockType
 
         # steady clock: in lockstep the node's own clock is sim time, which only moves with the states
@@ -55,10 +55,10 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if not self.done:
             self.sub.poll()
 
-    def on_state(self, row: FloatArray) -> None:
+    def on_state(self, row: tuple[float, ...]) -> None:
         if self.done:
             return
-        k_value = float(row[1])
+        k_value = row[1]
         if self.lockstep and k_value.is_integer() and self.steps_done + 1 < k_value <= self.n_steps:
             # a jump ahead: one stray message (rejected as out of order below) or lost states, if the
             # states go on from there (or it is the final one)
@@ -75,8 +75,8 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         k = self.accept_index(STATE, row)
         if k is None:
             return
-        power = self.monitor.update(row)
-        self.pub.publish_row(power)
+        power = self.monitor.update_values(row)
+        self.pub.publish_values(power)
         self.counters.msgs_out += 1
         self.steps_done = k
         self.last_row = power
