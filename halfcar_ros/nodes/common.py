@@ -144,7 +144,7 @@ NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
         ),
         ParamSpec(
             "clock_publish_every",
-            10,
+            25,
             "",
             "lockstep: publish /clock at every this many steps (and at the final step); 1: every step",
             low=1,
@@ -917,12 +917,15 @@ class Polled:
         self.subscription = subscription
         self.handler = handler
 
-    def poll(self) -> int:
-        """Hand every message received so far to the handler, in order; the number taken."""
+    def poll(self, limit: int = 0) -> int:
+        """Hand the messages received so far (at most ``limit`` of them if > 0) to the handler, in order.
+
+        Returns the number taken.
+        """
         sub = self.subscription
         handle = sub.handle
         taken = 0
-        while True:
+        while taken < limit or not limit:
             try:
                 with handle:
                     info = handle.take_message(sub.msg_type, True)

@@ -14,22 +14,26 @@ lockstep protocol (the plant owns time)
    has a publisher and road row 0 has arrived (at most :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`).
 2. Step k: when road row k is there, publish state k; when command k (matched by its ``k``
    field) is there too, ``advance(u_k, road_k)`` to k + 1, and repeat.
-3. ``/clock`` = t_k is published at every ``clock_publish_every``-th step (default 10: 100 Hz of sim
+3. ``/clock`` = t_k is published at every ``clock_publish_every``-th step (default 25: 40 Hz of sim
    time at 1 kHz), at the final step, and on every watchdog tick (50 ms) while the plant waits for
    a road row.  Nothing in the protocol depends on it: the controller and the power monitor take
    their sim time from the states, and road_profile paces itself on it (it stays
    ``road_profile.LEAD`` rows ahead; the republish while waiting unsticks a road whose ``/clock``
-   subscription matched late).  A ``/clock`` every step cost ~50 us of the critical path per step
-   (measured across processes, 2 cores) for readers that need 100 Hz at most.
+   subscription matched late).  Measured across processes (2 cores), per lockstep step: a
+   ``/clock`` every step cost ~50 us, every 10th step ~12 us more than every 25th (road_profile
+   wakes for each one); a reader of sim time needs no more than ~40 Hz.
 4. End: state N is published (the controller computes no command for it, the power monitor
    answers it), every reader's acknowledgement is awaited, the node exits 0.
 5. A command or road row that does not arrive within ``sim.lockstep_timeout`` of the previous
    step ends the run: one error line naming what is missing, exit code 1.
 
-The road rows are *polled* (``polled_subscription``, outside the executor): the plant takes what
-has arrived when it needs row k and does not have it, and, while it waits for one, on a 1 ms
-steady timer.  The rows come in bursts of ``road_profile.BATCH``; delivered one by one they cost
-the plant an executor wake-up and a callback each, on the critical path.  No power rows are
+The road rows are *polled* (``polled_subscription``, outside the executor): after publishing
+state k, while the command is on its way, the plant takes up to :data:`ROAD_TAKE_PER_STEP` rows
+when fewer than :data:`ROAD_AHEAD` are in hand; it takes what has arrived when it needs row k and
+does not have it, and, while it waits for one, on a 1 ms steady timer.  The rows come in bursts
+of ``road_profile.BATCH``; delivered one by one they cost the plant an executor wake-up and a
+callback each, on the critical path, and taken all at once when row k was missing they stalled
+one step in 100 by ~0.9 ms.  No power rows are
 subscribed: the power monitor, like the recorder, has ``LOCKSTEP_DEPTH`` states of slack, and
 it fails the run loudly if it ever loses one (it never did: it polls every 2 ms).
 
@@ -76,6 +80,10 @@ Row = tuple[float, ...]
 
 #: lockstep: period of the steady timer that polls the road while the plant waits for a row [s].
 ROAD_WAIT_POLL_S = 0.001
+#: lockstep: road rows taken after each state while the command is on its way, when fewer than
+#: ROAD_AHEAD rows are in hand (taking a whole burst of rows at once stalled one step in 100 by ~1 ms).
+ROAD_TAKE_PER_STEP = 3
+ROAD_AHEAD = 20
 
 
 class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
@@ -92,7 +100,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.runner = PlantRunner(self.params)
         wait_for = int(self.local_params.get("wait_for_subscribers", -1))
         self.wait_for_subscribers = wait_for if wait_for >= 0 else (2 if self.lockstep else 3)
-        self.clock_every = int(self.local_params.get("clock_publish_every", 10))
+        self.clock_every = int(self.local_params["clock_publish_every"])
         self.state_pub = self.publisher(STATE.name)
         self.clock_pub = self.publisher(CLOCK_TOPIC, Clock) if self.lockstep else None
         self.road_rows: dict[int, Row] = {}
@@ -197,6 +205,8 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                     return
             command = self.command
             if command is None:
+                if len(self.road_rows) < ROAD_AHEAD:
+                    self.road_sub.poll(ROAD_TAKE_PER_STEP)  # while the command is on its way
                 return
             road = self.road_rows.pop(k)
             started = time.perf_counter()

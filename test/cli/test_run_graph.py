@@ -14,6 +14,7 @@ import pytest
 from halfcar_ros.cli.run_graph import package_lib_dir
 from halfcar_ros.core.params import load_params
 from halfcar_ros.core.simulation import simulate
+from halfcar_ros.nodes.common import NODE_LOCAL
 from halfcar_ros.topics import STATE
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -78,9 +79,11 @@ def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None
     if "ROS_LOG_DIR" not in os.environ:  # rcl's log files stay with the run, not in ~/.ros/log
         assert len(list((out / "ros").glob("*.log"))) >= 4  # one per node process
     assert summary["nodes"]["plant_simulator"]["steps_done"] == 2000
-    # /clock every clock_publish_every = 10 steps (0, 10, .., 2000; + one per 50 ms the plant waited
-    # for a road row, which a loaded machine may cause): the road kept ahead from it alone
-    assert 201 <= summary["nodes"]["plant_simulator"]["published"]["/clock"] < 300
+    # /clock every clock_publish_every steps (0, 25, .., 2000 by default; + one per 50 ms the plant
+    # waited for a road row, which a loaded machine may cause): the road kept ahead from it alone
+    every = {spec.name: spec for spec in NODE_LOCAL["plant_simulator"]}["clock_publish_every"].default
+    assert isinstance(every, int) and every > 1
+    assert 2000 // every + 1 <= summary["nodes"]["plant_simulator"]["published"]["/clock"] < 2000 // every + 100
     reference = simulate(load_params(CONFIG, overrides={"sim.duration": 2.0, "controller.algorithm": "composite"}))
     got = collector.array(STATE.name)
     assert got.shape == (2001, STATE.size)
