@@ -651,6 +651,7 @@ def make_node_class() -> type:
             self.rate_loop: RateLoop | None = None
             self._sim_clock: Any = None
             self._poll_node: Any = None
+            self._pending_sim_t: float | None = None
             self._fast_log: Callable[[str, str], None] | None = None
             if self.lockstep and self.USE_SIM_TIME_IN_LOCKSTEP:
                 from rclpy.parameter import Parameter
@@ -708,11 +709,11 @@ def make_node_class() -> type:
                 self._poll_node = RclpyNode(
                     f"{self.get_name()}_poll", context=self.context, start_parameter_services=False, enable_rosout=False
                 )
-            handler = self._message_handler(layout, callback, values)
+            handler = self._message_handler(layout, callback, values, sim_time_per_message=False)
             sub = self._poll_node.create_subscription(
                 Float64MultiArray, layout.name, _ignore_message, self.qos, raw=True
             )
-            return Polled(sub, handler)
+            return Polled(sub, handler, self._apply_sim_time)
 
         def destroy_node(self) -> None:
             poll_node, self._poll_node = self._poll_node, None
@@ -721,8 +722,17 @@ def make_node_class() -> type:
             super().destroy_node()
 
         def _message_handler(
-            self, layout: TopicLayout, callback: Callable[[Any], None], values: bool = False
+            self,
+            layout: TopicLayout,
+            callback: Callable[[Any], None],
+            values: bool = False,
+            sim_time_per_message: bool = True,
         ) -> Callable[[bytes], None]:
+            """The raw-message callback: count, validate, hand on, and (``SIM_TIME_TOPIC``) move the sim time.
+
+            A polled subscription (``sim_time_per_message`` False) moves the sim time once per
+            poll, to the newest state taken (:meth:`_apply_sim_time`): setting it costs ~5 us.
+            """
             decode = codec(layout).decode_values if values else codec(layout).decode
             clock = self._sim_clock if layout.name == SIM_TIME_TOPIC else None
 
@@ -737,9 +747,18 @@ def make_node_class() -> type:
                     return
                 callback(row)
                 if clock is not None:  # after the callback: the controller's command goes out ~5 us sooner
-                    clock.set_ros_time_override(Time(nanoseconds=round(float(row[0]) * 1e9)))
+                    if sim_time_per_message:
+                        clock.set_ros_time_override(Time(nanoseconds=round(float(row[0]) * 1e9)))
+                    else:
+                        self._pending_sim_t = float(row[0])
 
             return on_message
+
+        def _apply_sim_time(self) -> None:
+            """Set the sim time to the newest state a poll took, if any (see :meth:`_message_handler`)."""
+            t, self._pending_sim_t = self._pending_sim_t, None
+            if t is not None and self._sim_clock is not None:
+                self._sim_clock.set_ros_time_override(Time(nanoseconds=round(t * 1e9)))
 
         def accept_index(self, layout: TopicLayout, row: Sequence[float] | FloatArray) -> int | None:
             """The step index of a valid row, or None (rejected) if it is out of order or repeated.
@@ -913,14 +932,17 @@ def _ignore_message(_blob: bytes) -> None:
 class Polled:
     """A subscription taken by hand (see ``HalfcarNode.polled_subscription``)."""
 
-    def __init__(self, subscription: Any, handler: Callable[[bytes], None]) -> None:
+    def __init__(
+        self, subscription: Any, handler: Callable[[bytes], None], after: Callable[[], None] | None = None
+    ) -> None:
         self.subscription = subscription
         self.handler = handler
+        self.after = after
 
     def poll(self, limit: int = 0) -> int:
         """Hand the messages received so far (at most ``limit`` of them if > 0) to the handler, in order.
 
-        Returns the number taken.
+        Returns the number taken; ``after()`` runs once at the end if any was.
         """
         sub = self.subscription
         handle = sub.handle
@@ -930,11 +952,14 @@ class Polled:
                 with handle:
                     info = handle.take_message(sub.msg_type, True)
             except Exception:  # the subscription is gone or the context shut down
-                return taken
+                break
             if info is None:
-                return taken
+                break
             taken += 1
             self.handler(info[0])
+        if taken and self.after is not None:
+            self.after()
+        return taken
 
     def get_publisher_count(self) -> int:
         return int(self.subscription.get_publisher_count())
@@ -949,7 +974,8 @@ def _sim_time_from_state(node: Any) -> Any:
     """lockstep sim time without a ``/clock`` subscription: the node's clock, or None (keep /clock).
 
     ``use_sim_time`` is true and the node's ROS clock runs on sim time, but it is set from the
-    ``t`` of every ``/halfcar/state`` row the node receives (in :meth:`HalfcarNode.subscribe`)
+    ``t`` of every ``/halfcar/state`` row the node receives (in :meth:`HalfcarNode.subscribe`; a
+    polled subscription, the power monitor's, sets it once per poll, to the newest state taken)
     instead of by rclpy's ``TimeSource`` subscription to ``/clock``, whose subscription is removed
     here.  The time is the one the plant's ``/clock`` carries at step k, on every step (the plant
     publishes ``/clock`` only every ``clock_publish_every`` steps).  A ``/clock`` delivered every
