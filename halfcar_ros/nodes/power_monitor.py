@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from halfcar_ros.core.power import PowerMonitor
-from halfcar_ros.nodes.common import make_node_class, run_node
+from halfcar_ros.nodes.common import Polled, ReaderOrderGate, make_node_class, run_node
 from halfcar_ros.topics import POWER, STATE
 
 HalfcarNode = make_node_class()
@@ -44,7 +44,8 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.steps_done = -1
         self.jumped_to: float | None = None  # lockstep: the step of the latest state that jumped ahead
         self.last_row: list[float] | None = None
-        self.sub = self.polled_subscription(STATE, self.on_state, values=True)
+        self.sub: Polled | None = None  # created once the controller's reader is there (ReaderOrderGate)
+        self.reader_gate = ReaderOrderGate(self, STATE.name)
         from rclpy.clock import Clock, ClockType
 
         # steady clock: in lockstep the node's own clock is sim time, which only moves with the states
@@ -52,8 +53,14 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def poll(self) -> None:
         """Answer the states received since the last poll."""
-        if not self.done:
-            self.sub.poll()
+        if self.done:
+            return
+        if self.sub is None:
+            if not self.reader_gate.ready():
+                return
+            self.sub = self.polled_subscription(STATE, self.on_state, values=True)
+            self.log("warning" if self.reader_gate.timed_out else "info", self.reader_gate.waited_text())
+        self.sub.poll()
 
     def on_state(self, row: tuple[float, ...]) -> None:
         if self.done:

@@ -14,6 +14,11 @@
   after ``match_timeout`` s with a warning.  The plant waits for its state subscribers (the
   recorder among them) before its first step, so a run cannot end before a writer matched the
   recorder (a 1 s lockstep run could: the bag then had no ``/halfcar/power``).
+* ``reader_order`` (default true): ``/halfcar/command`` and ``/halfcar/road`` are subscribed once
+  the plant's readers of them have been discovered, ``/halfcar/state`` once the controller's and
+  the power monitor's have (5 s at most each, then with a warning): a DDS writer hands each sample
+  to its readers in the order it matched them, and a recorder matched first delays every hop of
+  the graph (:data:`~halfcar_ros.nodes.common.FIRST_READERS`).
 * Each message is written as received (the CDR bytes, untouched) with its receive time
   (``time.time_ns()``, wall clock, as ``ros2 bag record`` stamps without sim time) by
   :class:`~halfcar_ros.bag.writer.BagWriter`.  The offered QoS profiles of a topic's publishers at
@@ -41,7 +46,15 @@ from halfcar_ros.bag.metadata import Duration as QosDuration
 from halfcar_ros.bag.metadata import QosProfile, run_custom_data
 from halfcar_ros.bag.writer import BagError, BagWriter
 from halfcar_ros.core.params import ParamError, ParamSpec, dump_params_yaml
-from halfcar_ros.nodes.common import NODE_LOCAL, make_node_class, qos_for, run_node
+from halfcar_ros.nodes.common import (
+    FIRST_READERS,
+    NODE_LOCAL,
+    READER_ORDER_TIMEOUT_S,
+    ReaderOrderGate,
+    make_node_class,
+    qos_for,
+    run_node,
+)
 from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, STATE
 
 #: The recorder's own parameters (not physics): registered as its node-local parameters.
@@ -56,12 +69,17 @@ RECORDER_PARAMS: tuple[ParamSpec, ...] = (
               "(the plant starts when it sees the recorder's state subscription, so no topic is missed)"),
     ParamSpec("match_timeout", 10.0, "s", "state_last: subscribe /halfcar/state anyway after this long (warning "
               "naming the topics without a publisher)", low=0.0, high=600.0),
+    ParamSpec("reader_order", True, "", "subscribe /halfcar/state, /halfcar/command and /halfcar/road only after "
+              "the graph's own readers of them (controller and power_monitor; plant_simulator) are discovered, "
+              f"{READER_ORDER_TIMEOUT_S:g} s at most: a writer delivers to its readers in the order it matched them"),
 )  # fmt: skip
 NODE_LOCAL.setdefault("recorder", RECORDER_PARAMS)
 
 DEFAULT_PREFIX = "/halfcar/"
 #: Types of the graph's own topics, known before any publisher appears.
 KNOWN_TYPES: dict[str, str] = {**dict.fromkeys(LAYOUTS, FLOAT64_MULTI_ARRAY), CLOCK_TOPIC: CLOCK_TYPE}
+#: reader_order: the readers the recorder's /halfcar/state reader comes after (the other observer too).
+STATE_FIRST_READERS = (*FIRST_READERS[STATE.name], "power_monitor")
 
 HalfcarNode = make_node_class()
 
@@ -137,47 +155,82 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self._added: set[str] = set()
         self.state_last = bool(local.get("state_last", True)) and self.wants(STATE.name)
         self.match_timeout = float(local.get("match_timeout", 10.0))
+        reader_order = bool(local.get("reader_order", True))
+        #: graph topics subscribed later: after their first readers (reader_order), the states last (state_last)
+        self._pending: dict[str, ReaderOrderGate | None] = {}
         for topic, msgtype in KNOWN_TYPES.items():
-            if self.wants(topic) and not (self.state_last and topic == STATE.name):
+            if not self.wants(topic):
+                continue
+            if topic == STATE.name and (self.state_last or reader_order):
+                self._pending[topic] = ReaderOrderGate(self, topic, STATE_FIRST_READERS) if reader_order else None
+            elif reader_order and topic in FIRST_READERS:
+                self._pending[topic] = ReaderOrderGate(self, topic)
+            else:
                 self._subscribe(topic, msgtype, qos_for(self.mode))
         self.discover()
         self._gate_timer: Any = None
         self._gate_started = time.monotonic()
-        if self.state_last:
-            self._gate_timer = self.create_timer(0.02, self.open_state_gate)
+        if self._pending:
+            self._gate_timer = self.create_timer(0.02, self.open_gates)
         self._poll_timer = self.create_timer(min(0.25, self.flush_interval / 2), self.poll)
         self._discovery_timer = self.create_timer(float(local.get("discovery_period", 0.5)), self.discover)
 
     # -- topics ------------------------------------------------------------------------------
     def unmatched_topics(self) -> list[str]:
-        """state_last: the graph topics recorded here that have no publisher yet (/clock only in lockstep)."""
+        """state_last: the graph topics recorded here not yet subscribed or without a publisher (/clock: lockstep)."""
         waiting = [
             topic
             for topic in KNOWN_TYPES
             if topic != STATE.name
             and (topic != CLOCK_TOPIC or self.lockstep)
-            and self._subs.get(topic) is not None
-            and self._subs[topic].get_publisher_count() < 1
+            and (
+                topic in self._pending
+                or (self._subs.get(topic) is not None and self._subs[topic].get_publisher_count() < 1)
+            )
         ]
         return waiting
 
-    def open_state_gate(self) -> None:
-        """state_last: subscribe /halfcar/state once every other topic has matched (or match_timeout passed).
+    def open_gates(self) -> None:
+        """Subscribe the pending graph topics whose time has come; /halfcar/state last.
 
-        The plant waits for its state subscribers before its first step, so the recorder's state
-        subscription coming last means every other writer (road_profile, controller,
-        power_monitor, the plant's /clock) has matched this recorder before anything is
-        published.  Without it a short run could end before discovery had matched, say,
-        power_monitor's writer to the recorder: the bag had no /halfcar/power at all.
+        * reader_order: /halfcar/command and /halfcar/road once the plant's readers of them are
+          discovered (:class:`~halfcar_ros.nodes.common.ReaderOrderGate`), the states once the
+          controller's and the power monitor's are.  A writer hands each sample to its readers
+          in the order it matched them: a recorder matched first delays the graph's own hops.
+        * state_last: /halfcar/state once every other topic has matched (or match_timeout
+          passed).  The plant waits for its state subscribers before its first step, so the
+          recorder's state subscription coming last means every other writer (road_profile,
+          controller, power_monitor, the plant's /clock) has matched this recorder before
+          anything is published.  Without it a short run could end before discovery had matched,
+          say, power_monitor's writer to the recorder: the bag had no /halfcar/power at all.
         """
         if self.bag is None or self._gate_timer is None:
             return
-        waiting = self.unmatched_topics()  # the graph topics were subscribed at start: no discovery needed
-        waited = time.monotonic() - self._gate_started
-        if waiting and waited < self.match_timeout:
+        for topic, gate in list(self._pending.items()):
+            if topic != STATE.name and gate is not None and gate.ready():
+                del self._pending[topic]
+                self._subscribe(topic, KNOWN_TYPES[topic], qos_for(self.mode))
+                if gate.timed_out:
+                    self.log("warning", gate.waited_text())
+        if STATE.name not in self._pending:
+            if not self._pending:
+                self._gate_timer.cancel()
+                self._gate_timer = None
             return
+        waited = time.monotonic() - self._gate_started
+        state_gate = self._pending[STATE.name]
+        waiting = self.unmatched_topics() if self.state_last else []
+        readers_first = state_gate is None or state_gate.ready()
+        if (waiting or not readers_first) and waited < self.match_timeout:
+            return
+        if len(self._pending) > 1:
+            return  # the other gates open (or time out) first
+        del self._pending[STATE.name]
         self._gate_timer.cancel()
         self._gate_timer = None
+        if state_gate is not None and not readers_first:
+            missing = " / ".join(state_gate.missing())
+            self.log("warning", f"{STATE.name}: no {missing} after {waited:.1f} s; subscribing anyway")
         if waiting:
             self.log(
                 "warning",
@@ -197,8 +250,8 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if self.bag is None:
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subs or not self.wants(topic) or not types or (topic == STATE.name and self.state_last):
-                continue  # (with state_last, open_state_gate subscribes the states)
+            if topic in self._subs or topic in self._pending or not self.wants(topic) or not types:
+                continue  # (open_gates subscribes the pending ones)
             self._subscribe(topic, types[0], self._adapted_qos(topic))
 
     def _adapted_qos(self, topic: str) -> Any:

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from halfcar_ros.core.roads import make_road
-from halfcar_ros.nodes.common import make_node_class, run_node
+from halfcar_ros.nodes.common import Polled, ReaderOrderGate, make_node_class, run_node
 from halfcar_ros.topics import ROAD, STATE, FloatArray
 
 HalfcarNode = make_node_class()
@@ -58,7 +58,9 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.pub = self.publisher(ROAD.name)
         self.next_k = 0
         self.latest_state_k = -1
-        self.sub = None if self.lockstep else self.polled_subscription(STATE, self.on_state)
+        # realtime: the states are subscribed once the controller's reader is there (ReaderOrderGate)
+        self.sub: Polled | None = None
+        self.reader_gate = None if self.lockstep else ReaderOrderGate(self, STATE.name)
         if self.lockstep:
             from rclpy.clock import Clock, ClockType
 
@@ -96,8 +98,11 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 self.finish()
 
     def tick(self) -> bool:
-        assert self.sub is not None
-        self.sub.poll()
+        if self.sub is None and self.reader_gate is not None and self.reader_gate.ready():
+            self.sub = self.polled_subscription(STATE, self.on_state)
+            self.log("warning" if self.reader_gate.timed_out else "info", self.reader_gate.waited_text())
+        if self.sub is not None:
+            self.sub.poll()
         if self.done:
             return True
         if self.next_k == 0 and self.pub.publisher.get_subscription_count() < 1:

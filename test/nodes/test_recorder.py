@@ -62,6 +62,7 @@ def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
                     "discovery_period": 0.05,
                     "sim.mode": "lockstep",
                     "state_last": False,  # only /halfcar/state and /clock have publishers here
+                    "reader_order": False,  # and no graph readers to come after
                 }
             ),
         )
@@ -151,7 +152,7 @@ def _start_recorder(out: Path, domain: int, mode: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "halfcar_ros.nodes.recorder", "--ros-args",
          "-p", f"output:={out}", "-p", f"sim.mode:={mode}", "-p", "flush_interval:=1.0",
-         "-p", "state_last:=false"],  # only /halfcar/state is published here
+         "-p", "state_last:=false", "-p", "reader_order:=false"],  # only /halfcar/state is published here
         env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
 
@@ -245,7 +246,9 @@ def test_finish_records_what_is_still_queued(tmp_path, monkeypatch):
     try:
         recorder = RecorderNode(
             context=context,
-            parameter_overrides=flat_overrides({"output": str(out), "sim.mode": "realtime", "state_last": False}),
+            parameter_overrides=flat_overrides(
+                {"output": str(out), "sim.mode": "realtime", "state_last": False, "reader_order": False}
+            ),
         )
         source = rclpy.create_node("source", context=context)
         pub = source.create_publisher(Float64MultiArray, STATE.name, qos_for("realtime"))
@@ -275,7 +278,13 @@ def _state_gate(context, out: Path, complete: bool, match_timeout: float) -> tup
     from halfcar_ros.nodes.recorder import RecorderNode
     from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD
 
-    overrides = {"output": str(out), "sim.mode": "lockstep", "discovery_period": 0.05, "match_timeout": match_timeout}
+    overrides = {
+        "output": str(out),
+        "sim.mode": "lockstep",
+        "discovery_period": 0.05,
+        "match_timeout": match_timeout,
+        "reader_order": False,  # the readers-first gates are tested on their own
+    }
     recorder = RecorderNode(context=context, parameter_overrides=flat_overrides(overrides))
     source = rclpy.create_node(f"source_{out.name}", context=context)
     executor = make_executor(context)
@@ -319,4 +328,61 @@ def test_state_is_subscribed_last_once_every_other_topic_has_a_publisher(tmp_pat
         _, extra = _state_gate(context, tmp_path / "partial", complete=False, match_timeout=0.3)
         assert extra["state_subscribed_after_s"] >= 0.3
     finally:
+        rclpy.shutdown(context=context)
+
+
+def test_reader_order_the_recorder_subscribes_after_the_graphs_own_readers(tmp_path, monkeypatch):
+    """reader_order: /halfcar/command and /halfcar/road only after the plant's readers of them are
+    there, /halfcar/state only after the controller's and the power monitor's (a writer hands a
+    sample to its readers in the order it matched them: the recorder must not come first)."""
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
+    from halfcar_ros.nodes.recorder import RecorderNode
+    from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=40)
+    qos = qos_for("lockstep")
+    nodes = []
+    try:
+        recorder = RecorderNode(
+            context=context,
+            parameter_overrides=flat_overrides({"output": str(tmp_path / "order"), "sim.mode": "lockstep"}),
+        )
+        nodes.append(recorder)
+        executor = make_executor(context)
+        executor.add_node(recorder)
+        source = rclpy.create_node("source", context=context)
+        nodes.append(source)
+        pubs = {
+            layout.name: source.create_publisher(Float64MultiArray, layout.name, qos)
+            for layout in (ROAD, STATE, COMMAND, CONTROLLER_STATE, POWER)
+        }
+        pubs[CLOCK_TOPIC] = source.create_publisher(Clock, CLOCK_TOPIC, qos)
+        subscribed = lambda topic: pubs[topic].get_subscription_count() > 0  # noqa: E731
+        assert _spin_until(executor, lambda: subscribed(CONTROLLER_STATE.name) and subscribed(POWER.name), 10.0)
+        assert not _spin_until(executor, lambda: any(map(subscribed, (COMMAND.name, ROAD.name, STATE.name))), 1.0)
+
+        def reader(name: str, topic: str) -> None:
+            node = rclpy.create_node(name, context=context)
+            nodes.append(node)
+            node.create_subscription(Float64MultiArray, topic, lambda _m: None, qos, raw=True)
+
+        reader("plant_simulator", COMMAND.name)
+        assert _spin_until(executor, lambda: pubs[COMMAND.name].get_subscription_count() == 2, 10.0)
+        assert not subscribed(ROAD.name) and not subscribed(STATE.name)
+        reader("plant_simulator_poll", ROAD.name)
+        assert _spin_until(executor, lambda: pubs[ROAD.name].get_subscription_count() == 2, 10.0)
+        reader("controller", STATE.name)
+        assert not _spin_until(executor, lambda: pubs[STATE.name].get_subscription_count() > 1, 1.0)
+        reader("power_monitor_poll", STATE.name)
+        assert _spin_until(executor, lambda: pubs[STATE.name].get_subscription_count() == 3, 10.0)
+        assert recorder.unmatched_topics() == []
+        executor.shutdown()
+        recorder.finish()
+    finally:
+        for node in reversed(nodes):
+            node.destroy_node()
         rclpy.shutdown(context=context)
