@@ -19,9 +19,13 @@
   the power monitor's have (5 s at most each, then with a warning): a DDS writer hands each sample
   to its readers in the order it matched them, and a recorder matched first delays every hop of
   the graph (:data:`~halfcar_ros.nodes.common.FIRST_READERS`).
-* Each message is written as received (the CDR bytes, untouched) with its receive time
-  (``time.time_ns()``, wall clock, as ``ros2 bag record`` stamps without sim time) by
-  :class:`~halfcar_ros.bag.writer.BagWriter`.  The offered QoS profiles of a topic's publishers at
+* Each message is written as received (the CDR bytes, untouched) with its receive time (the
+  middleware's ``received_timestamp``, wall clock, as ``ros2 bag record`` stamps without sim
+  time) by :class:`~halfcar_ros.bag.writer.BagWriter`.  The readers are *taken*, not called back:
+  they belong to a helper node in no executor, and every ``take_period`` s (default 5 ms) the
+  recorder takes what has arrived on every topic and writes it in order of reception.  One
+  executor wake-up and callback per message (~5 per lockstep step) cost the 2-core graph more
+  than the recording itself.  The offered QoS profiles of a topic's publishers at
   its first message go into the bag (``metadata.yaml`` and the MCAP channel).
 * ``custom_data``: package version, the run's parameters (params-file YAML), controller, mode and
   road, from the parameters this node was given (pass it the run's params file).
@@ -38,7 +42,7 @@ from __future__ import annotations
 import importlib
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +69,8 @@ RECORDER_PARAMS: tuple[ParamSpec, ...] = (
               high=60.0, low_open=True),
     ParamSpec("compression", "none", "", "MCAP chunk compression", choices=("none", "zstd", "lz4")),
     ParamSpec("discovery_period", 0.5, "s", "how often the graph is polled for new topics", low=0.01, high=60.0),
+    ParamSpec("take_period", 0.005, "s", "how often the received messages are taken and written (in order of "
+              "reception)", low=0.0005, high=1.0),
     ParamSpec("state_last", True, "", "subscribe /halfcar/state only once every other graph topic has a publisher "
               "(the plant starts when it sees the recorder's state subscription, so no topic is missed)"),
     ParamSpec("match_timeout", 10.0, "s", "state_last: subscribe /halfcar/state anyway after this long (warning "
@@ -150,7 +156,8 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.output = Path(output)
         self.counts: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
-        self._callbacks: dict[str, Callable[[bytes], None]] = {}
+        self._last_stamp: dict[str, int] = {}
+        self._take_node: Any = None
         self._types: dict[str, str] = {}
         self._added: set[str] = set()
         self.state_last = bool(local.get("state_last", True)) and self.wants(STATE.name)
@@ -173,6 +180,11 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if self._pending:
             self._gate_timer = self.create_timer(0.02, self.open_gates)
         self._poll_timer = self.create_timer(min(0.25, self.flush_interval / 2), self.poll)
+        from rclpy.clock import Clock, ClockType
+
+        self._take_timer = self.create_timer(
+            float(local.get("take_period", 0.005)), self.take_all, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self._discovery_timer = self.create_timer(float(local.get("discovery_period", 0.5)), self.discover)
 
     # -- topics ------------------------------------------------------------------------------
@@ -276,24 +288,54 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
             return
         self._types[topic] = msgtype
         self.counts[topic] = 0
-        callback = self._callback(topic)
-        self._callbacks[topic] = callback
-        self._subs[topic] = self.create_subscription(cls, topic, callback, qos, raw=True)
+        self._last_stamp[topic] = 0
+        if self._take_node is None:
+            from rclpy.node import Node as RclpyNode
 
-    def _callback(self, topic: str) -> Callable[[bytes], None]:
+            self._take_node = RclpyNode(
+                f"{self.get_name()}_take", context=self.context, start_parameter_services=False, enable_rosout=False
+            )
+        self._subs[topic] = self._take_node.create_subscription(cls, topic, _never_called, qos, raw=True)
+
+    def take_all(self) -> int:
+        """Take every message received so far on every topic and write them in order of reception.
+
+        The log time of a message is the middleware's ``received_timestamp`` (never before the
+        previous one of its topic, so a topic's order is kept); the number written is returned.
+        """
+        if self.bag is None:
+            return 0
+        batch: list[tuple[int, str, bytes]] = []
+        last = self._last_stamp
+        for topic, sub in self._subs.items():
+            if sub is None:
+                continue
+            handle = sub.handle
+            previous = last[topic]
+            while True:
+                try:
+                    with handle:
+                        info = handle.take_message(sub.msg_type, True)
+                except Exception:  # the subscription is gone or the context shut down
+                    break
+                if info is None:
+                    break
+                stamp = int(info[1].get("received_timestamp") or 0) or time.time_ns()
+                previous = stamp if stamp > previous else previous
+                batch.append((previous, topic, info[0]))
+            last[topic] = previous
+        if not batch:
+            return 0
+        batch.sort(key=_stamp_of)  # stable: a topic's messages keep their order
+        bag = self.bag
         counts = self.counts
-
-        def on_message(blob: bytes) -> None:
-            bag = self.bag
-            if bag is None:
-                return
+        for stamp, topic, blob in batch:
             if topic not in self._added:
                 self._add_topic(topic)
-            bag.write(topic, time.time_ns(), blob)
+            bag.write(topic, stamp, blob)
             counts[topic] += 1
-            self.counters.msgs_in += 1
-
-        return on_message
+        self.counters.msgs_in += len(batch)
+        return len(batch)
 
     def _add_topic(self, topic: str) -> None:
         assert self.bag is not None
@@ -307,28 +349,14 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.bag.poll()
 
     def drain(self) -> int:
-        """Record every message already received by the middleware but not yet handed to a callback.
+        """Record every message already received by the middleware but not yet taken (at close).
 
         At the end of a run the publishers have waited for their messages to be acknowledged, which
-        means they are in this node's reader queues -- not that the executor has delivered them.
+        means they are in this node's reader queues -- not that they were taken.
         """
         total = 0
         while self.bag is not None:
-            taken = 0
-            for topic, sub in self._subs.items():
-                if sub is None:
-                    continue
-                callback = self._callbacks[topic]
-                while True:
-                    try:
-                        with sub.handle:
-                            info = sub.handle.take_message(sub.msg_type, sub.raw)
-                    except Exception:  # the subscription is gone or the context shut down
-                        break
-                    if info is None:
-                        break
-                    callback(info[0])
-                    taken += 1
+            taken = self.take_all()
             total += taken
             if taken == 0:
                 break
@@ -350,6 +378,9 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def destroy_node(self) -> None:
         self.close_bag()
+        take_node, self._take_node = self._take_node, None
+        if take_node is not None:
+            take_node.destroy_node()
         super().destroy_node()
 
     def startup_text(self) -> str:
@@ -365,6 +396,14 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def summary_keys(self) -> tuple[str, ...]:
         return ("messages_recorded", "bag")
+
+
+def _never_called(_blob: bytes) -> None:
+    """Callback of the recorder's readers, whose node is in no executor (they are taken)."""
+
+
+def _stamp_of(entry: tuple[int, str, bytes]) -> int:
+    return entry[0]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
