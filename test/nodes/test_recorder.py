@@ -386,3 +386,54 @@ def test_reader_order_the_recorder_subscribes_after_the_graphs_own_readers(tmp_p
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_taken_messages_are_written_in_order_of_reception_with_the_receive_time(tmp_path, monkeypatch):
+    """The recorder takes its readers in batches (take_period); within a batch the messages of all
+    topics go into the file in the order they were received, stamped with the middleware's receive
+    time (wall clock), each topic's order kept (the second reader here: the mcap library, file order)."""
+    from mcap.reader import make_reader
+    from std_msgs.msg import Float64MultiArray
+
+    from halfcar_ros.nodes.recorder import RecorderNode
+    from halfcar_ros.topics import COMMAND
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=41)
+    out = tmp_path / "order"
+    recorder = source = None
+    try:
+        recorder = RecorderNode(
+            context=context,
+            parameter_overrides=flat_overrides(
+                {"output": str(out), "sim.mode": "lockstep", "state_last": False, "reader_order": False}
+            ),
+        )
+        source = rclpy.create_node("source", context=context)
+        qos = qos_for("lockstep")
+        pubs = [source.create_publisher(Float64MultiArray, t.name, qos) for t in (STATE, COMMAND)]
+        deadline = time.monotonic() + 20
+        while any(p.get_subscription_count() == 0 for p in pubs) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        started = time.time_ns()
+        states, commands = _rows(20), np.arange(20 * COMMAND.size, dtype=float).reshape(20, COMMAND.size)
+        for state, command in zip(STATE.encode_many(states), COMMAND.encode_many(commands), strict=True):
+            pubs[0].publish(state)
+            pubs[1].publish(command)
+            time.sleep(0.001)
+        assert all(p.wait_for_all_acked(rclpy.duration.Duration(seconds=10)) for p in pubs)
+        assert recorder.take_all() == 40  # never spun: one batch
+        ended = time.time_ns()
+        recorder.finish()
+    finally:
+        for node in (recorder, source):
+            if node is not None:
+                node.destroy_node()
+        rclpy.shutdown(context=context)
+    with open(next(out.glob("*.mcap")), "rb") as f:
+        in_file = [(ch.topic, m.log_time) for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert [topic for topic, _t in in_file] == [STATE.name, COMMAND.name] * 20  # interleaved as received
+    stamps = [t for _topic, t in in_file]
+    assert stamps == sorted(stamps) and started <= stamps[0] and stamps[-1] <= ended
+    assert np.array_equal(load_bag(out).rows[STATE.name], states)
