@@ -982,6 +982,8 @@ class ReaderOrderGate:
                 f"no {' / '.join(self.missing()) or 'first readers'} on {self.topic} after {self.timeout_s:g} s; "
                 f"subscribed anyway (the writer may deliver to this reader first)"
             )
+        if not self.first:
+            return f"subscribed {self.topic} ({waited:.2f} s after start)"
         return f"subscribed {self.topic} after {', '.join(self.first)}'s reader ({waited:.2f} s)"
 
     def missing(self) -> list[str]:
