@@ -52,6 +52,7 @@ import os
 import signal
 import struct
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -1283,6 +1284,33 @@ def build_node(prog: str, factory: Callable[..., Any], ros_args: RosArgs, contex
         return None
 
 
+#: How long a node's teardown (executor, node, rclpy shutdown) may take once its summary is out [s].
+TEARDOWN_TIMEOUT_S = 5.0
+
+
+def exit_if_stuck(timeout_s: float, code: Callable[[], int], what: str) -> threading.Timer:
+    """Start a daemon timer that ends the process with ``code()`` if it is still running after ``timeout_s``.
+
+    For the teardown after a run, when everything the node owes (summary, bag, acknowledged
+    messages) is already out: Fast DDS's participant teardown was seen to hang for more than 15 s
+    once (in a full test run, after the recorder had been SIGKILLed).  The process then says so in
+    one line on stderr and exits with the run's exit code instead of hanging.  Cancel the timer
+    when the teardown has finished.
+    """
+
+    def expire() -> None:
+        print(f"{what}: teardown did not finish within {timeout_s:g} s; exiting (code {code()})", file=sys.stderr)
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code())
+
+    timer = threading.Timer(timeout_s, expire)
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
 def shutdown_quietly(executor: Any, node: Any, context: Any) -> None:
     """Shut the executor down, destroy the node, shut rclpy down: each step even if the one before failed."""
     import rclpy
@@ -1355,7 +1383,10 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
     except KeyboardInterrupt:  # a second Ctrl-C during shutdown
         code = EXIT_OK
     finally:
+        failing = sys.exc_info()[0] is not None  # an exception on its way out: Python would exit 1
+        watchdog = exit_if_stuck(TEARDOWN_TIMEOUT_S, lambda: EXIT_FAILED if failing else code, prog)
         shutdown_quietly(executor, node, context)
+        watchdog.cancel()
     return code
 
 

@@ -203,3 +203,31 @@ def test_fast_logger_writes_through_rcutils_and_honours_the_level() -> None:
         ("[WARN", "a warning"),
         ("[ERROR", "an error"),
     ], lines
+
+
+@pytest.mark.parametrize("cancelled", [False, True])
+def test_exit_if_stuck_ends_a_hung_teardown_with_the_runs_code(cancelled: bool) -> None:
+    """A teardown that hangs past the timeout ends the process with the run's exit code and one line;
+    a cancelled watchdog (the teardown finished) does nothing."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import time\n"
+        "from halfcar_ros.nodes.common import exit_if_stuck\n"
+        "timer = exit_if_stuck(0.3, lambda: 3, 'probe')\n"
+        + ("timer.cancel()\ntime.sleep(0.8)\nprint('finished')\n" if cancelled else "time.sleep(30)\n")
+    )
+    root = Path(__file__).resolve().parents[2]
+    started = time.monotonic()
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=root, env=dict(os.environ)
+    )
+    if cancelled:
+        assert (result.returncode, result.stdout.strip(), result.stderr) == (0, "finished", ""), result.stderr
+    else:
+        assert result.returncode == 3, result.stderr
+        assert time.monotonic() - started < 20
+        assert result.stderr.strip().splitlines() == ["probe: teardown did not finish within 0.3 s; exiting (code 3)"]
