@@ -54,7 +54,7 @@ import struct
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from struct import error as struct_error
@@ -703,18 +703,25 @@ def make_node_class() -> type:
             callback dispatch until the node takes it; for an observer that needs the messages in
             bursts (every few ms) rather than one by one.  The helper is destroyed with the node.
             """
-            from rclpy.node import Node as RclpyNode
             from std_msgs.msg import Float64MultiArray
+
+            handler = self._message_handler(layout, callback, values, sim_time_per_message=False)
+            sub = self.untaken_reader(Float64MultiArray, layout.name, self.qos)
+            return Polled(sub, handler, self._apply_sim_time)
+
+        def untaken_reader(self, msg_type: Any, topic: str, qos: Any) -> Any:
+            """A raw subscription outside the executor, read with :func:`take_messages` (the polled readers').
+
+            It belongs to a helper node (``<node>_poll``, no parameter services, no rosout) that is
+            added to no executor; the helper is destroyed with the node.
+            """
+            from rclpy.node import Node as RclpyNode
 
             if self._poll_node is None:
                 self._poll_node = RclpyNode(
                     f"{self.get_name()}_poll", context=self.context, start_parameter_services=False, enable_rosout=False
                 )
-            handler = self._message_handler(layout, callback, values, sim_time_per_message=False)
-            sub = self._poll_node.create_subscription(
-                Float64MultiArray, layout.name, _ignore_message, self.qos, raw=True
-            )
-            return Polled(sub, handler, self._apply_sim_time)
+            return self._poll_node.create_subscription(msg_type, topic, _ignore_message, qos, raw=True)
 
         def destroy_node(self) -> None:
             poll_node, self._poll_node = self._poll_node, None
@@ -930,6 +937,27 @@ def _ignore_message(_blob: bytes) -> None:
     """Callback of a polled subscription (never called: its node is in no executor)."""
 
 
+def take_messages(subscription: Any, limit: int = 0) -> Iterator[tuple[bytes, dict[str, Any]]]:
+    """``(serialized message, message info)`` of what a raw subscription has received, in order.
+
+    At most ``limit`` messages if > 0; stops early if the subscription is gone or the context
+    shut down.  The info has the middleware's ``received_timestamp`` [ns, wall clock].
+    """
+    handle = subscription.handle
+    msg_type = subscription.msg_type
+    taken = 0
+    while taken < limit or not limit:
+        try:
+            with handle:
+                info = handle.take_message(msg_type, True)
+        except Exception:  # the subscription is gone or the context shut down
+            return
+        if info is None:
+            return
+        taken += 1
+        yield info[0], info[1]
+
+
 #: The graph's own readers of a topic (node names; a ``<name>_poll`` helper counts as ``<name>``).
 #: An observer of the topic (power_monitor, road_profile in realtime, the recorder) creates its
 #: reader only after these have been discovered (:class:`ReaderOrderGate`): a Fast DDS writer
@@ -1030,19 +1058,11 @@ class Polled:
 
         Returns the number taken; ``after()`` runs once at the end if any was.
         """
-        sub = self.subscription
-        handle = sub.handle
+        handler = self.handler
         taken = 0
-        while taken < limit or not limit:
-            try:
-                with handle:
-                    info = handle.take_message(sub.msg_type, True)
-            except Exception:  # the subscription is gone or the context shut down
-                break
-            if info is None:
-                break
+        for blob, _info in take_messages(self.subscription, limit):
             taken += 1
-            self.handler(info[0])
+            handler(blob)
         if taken and self.after is not None:
             self.after()
         return taken

@@ -22,7 +22,7 @@
 * Each message is written as received (the CDR bytes, untouched) with its receive time (the
   middleware's ``received_timestamp``, wall clock, as ``ros2 bag record`` stamps without sim
   time) by :class:`~halfcar_ros.bag.writer.BagWriter`.  The readers are *taken*, not called back:
-  they belong to a helper node in no executor, and every ``take_period`` s (default 5 ms) the
+  they belong to a helper node in no executor (``untaken_reader``), and every ``take_period`` s (default 5 ms) the
   recorder takes what has arrived on every topic and writes it in order of reception.  One
   executor wake-up and callback per message (~5 per lockstep step) cost the 2-core graph more
   than the recording itself.  The offered QoS profiles of a topic's publishers at
@@ -58,6 +58,7 @@ from halfcar_ros.nodes.common import (
     make_node_class,
     qos_for,
     run_node,
+    take_messages,
 )
 from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, STATE
 
@@ -157,7 +158,6 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.counts: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
         self._last_stamp: dict[str, int] = {}
-        self._take_node: Any = None
         self._types: dict[str, str] = {}
         self._added: set[str] = set()
         self.state_last = bool(local.get("state_last", True)) and self.wants(STATE.name)
@@ -289,13 +289,7 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self._types[topic] = msgtype
         self.counts[topic] = 0
         self._last_stamp[topic] = 0
-        if self._take_node is None:
-            from rclpy.node import Node as RclpyNode
-
-            self._take_node = RclpyNode(
-                f"{self.get_name()}_take", context=self.context, start_parameter_services=False, enable_rosout=False
-            )
-        self._subs[topic] = self._take_node.create_subscription(cls, topic, _never_called, qos, raw=True)
+        self._subs[topic] = self.untaken_reader(cls, topic, qos)
 
     def take_all(self) -> int:
         """Take every message received so far on every topic and write them in order of reception.
@@ -310,19 +304,11 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         for topic, sub in self._subs.items():
             if sub is None:
                 continue
-            handle = sub.handle
             previous = last[topic]
-            while True:
-                try:
-                    with handle:
-                        info = handle.take_message(sub.msg_type, True)
-                except Exception:  # the subscription is gone or the context shut down
-                    break
-                if info is None:
-                    break
-                stamp = int(info[1].get("received_timestamp") or 0) or time.time_ns()
+            for blob, info in take_messages(sub):
+                stamp = int(info.get("received_timestamp") or 0) or time.time_ns()
                 previous = stamp if stamp > previous else previous
-                batch.append((previous, topic, info[0]))
+                batch.append((previous, topic, blob))
             last[topic] = previous
         if not batch:
             return 0
@@ -378,9 +364,6 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def destroy_node(self) -> None:
         self.close_bag()
-        take_node, self._take_node = self._take_node, None
-        if take_node is not None:
-            take_node.destroy_node()
         super().destroy_node()
 
     def startup_text(self) -> str:
@@ -396,10 +379,6 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def summary_keys(self) -> tuple[str, ...]:
         return ("messages_recorded", "bag")
-
-
-def _never_called(_blob: bytes) -> None:
-    """Callback of the recorder's readers, whose node is in no executor (they are taken)."""
 
 
 def _stamp_of(entry: tuple[int, str, bytes]) -> int:
