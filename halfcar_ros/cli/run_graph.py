@@ -19,8 +19,11 @@
   finished and the other nodes have stopped by themselves (they stop at the final step), then
   stops whatever is left with SIGINT (SIGTERM, SIGKILL after grace periods); the recorder is
   started first and stopped (SIGINT) last.
-* If any node fails (non-zero exit), the others are stopped and run_graph exits 1 with the
-  failing node's error line.
+* If any node (or the recorder) fails (non-zero exit), the others are stopped and run_graph exits
+  1 with the failing node's error line.  A node whose own summary reports success and whose
+  teardown then hangs is ended by its watchdog (``TeardownWatchdog``: exit code 0, or 1 from the
+  GIL-free backstop, with every thread's stack in its log): run_graph counts it as finished and
+  says so in one warning line (``summary.json``: ``run.warnings``, ``nodes.<node>.teardown_hung``).
 * Fault injection (HIL fault tests): ``--kill NODE@T`` sends SIGKILL to NODE ``T`` s (wall clock)
   after the plant has started stepping; ``--restart NODE@T`` starts it again (same command line;
   its log is ``<node>.restart<i>.log``).  A node killed on purpose is not a failure of the run
@@ -53,6 +56,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -60,7 +64,15 @@ from typing import IO, Any
 from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ALGORITHMS, MODES, ParamError, Params, dump_params_yaml
 from halfcar_ros.core.roads import make_road
-from halfcar_ros.nodes.common import SUMMARY_DIR_ENV, RosArgs, format_override, parse_value, prevalidate
+from halfcar_ros.nodes.common import (
+    FAULTHANDLER_TIMEOUT_LINE,
+    SUMMARY_DIR_ENV,
+    TEARDOWN_HUNG_TEXT,
+    RosArgs,
+    format_override,
+    parse_value,
+    prevalidate,
+)
 
 PACKAGE = "halfcar_ros"
 #: The graph's nodes in start order (the recorder, when on, is started before them).
@@ -148,6 +160,15 @@ def parse_fault(action: str, text: str) -> Fault:
     return Fault(action, name, seconds)
 
 
+def hung_in_teardown(log_text: str) -> bool:
+    """Whether a node's log shows its teardown watchdog ending it, after its summary line."""
+    at = log_text.rfind("summary: ")
+    if at < 0:
+        return False
+    after = log_text[at:]
+    return TEARDOWN_HUNG_TEXT in after or FAULTHANDLER_TIMEOUT_LINE.search(after) is not None
+
+
 @dataclass
 class Proc:
     """One child process and its log."""
@@ -160,6 +181,7 @@ class Proc:
     command: list[str] = field(default_factory=list)
     killed: bool = False  # by an injected fault: its exit is not a failure of the run
     _read_pos: int = 0
+    _teardown_verdict: bool | None = None
 
     def poll(self) -> int | None:
         return self.popen.poll()
@@ -174,6 +196,34 @@ class Proc:
             return ""
         self._read_pos += len(data)
         return data.decode("utf-8", "replace")
+
+    def hung_in_teardown(self) -> bool:
+        """Whether the node's teardown watchdog ended it after its summary line (``TeardownWatchdog``)."""
+        try:
+            return hung_in_teardown(self.log_path.read_text("utf-8", "replace"))
+        except OSError:
+            return False
+
+    def reported_exit_code(self) -> int | None:
+        """The exit code in the node's own summary file (written before its teardown), if there is one."""
+        try:
+            summary = json.loads((self.log_path.parent / f"{self.name}.summary.json").read_text("utf-8"))
+        except (OSError, ValueError):
+            return None
+        code = summary.get("exit_code") if isinstance(summary, dict) else None
+        return code if isinstance(code, int) else None
+
+    def succeeded(self) -> bool | None:
+        """None while running; True for exit code 0, or for a node that reported success and whose
+        teardown then hung (the watchdog ended it: everything it owed was out); else False."""
+        code = self.poll()
+        if code is None:
+            return None
+        if code == 0:
+            return True
+        if self._teardown_verdict is None:
+            self._teardown_verdict = self.hung_in_teardown() and self.reported_exit_code() == 0
+        return self._teardown_verdict
 
     def error_line(self) -> str:
         """The node's error: its last line with 'error' in it, else its last non-empty line."""
@@ -429,7 +479,13 @@ def main_impl(argv: list[str] | None = None) -> int:
                     name, [str(exes[name]), "--ros-args", "--params-file", str(params_file), *node_args(name), *extra]
                 )
             failure = supervise(
-                [p for p in procs if p is not recorder], progress, timeout, started, lambda: interrupted, injector
+                [p for p in procs if p is not recorder],
+                progress,
+                timeout,
+                started,
+                lambda: interrupted,
+                injector,
+                observers=[recorder] if recorder is not None else [],
             )
     finally:
         progress.end()
@@ -437,6 +493,8 @@ def main_impl(argv: list[str] | None = None) -> int:
         stop(graph)
         if recorder is not None:
             stop([recorder])
+            if failure is None and recorder.succeeded() is False and not recorder.killed:
+                failure = f"recorder exited with code {recorder.poll()}: {recorder.error_line()}"
         for p in procs:
             p.log.close()
         signal.signal(signal.SIGINT, previous_sigint)
@@ -454,6 +512,8 @@ def main_impl(argv: list[str] | None = None) -> int:
     summary = write_run_summary(
         final_dir, params, procs, domain_id, record, time.monotonic() - started, failure, injector.done
     )
+    for warning in summary["run"]["warnings"]:
+        print(f"run_graph: warning: {warning}", file=sys.stderr, flush=True)
     if not args.quiet:
         for name in (*NODES, RECORDER):
             node = summary["nodes"].get(name)
@@ -534,8 +594,12 @@ def supervise(
     started: float,
     interrupted: Any,
     injector: FaultInjector | None = None,
+    observers: Sequence[Proc] = (),
 ) -> str | None:
-    """Watch the graph until it has finished; the failure text, or None for a complete run."""
+    """Watch the graph until it has finished; the failure text, or None for a complete run.
+
+    ``observers`` (the recorder) are not waited for, but one that fails fails the run.
+    """
     plant = next(p for p in graph if p.name == "plant_simulator")
     plant_done_at: float | None = None
     tail = ""
@@ -550,11 +614,10 @@ def supervise(
             injector.poll(graph)
         for match in _PROGRESS.finditer(text):
             progress.update(float(match.group(1)))
-        for p in graph:
-            code = p.poll()
-            if code is not None and code != 0 and not p.killed:
-                return f"{p.name} exited with code {code}: {p.error_line()}"
-        if plant.poll() == 0 and plant_done_at is None:
+        for p in (*graph, *observers):
+            if p.succeeded() is False and not p.killed:
+                return f"{p.name} exited with code {p.poll()}: {p.error_line()}"
+        if plant.succeeded() and plant_done_at is None:
             plant_done_at = time.monotonic()
         if all(p.poll() is not None for p in graph):
             return None
@@ -586,6 +649,7 @@ def write_run_summary(
     """
     nodes: dict[str, Any] = {}
     killed: dict[str, int] = {}
+    warnings: list[str] = []
     for p in procs:
         entry: dict[str, Any] = {"exit_code": p.poll()}
         key = p.name
@@ -597,12 +661,20 @@ def write_run_summary(
         if path.is_file() and not p.killed:
             with contextlib.suppress(ValueError, OSError):
                 entry.update(json.loads(path.read_text("utf-8")))
+        entry["process_exit_code"] = p.poll()  # "exit_code" is the node's own (its summary file), if any
         log = folder / p.log_path.name
         if log.is_file():
-            for line in log.read_text("utf-8", "replace").splitlines():
+            text = log.read_text("utf-8", "replace")
+            for line in text.splitlines():
                 match = _SUMMARY_LINE.search(line)
                 if match:
                     entry["summary_line"] = match.group(1)
+            if not p.killed and hung_in_teardown(text):
+                entry["teardown_hung"] = True
+                warnings.append(
+                    f"{p.name}: its teardown hung after its summary; its watchdog ended the process "
+                    f"(exit code {p.poll()}; see {log.name})"
+                )
         nodes[key] = entry
     summary = {
         "run": {
@@ -618,6 +690,7 @@ def write_run_summary(
             "ok": failure is None,
             "error": failure,
             "faults": faults or [],
+            "warnings": warnings,
         },
         "nodes": nodes,
     }

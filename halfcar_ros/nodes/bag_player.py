@@ -719,7 +719,8 @@ def run(argv: Sequence[str] | None = None) -> int:
         print(f"{NODE_NAME}: error: {one_line(exc)}", file=sys.stderr, flush=True)
         code = EXIT_FAILED
     finally:
-        shutdown_quietly(executor, node, context)
+        final_code = EXIT_FAILED if sys.exc_info()[0] is not None else code  # an exception on its way out: 1
+        shutdown_quietly(executor, node, context, lambda: final_code, NODE_NAME)
     return code
 
 

@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+
 PINGS = 2000
 #: lockstep runs of the default graph (the median is reported) and realtime runs of the default scheduling.
 LOCKSTEP_RUNS = 3
@@ -52,6 +54,7 @@ def _init(domain: int, discovery: str) -> Any:
     import rclpy
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
+    use_halfcar_dds_profile()  # the baselines run on the same DDS profile as the graph
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     return context

@@ -47,6 +47,8 @@ from typing import Any
 
 import numpy as np
 
+from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+
 #: ROS_DOMAIN_ID of the benchmark (the performance engineer's range is 60..69).
 DOMAIN_ID = 68
 #: Target publish rates [msgs/s], full and quick.
@@ -164,6 +166,7 @@ def live_levels(rates: tuple[int, ...], level_s: float, workdir: Path, domain: i
     proc = _start_recorder(bag_dir, log, domain)
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    use_halfcar_dds_profile()
     context = rclpy.Context()
     try:
         rclpy.init(context=context, domain_id=domain)

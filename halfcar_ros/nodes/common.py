@@ -45,10 +45,12 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import faulthandler
 import gc
 import json
 import math
 import os
+import re
 import signal
 import struct
 import sys
@@ -75,6 +77,7 @@ from halfcar_ros.core.params import (
     params_from_mapping,
     read_params_file,
 )
+from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
 from halfcar_ros.topics import GRAPH_QOS, LAYOUTS, FloatArray, TopicLayout
 
 #: Exit codes: bad input (parameters, files) as argparse uses; a run that failed.
@@ -1275,10 +1278,14 @@ def help_requested(args: Sequence[str]) -> bool:
 
 
 def init_rclpy(args: Sequence[str]) -> tuple[Any, dict[str, bool]]:
-    """``rclpy.init`` on a new Context without rclpy's signal handlers; SIGINT/SIGTERM set ``stop["flag"]``."""
+    """``rclpy.init`` on a new Context without rclpy's signal handlers; SIGINT/SIGTERM set ``stop["flag"]``.
+
+    The process's DDS profile is set first (:func:`halfcar_ros.nodes.middleware.use_halfcar_dds_profile`).
+    """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    use_halfcar_dds_profile()
     stop = {"flag": False}
 
     def on_signal(_signum: int, _frame: object) -> None:
@@ -1306,43 +1313,75 @@ def build_node(prog: str, factory: Callable[..., Any], ros_args: RosArgs, contex
 
 #: How long a node's teardown (executor, node, rclpy shutdown) may take once its summary is out [s].
 TEARDOWN_TIMEOUT_S = 5.0
+#: If the watchdog's Python thread cannot run (a C call that hangs holding the GIL), faulthandler
+#: ends the process this much later instead [s].
+TEARDOWN_BACKSTOP_S = 5.0
+#: The start of the one line the watchdog prints (run_graph looks for it in a node's log).
+TEARDOWN_HUNG_TEXT = "teardown did not finish within"
+#: The first line faulthandler prints when the backstop fires (``Timeout (0:00:10)!``).
+FAULTHANDLER_TIMEOUT_LINE = re.compile(r"^Timeout \(\d+:\d\d:\d\d(\.\d+)?\)!$", re.MULTILINE)
 
 
-def exit_if_stuck(timeout_s: float, code: Callable[[], int], what: str) -> threading.Timer:
-    """Start a daemon timer that ends the process with ``code()`` if it is still running after ``timeout_s``.
+class TeardownWatchdog:
+    """Ends the process if its teardown hangs, once everything the node owes is out.
 
-    For the teardown after a run, when everything the node owes (summary, bag, acknowledged
-    messages) is already out: Fast DDS's participant teardown was seen to hang for more than 15 s
-    once (in a full test run, after the recorder had been SIGKILLed).  The process then says so in
-    one line on stderr and exits with the run's exit code instead of hanging.  Cancel the timer
-    when the teardown has finished.
+    For the teardown after a run, when the summary, the acknowledged messages and the closed bag
+    are already out: Fast DDS's participant teardown was seen to hang for minutes (twice in full
+    test runs, once after the recorder had been SIGKILLed).
+
+    * after ``timeout_s``, a daemon thread prints one line (``<what>: teardown did not finish
+      within ...``) on stderr and exits with ``code()``, the run's exit code;
+    * a hang inside a C call that holds the GIL stops that thread too: ``faulthandler``'s own
+      thread (which needs no GIL) then, ``backstop_s`` later, prints every thread's stack on stderr
+      and exits with code 1.  ``run_graph`` recognises both in the node's log and reports the
+      run as complete with a warning when the node's summary says it succeeded.
+
+    :meth:`cancel` when the teardown has finished.
     """
 
-    def expire() -> None:
-        print(f"{what}: teardown did not finish within {timeout_s:g} s; exiting (code {code()})", file=sys.stderr)
+    def __init__(
+        self, timeout_s: float, code: Callable[[], int], what: str, backstop_s: float = TEARDOWN_BACKSTOP_S
+    ) -> None:
+        self.timeout_s = timeout_s
+        self.code = code
+        self.what = what
+        self.timer = threading.Timer(timeout_s, self._expire)
+        self.timer.daemon = True
+        self.timer.start()
+        faulthandler.dump_traceback_later(timeout_s + backstop_s, exit=True, file=sys.stderr)
+
+    def _expire(self) -> None:
+        code = self.code()
+        print(f"{self.what}: {TEARDOWN_HUNG_TEXT} {self.timeout_s:g} s; exiting (code {code})", file=sys.stderr)
         with contextlib.suppress(Exception):
             sys.stdout.flush()
             sys.stderr.flush()
-        os._exit(code())
+        os._exit(code)
 
-    timer = threading.Timer(timeout_s, expire)
-    timer.daemon = True
-    timer.start()
-    return timer
+    def cancel(self) -> None:
+        self.timer.cancel()
+        faulthandler.cancel_dump_traceback_later()
 
 
-def shutdown_quietly(executor: Any, node: Any, context: Any) -> None:
-    """Shut the executor down, destroy the node, shut rclpy down: each step even if the one before failed."""
+def shutdown_quietly(executor: Any, node: Any, context: Any, code: Callable[[], int], what: str) -> None:
+    """Shut the executor down, destroy the node, shut rclpy down: each step even if the one before failed.
+
+    Under a :class:`TeardownWatchdog` (exit code ``code()``, name ``what`` in its line).
+    """
     import rclpy
 
-    with contextlib.suppress(Exception):
-        if executor is not None:
-            executor.shutdown()
-    with contextlib.suppress(Exception):
-        if node is not None:
-            node.destroy_node()
-    with contextlib.suppress(Exception):
-        rclpy.shutdown(context=context)
+    watchdog = TeardownWatchdog(TEARDOWN_TIMEOUT_S, code, what)
+    try:
+        with contextlib.suppress(Exception):
+            if executor is not None:
+                executor.shutdown()
+        with contextlib.suppress(Exception):
+            if node is not None:
+                node.destroy_node()
+        with contextlib.suppress(Exception):
+            rclpy.shutdown(context=context)
+    finally:
+        watchdog.cancel()
 
 
 def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | None = None, doc: str = "") -> int:
@@ -1396,7 +1435,9 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
         if stop["flag"] and not node.done:
             node.extra["stopped_by_signal"] = True
             node.finish()
+        acked = time.monotonic()
         node.flush()
+        node.extra["ack_wait_s"] = round(time.monotonic() - acked, 3)
         code = node.exit_code
         node.log("info", node.summary_text())
         write_summary(node.summary())
@@ -1404,9 +1445,7 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
         code = EXIT_OK
     finally:
         failing = sys.exc_info()[0] is not None  # an exception on its way out: Python would exit 1
-        watchdog = exit_if_stuck(TEARDOWN_TIMEOUT_S, lambda: EXIT_FAILED if failing else code, prog)
-        shutdown_quietly(executor, node, context)
-        watchdog.cancel()
+        shutdown_quietly(executor, node, context, lambda: EXIT_FAILED if failing else code, prog)
     return code
 
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.nodes.common import format_override, make_executor, msg_to_row, qos_for
+from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
 from halfcar_ros.topics import LAYOUTS, FloatArray
 
 
@@ -79,6 +80,7 @@ def run_inprocess(
     args = ["--ros-args", "--params-file", params_file]
     for name, value in (overrides or {}).items():
         args += ["-p", f"{name}:={format_override(value)}"]
+    use_halfcar_dds_profile()  # effective if this is the process's first rclpy.init
     context = rclpy.Context()
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # one process: no DDS traffic leaves it

@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.cli.run_graph import Proc, Progress, package_lib_dir, supervise, write_run_summary
 from halfcar_ros.core.params import load_params
 from halfcar_ros.core.simulation import simulate
 from halfcar_ros.nodes.common import NODE_LOCAL
@@ -139,6 +140,76 @@ def test_a_run_shorter_than_the_road_lead_completes(tmp_path: Path, mode: str) -
     assert nodes["plant_simulator"]["steps_done"] == 50
     assert nodes["road_profile"]["rows_published"] == 51
     assert nodes["plant_simulator"]["published"].get("/clock", 0) == (51 if mode == "lockstep" else 0)
+    # the last messages are acknowledged within a few 50 ms heartbeats (halfcar_ros's DDS profile;
+    # Fast DDS's default 3 s heartbeat made this wait 0.3-3 s in every node, ~2.5 s typically)
+    waits = {name: node["ack_wait_s"] for name, node in nodes.items()}
+    assert max(waits.values()) < 0.5, waits
+
+
+def _fake_node(folder: Path, name: str, reported: int | None, lines: list[str], code: int) -> Proc:
+    """A process that prints ``lines`` into its log, writes its summary file (exit code ``reported``,
+    none if None) and exits with ``code``: the shapes of a node's end that supervise must judge."""
+    if reported is not None:
+        (folder / f"{name}.summary.json").write_text(json.dumps({"node": name, "exit_code": reported}))
+    log_path = folder / f"{name}.log"
+    log = log_path.open("wb")
+    script = f"import sys\nprint({chr(10).join(lines)!r}, flush=True)\nsys.exit({code})\n"
+    popen = subprocess.Popen([sys.executable, "-c", script], stdout=log, stderr=subprocess.STDOUT)
+    return Proc(name, popen, log_path, log)
+
+
+HUNG = [
+    "[INFO] [1.0] [controller]: summary: steps 50, msgs in 51",
+    "Timeout (0:00:10)!",
+    "Thread 0x1 (most recent call first):",
+]
+
+
+@pytest.mark.parametrize(
+    ("reported", "lines", "code", "failure"),
+    [
+        (0, HUNG, 1, None),  # success reported, then the watchdog's backstop: finished, with a warning
+        (0, [HUNG[0], "controller: teardown did not finish within 5 s; exiting (code 0)"], 0, None),
+        (1, HUNG, 1, "controller exited with code 1"),  # the node itself reported a failure
+        (None, ["Traceback (most recent call last):", "RuntimeError: boom"], 1, "controller exited with code 1"),
+        (0, [HUNG[0], "Traceback (most recent call last):", "RuntimeError: boom"], 1, "controller exited with code 1"),
+    ],
+)
+def test_a_node_whose_teardown_hung_after_reporting_success_does_not_fail_the_run(
+    tmp_path: Path, reported: int | None, lines: list[str], code: int, failure: str | None
+) -> None:
+    params = load_params(CONFIG)
+    plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
+    node = _fake_node(tmp_path, "controller", reported, lines, code)
+    graph = [plant, node]
+    got = supervise(graph, Progress(0.05, quiet=True), 60.0, time.monotonic(), lambda: False)
+    for p in graph:
+        p.log.close()
+    if failure is None:
+        assert got is None
+    else:
+        assert got is not None and got.startswith(failure), got
+    summary = write_run_summary(tmp_path, params, graph, 1, False, 1.0, got)
+    hung = any(line.startswith(("Timeout (", "controller: teardown did not finish")) for line in lines)
+    assert summary["nodes"]["controller"].get("teardown_hung", False) is hung
+    assert summary["nodes"]["controller"]["process_exit_code"] == code
+    assert "teardown_hung" not in summary["nodes"]["plant_simulator"]
+    if hung:
+        assert summary["run"]["warnings"] == [
+            f"controller: its teardown hung after its summary; its watchdog ended the process (exit code {code}; "
+            "see controller.log)"
+        ]
+
+
+def test_a_recorder_that_fails_fails_the_run(tmp_path: Path) -> None:
+    """The recorder is not waited for, but its failure (e.g. the disk filled up) is the run's failure."""
+    plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
+    recorder = _fake_node(tmp_path, "recorder", None, ["recorder: error: cannot write bag: No space left on device"], 1)
+    recorder.popen.wait()
+    got = supervise([plant], Progress(0.05, quiet=True), 60.0, time.monotonic(), lambda: False, observers=[recorder])
+    for p in (plant, recorder):
+        p.log.close()
+    assert got == "recorder exited with code 1: recorder: error: cannot write bag: No space left on device"
 
 
 def test_existing_output_folder_is_an_error(tmp_path: Path) -> None:
