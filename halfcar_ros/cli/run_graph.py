@@ -30,6 +30,9 @@
   (what the others do about it may be: a lockstep plant without its controller fails after
   ``sim.lockstep_timeout``); ``summary.json`` lists the faults (``run.faults``: action, node,
   time, wall-clock time) and the killed process as ``<node>.killed<i>``.
+* A SIGKILLed process leaves its Fast DDS shared-memory segment (~0.5 MB) in ``/dev/shm``; before
+  and after each run, run_graph removes the segments of dead processes
+  (:func:`halfcar_ros.nodes.middleware.remove_zombie_segments`; ``run.shm_zombies_removed``).
 * ``DIR`` gets ``<node>.log`` (each node's output), ``ros/`` (rcl's log files, unless
   ``ROS_LOG_DIR`` is set), ``<node>.summary.json`` (each node's summary),
   ``summary.json`` (the run and all summaries) and ``params.yaml`` (the effective parameters).
@@ -73,6 +76,7 @@ from halfcar_ros.nodes.common import (
     parse_value,
     prevalidate,
 )
+from halfcar_ros.nodes.middleware import remove_zombie_segments
 
 PACKAGE = "halfcar_ros"
 #: The graph's nodes in start order (the recorder, when on, is started before them).
@@ -445,6 +449,7 @@ def main_impl(argv: list[str] | None = None) -> int:
 
     procs: list[Proc] = []
     started = time.monotonic()
+    cleanups = [remove_zombie_segments()]  # what earlier killed processes left in /dev/shm
     progress = Progress(duration, args.quiet)
     failure: str | None = None
     interrupted = False
@@ -509,8 +514,16 @@ def main_impl(argv: list[str] | None = None) -> int:
             shutil.move(str(item), final_dir / item.name)
         with contextlib.suppress(OSError):
             log_dir.rmdir()
+    cleanups.append(remove_zombie_segments())  # this run's killed processes (every process has ended)
+    shm = {"segments": sum(c.removed for c in cleanups), "freed_bytes": sum(c.freed_bytes for c in cleanups)}
+    if shm["segments"] and not args.quiet:
+        print(
+            f"[run_graph] removed {shm['segments']} shared-memory segments of dead processes from /dev/shm "
+            f"({shm['freed_bytes'] / 1e6:.1f} MB)",
+            flush=True,
+        )
     summary = write_run_summary(
-        final_dir, params, procs, domain_id, record, time.monotonic() - started, failure, injector.done
+        final_dir, params, procs, domain_id, record, time.monotonic() - started, failure, injector.done, shm
     )
     for warning in summary["run"]["warnings"]:
         print(f"run_graph: warning: {warning}", file=sys.stderr, flush=True)
@@ -641,6 +654,7 @@ def write_run_summary(
     wall_s: float,
     failure: str | None,
     faults: list[dict[str, Any]] | None = None,
+    shm_removed: dict[str, int] | None = None,
 ) -> dict[str, Any]:
     """``summary.json``: the run and every node's summary (its JSON file and its summary log line).
 
@@ -691,6 +705,8 @@ def write_run_summary(
             "error": failure,
             "faults": faults or [],
             "warnings": warnings,
+            # Fast DDS segments of dead processes removed from /dev/shm, before and after the run
+            "shm_zombies_removed": shm_removed or {"segments": 0, "freed_bytes": 0},
         },
         "nodes": nodes,
     }

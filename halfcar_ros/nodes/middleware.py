@@ -1,4 +1,5 @@
-"""The DDS set-up every halfcar_ros process applies before ``rclpy.init``.
+"""The DDS set-up every halfcar_ros process applies before ``rclpy.init``, and the removal of the
+shared-memory segments that killed processes leave behind.
 
 Fast DDS reads its XML profiles once per process, when its participant factory is first used
 (at ``rclpy.init``), from the file named by ``FASTRTPS_DEFAULT_PROFILES_FILE`` (Fast DDS 2.x, the
@@ -9,8 +10,12 @@ the user has set either variable, in which case the user's file wins and nothing
 
 from __future__ import annotations
 
+import fcntl
 import os
+import re
+import time
 from collections.abc import MutableMapping
+from dataclasses import dataclass
 from pathlib import Path
 
 #: The profile shipped with the package (installed next to this module).
@@ -31,3 +36,61 @@ def use_halfcar_dds_profile(env: MutableMapping[str, str] | None = None) -> str:
             return target[name]
     target[PROFILES_ENV[0]] = str(PROFILES_FILE)
     return str(PROFILES_FILE)
+
+
+#: Where Fast DDS keeps its shared-memory transport's files on Linux.
+SHM_DIR = Path("/dev/shm")
+#: A segment's lock file: ``fastrtps_<16 hex digits>_el``; the segment is the same name without ``_el``.
+_SEGMENT_LOCK = re.compile(r"^fastrtps_[0-9a-z]{16}_el$")
+#: A lock file younger than this is left alone [s]: its process may be between creating and locking it.
+ZOMBIE_MIN_AGE_S = 2.0
+
+
+@dataclass(frozen=True)
+class ShmCleanup:
+    """What :func:`remove_zombie_segments` found: removed segments (and their bytes), segments in use."""
+
+    removed: int
+    freed_bytes: int
+    in_use: int
+
+
+def remove_zombie_segments(shm_dir: Path = SHM_DIR, min_age_s: float = ZOMBIE_MIN_AGE_S) -> ShmCleanup:
+    """Remove the Fast DDS shared-memory segments whose owner process has died.
+
+    Each process's segment ``fastrtps_<id>`` (~0.5 MB) has a lock file ``fastrtps_<id>_el`` that the
+    process holds (``flock``) while it lives; a clean exit removes both, a SIGKILL leaves both.
+    A segment is a zombie when its lock can be taken and the lock file is older than
+    ``min_age_s``.  Only segments are removed: the port files (``fastrtps_port<N>``) are shared by
+    the participants of a domain and reused, so they do not pile up.  The test is Fast DDS's own
+    (``fastdds shm clean``).
+    """
+    removed = freed = in_use = 0
+    try:
+        names = os.listdir(shm_dir)
+    except OSError:
+        return ShmCleanup(0, 0, 0)
+    now = time.time()
+    for name in names:
+        if not _SEGMENT_LOCK.match(name):
+            continue
+        lock_path = shm_dir / name
+        segment_path = shm_dir / name[: -len("_el")]
+        try:
+            with lock_path.open("ab") as lock:
+                if now - os.fstat(lock.fileno()).st_mtime < min_age_s:
+                    in_use += 1
+                    continue
+                try:
+                    fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    in_use += 1  # its process holds it
+                    continue
+                size = segment_path.stat().st_size if segment_path.exists() else 0
+                segment_path.unlink(missing_ok=True)
+                lock_path.unlink(missing_ok=True)  # still locked by us: no process can take it meanwhile
+        except OSError:
+            continue  # vanished meanwhile, or not ours to remove
+        removed += 1
+        freed += size
+    return ShmCleanup(removed, freed, in_use)

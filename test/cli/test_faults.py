@@ -20,6 +20,7 @@ Domains 114-117; LOCALHOST discovery (run_graph sets it).
 
 from __future__ import annotations
 
+import fcntl
 import json
 import subprocess
 import time
@@ -30,6 +31,7 @@ import numpy as np
 import pytest
 
 from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.nodes.middleware import SHM_DIR
 from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, STATE
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -43,6 +45,22 @@ def _run_graph(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[
         text=True,
         timeout=timeout,
     )
+
+
+#: a Fast DDS segment's lock file: fastrtps_<16 hex digits>_el (not the ports' fastrtps_port<N>_el)
+SEGMENT_LOCKS = "fastrtps_" + "?" * 16 + "_el"
+
+
+def _locked(lock_file: Path) -> bool:
+    """Whether a live process holds this Fast DDS lock file (flock), i.e. its segment is in use."""
+    try:
+        with lock_file.open("ab") as f:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except FileNotFoundError:
+        return True  # removed meanwhile: not left behind
+    except OSError:
+        return True
+    return False
 
 
 def _summary(out: Path) -> dict[str, Any]:
@@ -152,12 +170,16 @@ def test_lockstep_controller_killed_plant_stops_after_timeout_and_bag_is_valid(t
     from halfcar_ros.bag.reader import load_bag
 
     out = tmp_path / "ls"
+    segments_before = set(SHM_DIR.glob(SEGMENT_LOCKS))
     started = time.monotonic()
     result = _run_graph(
         "--mode", "lockstep", "--duration", "120", "--out", str(out), "--record", "--domain-id", "115",
         "-p", "sim.lockstep_timeout:=1.0", "--kill", "controller@1.0",
     )  # fmt: skip
     elapsed = time.monotonic() - started
+    # the SIGKILLed controller's shared-memory segment is not left behind (nor any other of the run's)
+    left = [path.name for path in set(SHM_DIR.glob(SEGMENT_LOCKS)) - segments_before if not _locked(path)]
+    assert left == [], left
     assert result.returncode == 1, result.stdout + result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
@@ -191,6 +213,41 @@ def test_lockstep_controller_killed_plant_stops_after_timeout_and_bag_is_valid(t
     for topic in (STATE.name, COMMAND.name, POWER.name):
         assert counts[topic] == bag.rows[topic].shape[0], topic
     assert list(last.data) == states[-1].tolist()
+
+
+def test_a_sigkilled_process_shared_memory_is_removed_by_the_next_run(tmp_path: Path) -> None:
+    """A process SIGKILLed with no peer left (in a graph the peers remove it) leaves its Fast DDS
+    segment in /dev/shm; the next run_graph run removes it (older than ZOMBIE_MIN_AGE_S) and says so."""
+    import os
+    import signal
+
+    from halfcar_ros.nodes.middleware import ZOMBIE_MIN_AGE_S
+
+    before = set(SHM_DIR.glob(SEGMENT_LOCKS))
+    env = {**os.environ, "ROS_DOMAIN_ID": "117", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    lone = subprocess.Popen(
+        [str(package_lib_dir() / "power_monitor"), "--ros-args", "--params-file", str(CONFIG)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 60
+    mine: list[Path] = []
+    while not mine and time.monotonic() < deadline:
+        time.sleep(0.1)
+        mine = [path for path in set(SHM_DIR.glob(SEGMENT_LOCKS)) - before if _locked(path)]
+    time.sleep(ZOMBIE_MIN_AGE_S + 0.5)
+    lone.send_signal(signal.SIGKILL)
+    lone.wait(timeout=30)
+    assert mine and all(path.exists() and not _locked(path) for path in mine), mine  # zombies now
+    out = tmp_path / "next"
+    result = _run_graph(
+        "--mode", "lockstep", "--duration", "0.05", "--out", str(out), "--no-record", "--domain-id", "117"
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert not any(path.exists() or Path(str(path)[: -len("_el")]).exists() for path in mine)
+    removed = _summary(out)["run"]["shm_zombies_removed"]
+    assert removed["segments"] >= len(mine) and removed["freed_bytes"] > 0
 
 
 def test_recorder_killed_bag_repair_recovers_everything_before_the_last_flush(tmp_path: Path) -> None:

@@ -1,4 +1,5 @@
-"""The DDS profile every halfcar_ros process applies before ``rclpy.init`` (middleware.py).
+"""middleware.py: the DDS profile every halfcar_ros process applies before ``rclpy.init``, and
+the removal of dead processes' shared-memory segments (on a real run: test/cli/test_faults.py).
 
 Its effect on a run (the final acknowledgement wait: ~10 ms instead of 0.3-3 s) is asserted on
 real runs in test/cli/test_run_graph.py (``ack_wait_s``).
@@ -6,13 +7,22 @@ real runs in test/cli/test_run_graph.py (``ack_wait_s``).
 
 from __future__ import annotations
 
+import fcntl
+import os
 import sys
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
 
-from halfcar_ros.nodes.middleware import PROFILES_ENV, PROFILES_FILE, use_halfcar_dds_profile
+from halfcar_ros.nodes.middleware import (
+    PROFILES_ENV,
+    PROFILES_FILE,
+    ShmCleanup,
+    remove_zombie_segments,
+    use_halfcar_dds_profile,
+)
 
 NS = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
@@ -46,3 +56,33 @@ def test_the_profile_is_installed_with_the_package() -> None:
     version = f"python{sys.version_info.major}.{sys.version_info.minor}"
     installed = Path(get_package_prefix("halfcar_ros")) / "lib" / version / "site-packages" / "halfcar_ros" / "nodes"
     assert (installed / PROFILES_FILE.name).read_bytes() == PROFILES_FILE.read_bytes()
+
+
+def _segment(folder: Path, name: str, size: int, age_s: float) -> tuple[Path, Path]:
+    """A segment file of ``size`` bytes and its lock file, ``age_s`` old (as Fast DDS leaves them)."""
+    segment, lock = folder / f"fastrtps_{name}", folder / f"fastrtps_{name}_el"
+    segment.write_bytes(b"\0" * size)
+    lock.write_bytes(b"")
+    stamp = time.time() - age_s
+    os.utime(lock, (stamp, stamp))
+    return segment, lock
+
+
+def test_zombie_segments_are_removed_and_live_or_young_ones_kept(tmp_path: Path) -> None:
+    dead = _segment(tmp_path, "00ef6808e4385027", 1000, age_s=60)
+    live = _segment(tmp_path, "3c43b5e9ec04749c", 2000, age_s=60)
+    young = _segment(tmp_path, "ad2a0107fb80ccd5", 3000, age_s=0)  # its process may lock it next
+    others = [tmp_path / name for name in ("fastrtps_port7411", "fastrtps_port7411_el", "sem.fastrtps_port7411_mutex")]
+    for path in others:
+        path.write_bytes(b"x")
+        os.utime(path, (time.time() - 60, time.time() - 60))
+    with live[1].open("ab") as holder:  # a live process holds its lock for its whole life
+        fcntl.flock(holder, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        report = remove_zombie_segments(tmp_path)
+    assert report == ShmCleanup(removed=1, freed_bytes=1000, in_use=2)
+    assert not dead[0].exists() and not dead[1].exists()
+    assert all(path.exists() for path in (*live, *young, *others))  # ports are shared and reused: kept
+
+
+def test_a_missing_shm_folder_is_nothing_to_clean(tmp_path: Path) -> None:
+    assert remove_zombie_segments(tmp_path / "absent") == ShmCleanup(0, 0, 0)
