@@ -325,6 +325,14 @@ GRAPH_QOS: dict[str, GraphQos] = {
     "realtime": GraphQos("keep_last", 10000, "reliable", "transient_local"),
 }
 
+#: lockstep: the road rows road_profile publishes before the plant starts, and the plant waits to
+#: hold before it publishes state 0 (all of them for a run of up to 8 s at 1 kHz; longer runs get
+#: the rest in bursts, ``road_profile.BATCH`` rows every BATCH steps).  A burst costs the plant's
+#: process a DDS delivery per row and road_profile a publish per row while the plant steps:
+#: alternating 5 s runs took ~300-310 us per step preloaded against ~350-360 us with bursts of 100
+#: all along.  Must leave the readers' slack: PRELOAD + LEAD + BATCH <= the lockstep depth.
+ROAD_PRELOAD_ROWS = 8000
+
 #: Every Float64MultiArray topic of the graph, by name.
 LAYOUTS: dict[str, TopicLayout] = {layout.name: layout for layout in (ROAD, STATE, COMMAND, CONTROLLER_STATE, POWER)}
 

@@ -10,8 +10,9 @@ lockstep protocol (the plant owns time)
 ---------------------------------------
 1. Start-up: wait until ``/halfcar/state`` has ``wait_for_subscribers`` matched subscribers
    (default -1: the controller and the power monitor, in realtime road_profile too; ``run_graph``
-   adds the recorder), ``/halfcar/command``
-   has a publisher and road row 0 has arrived (at most :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`).
+   adds the recorder), ``/halfcar/command`` has a publisher and the road's preload has arrived:
+   rows 0 .. min(N, :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` - 1) (realtime: row 0), at most
+   :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`.
 2. Step k: when road row k is there, publish state k; when command k (matched by its ``k``
    field) is there too, ``advance(u_k, road_k)`` to k + 1, and repeat.
 3. ``/clock`` = t_k is published at every ``clock_publish_every``-th step (default 25: 40 Hz of sim
@@ -30,8 +31,8 @@ lockstep protocol (the plant owns time)
 The road rows are *polled* (``polled_subscription``, outside the executor): after publishing
 state k, while the command is on its way, the plant takes up to :data:`ROAD_TAKE_PER_STEP` rows
 when fewer than :data:`ROAD_AHEAD` are in hand; it takes what has arrived when it needs row k and
-does not have it, and, while it waits for one, on a 1 ms steady timer.  The rows come in bursts
-of ``road_profile.BATCH``; delivered one by one they cost the plant an executor wake-up and a
+does not have it, and, while it waits for one, on a 1 ms steady timer.  After the preload the rows
+come in bursts of ``road_profile.BATCH``; delivered one by one they cost the plant an executor wake-up and a
 callback each, on the critical path, and taken all at once when row k was missing they stalled
 one step in 100 by ~0.9 ms.  No power rows are
 subscribed: the power monitor, like the recorder, has ``LOCKSTEP_DEPTH`` states of slack, and
@@ -71,7 +72,7 @@ import numpy as np
 
 from halfcar_ros.core.plant import PlantRunner
 from halfcar_ros.nodes.common import LOCKSTEP_DEPTH, STARTUP_TIMEOUT_S, make_node_class, run_node
-from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, STATE, encode_clock
+from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, ROAD_PRELOAD_ROWS, STATE, encode_clock
 
 HalfcarNode = make_node_class()
 
@@ -100,6 +101,8 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.runner = PlantRunner(self.params)
         wait_for = int(self.local_params.get("wait_for_subscribers", -1))
         self.wait_for_subscribers = wait_for if wait_for >= 0 else (2 if self.lockstep else 3)
+        # lockstep: the step of the last preloaded road row (all rows 0..this are in hand before state 0)
+        self.road_preload_last = min(self.n_steps, ROAD_PRELOAD_ROWS - 1) if self.lockstep else 0
         self.clock_every = int(self.local_params["clock_publish_every"])
         self.state_pub = self.publisher(STATE.name)
         self.clock_pub = self.publisher(CLOCK_TOPIC, Clock) if self.lockstep else None
@@ -163,7 +166,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         return (
             self.state_pub.publisher.get_subscription_count() >= self.wait_for_subscribers
             and self.command_sub.get_publisher_count() >= 1
-            and self.have_road(0)
+            and self.have_road(self.road_preload_last)
         )
 
     def waiting_for(self) -> str:
@@ -173,8 +176,9 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             missing.append(f"{self.wait_for_subscribers} subscribers of {STATE.name} (have {have})")
         if self.command_sub.get_publisher_count() < 1:
             missing.append(f"a publisher of {COMMAND.name} (is the controller running?)")
-        if not self.have_road(0):
-            missing.append(f"road row 0 on {ROAD.name} (is road_profile running?)")
+        if not self.have_road(self.road_preload_last):
+            what = f"rows 0..{self.road_preload_last}" if self.road_preload_last else "row 0"
+            missing.append(f"road {what} on {ROAD.name} (have {len(self.road_rows)}; is road_profile running?)")
         return ", ".join(missing) or "nothing"
 
     def have_road(self, k: int) -> bool:

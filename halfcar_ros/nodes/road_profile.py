@@ -7,15 +7,20 @@ The road (seed sine, bump, ISO 8608 class, CSV, flat; ``road.*`` parameters) is 
 t_k and t_(k+1).  The node stays :data:`LEAD` rows ahead of the plant (the plant needs row k before
 it can publish state k):
 
-* lockstep: rows 0 .. LEAD + BATCH - 1 at start; then, whenever fewer than LEAD rows are left
-  ahead of the plant's step, the next :data:`BATCH` rows: one burst every BATCH steps instead of
-  one publish per step (TRANSIENT_LOCAL QoS, so the rows published before the plant matched are
-  delivered when it does).  The plant's step is the node's own ROS clock (``use_sim_time``: the
-  plant's ``/clock``, published every ``clock_publish_every`` steps and while the plant waits for
-  a row), read every :data:`POLL_S` on a steady-clock timer.  The node subscribes no per-step
+* lockstep: once the plant's road reader has matched, the preload: rows 0 ..
+  :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` - 1 (all of a run of up to 8 s at 1 kHz; the plant
+  waits for them before it starts, so none of them is sent while it steps).  Then, whenever fewer
+  than LEAD rows are left ahead of the plant's step, the next :data:`BATCH` rows: one burst every
+  BATCH steps instead of one publish per step (TRANSIENT_LOCAL QoS: a reader that matches later,
+  e.g. a restarted recorder, still gets the last rows).  The plant's step is the node's own ROS
+  clock (``use_sim_time``: the plant's ``/clock``, published every ``clock_publish_every`` steps
+  and while the plant waits for a row), read every :data:`POLL_S` on a steady-clock timer.  The
+  node subscribes no per-step
   topic in lockstep: a ``/halfcar/state`` subscription cost this process a DDS delivery per step
   (~100 us of CPU per step measured across processes) and the plant's send one reader more.  It
-  exits (code 0) once row N is published and acknowledged.
+  stays, every row out, until the plant's final step (its ``/clock`` at t_N) or until the plant has
+  gone, so that a reader matching late still gets the rows; then it exits (code 0) once every row
+  is acknowledged.
 * realtime: on a wall-clock loop at ``min(sim.rate_hz, 100)`` Hz it publishes every row up to
   (latest state k) + LEAD (it starts once the plant's subscription has matched); the states are
   *polled* (``polled_subscription``: outside the executor, taken at each tick: the node only needs
@@ -33,7 +38,7 @@ from typing import Any
 
 from halfcar_ros.core.roads import make_road
 from halfcar_ros.nodes.common import Polled, ReaderOrderGate, make_node_class, run_node
-from halfcar_ros.topics import ROAD, STATE, FloatArray
+from halfcar_ros.topics import CLOCK_TOPIC, ROAD, ROAD_PRELOAD_ROWS, STATE, FloatArray
 
 HalfcarNode = make_node_class()
 
@@ -43,6 +48,8 @@ LEAD = 100
 BATCH = 100
 #: lockstep: period of the steady-clock timer that reads the plant's step from the ROS clock [s].
 POLL_S = 0.002
+#: lockstep: the same once every row is out (only the end of the run is left to notice) [s].
+POLL_DONE_S = 0.05
 
 
 class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
@@ -64,22 +71,49 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if self.lockstep:
             from rclpy.clock import Clock, ClockType
 
-            self.publish_until(LEAD + BATCH - 1)
+            self.preload = min(self.n_steps + 1, ROAD_PRELOAD_ROWS)
+            self.plant_seen = False
             self.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
             # steady clock: the node's own clock is sim time, which only moves with the plant
+            self.poll_period = POLL_S
             self.poll_timer = self.create_timer(POLL_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def poll(self) -> None:
         """lockstep: publish the next burst when fewer than LEAD rows are left ahead of the plant's step."""
         if self.done:
             return
+        if self.next_k == 0:
+            if self.pub.publisher.get_subscription_count() < 1:
+                return  # sent live to the plant's reader, not as a late joiner's repair of 8000 rows
+            self.publish_until(self.preload - 1)
         k = round(self.get_clock().now().nanoseconds * 1e-9 / self.h)
         if k > self.latest_state_k:
             self.latest_state_k = k
         if self.next_k <= self.latest_state_k + LEAD:
             self.publish_until(self.latest_state_k + LEAD + BATCH - 1)
-        if self.next_k > self.n_steps and self.pub.publisher.get_subscription_count() >= 1:
-            self.finish()  # every row is out, and (flush) the plant acknowledges them before the node exits
+        if self.next_k > self.n_steps:
+            self.wait_for_the_end()
+
+    def wait_for_the_end(self) -> None:
+        """lockstep, every row out: stay until the plant's final step, or until the plant has gone.
+
+        The writer keeps the rows (TRANSIENT_LOCAL) for a reader that matches late (a recorder
+        started late, or restarted); gone, it would take them with it.  Polled every
+        :data:`POLL_DONE_S` from here on.
+        """
+        plant_clocks = self.count_publishers(CLOCK_TOPIC)
+        self.plant_seen = self.plant_seen or plant_clocks >= 1
+        if self.latest_state_k >= self.n_steps:
+            self.finish()  # and (flush) the plant acknowledges every row before the node exits
+        elif self.plant_seen and plant_clocks == 0:
+            self.log("info", f"the plant's {CLOCK_TOPIC} is gone at step {self.latest_state_k}; exiting")
+            self.finish()
+        elif self.poll_period != POLL_DONE_S:
+            from rclpy.clock import Clock, ClockType
+
+            self.poll_timer.cancel()
+            self.poll_period = POLL_DONE_S
+            self.poll_timer = self.create_timer(POLL_DONE_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def publish_until(self, k_max: int) -> None:
         """Publish every row not yet published up to ``min(k_max, N)``."""
@@ -118,6 +152,7 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         return (
             super().startup_text()
             + f"; road {r.type}, speed {r.speed:g} m/s, rear delay {'on' if r.rear_delay else 'off'}, lead {LEAD} rows"
+            + (f", preload {self.preload} rows" if self.lockstep else "")
         )
 
     def summary(self) -> dict[str, Any]:

@@ -1,0 +1,84 @@
+"""road_profile in lockstep, as processes: the preload goes out, the node stays while the plant lives.
+
+With every row out, road_profile still holds them (TRANSIENT_LOCAL) for a reader that matches
+late, so it must stay until the plant's final step; a plant that goes away early (here: Ctrl-C
+before it ever started) ends it too, with one line.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.topics import ROAD, ROAD_PRELOAD_ROWS
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "halfcar.yaml"
+DOMAIN = 44
+
+
+def test_road_profile_preloads_stays_for_a_late_reader_and_leaves_with_the_plant(tmp_path: Path) -> None:
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    from halfcar_ros.nodes.common import make_executor, qos_for
+
+    env = {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(DOMAIN),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "HALFCAR_SUMMARY_DIR": str(tmp_path),
+    }
+    args = ["--ros-args", "--params-file", str(CONFIG), "-p", "sim.mode:=lockstep", "-p", "sim.duration:=2.0"]
+    logs = {name: (tmp_path / f"{name}.log").open("wb") for name in ("plant_simulator", "road_profile")}
+    procs = {
+        name: subprocess.Popen([str(package_lib_dir() / name), *args], env=env, stdout=log, stderr=subprocess.STDOUT)
+        for name, log in logs.items()
+    }
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    node = rclpy.create_node("late_reader", context=context)
+    got: list[bytes] = []
+    node.create_subscription(Float64MultiArray, ROAD.name, got.append, qos_for("lockstep"), raw=True)
+    executor = make_executor(context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 90
+        while len(got) < 2001 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        # every row of the 2 s run came out before the plant stepped (it has no controller) and
+        # this late reader got them all from road_profile, which is still there
+        assert len(got) == 2001 <= ROAD_PRELOAD_ROWS
+        assert procs["road_profile"].poll() is None
+        procs["plant_simulator"].send_signal(signal.SIGINT)
+        assert procs["plant_simulator"].wait(timeout=30) == 0
+        assert procs["road_profile"].wait(timeout=30) == 0
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        for log in logs.values():
+            log.close()
+    text = (tmp_path / "road_profile.log").read_text()
+    assert "the plant's /clock is gone at step 0; exiting" in text, text
+    summary = json.loads((tmp_path / "road_profile.summary.json").read_text())
+    assert (summary["exit_code"], summary["rows_published"]) == (0, 2001)
+
+
+def test_the_preload_and_the_lead_fit_in_the_readers_slack() -> None:
+    """Rows published ahead of the plant never exceed the lockstep history depth (no reader can lose one)."""
+    from halfcar_ros.nodes.road_profile import BATCH, LEAD
+    from halfcar_ros.topics import GRAPH_QOS
+
+    assert ROAD_PRELOAD_ROWS + LEAD + BATCH <= GRAPH_QOS["lockstep"].depth
