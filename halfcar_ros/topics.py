@@ -320,6 +320,9 @@ class GraphQos:
 #: or the controller's writer 2-2.5 s after they started publishing and lost the first 1000-1500
 #: messages; with 10000, 0 lost in 10 min.  The price: a controller restarted mid-run first
 #: receives up to 10 s of old states (it closes the loop ~4 s after its start instead of ~1 s).
+#: A depth above 5000 needs halfcar_ros's DDS profile (nodes/fastdds_profiles.xml): Fast DDS's
+#: default max_samples of 5000 capped every history at 5000 and made a reader that far behind
+#: reject the newest samples.
 GRAPH_QOS: dict[str, GraphQos] = {
     "lockstep": GraphQos("keep_last", 10000, "reliable", "transient_local"),
     "realtime": GraphQos("keep_last", 10000, "reliable", "transient_local"),

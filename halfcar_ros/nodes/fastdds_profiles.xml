@@ -2,16 +2,28 @@
 <!--
   halfcar_ros's Fast DDS profile (loaded by every halfcar_ros process through
   FASTRTPS_DEFAULT_PROFILES_FILE, unless that variable is already set; see
-  halfcar_ros/nodes/middleware.py).
+  halfcar_ros/nodes/middleware.py).  Two changes to Fast DDS's defaults:
 
-  A reliable reader acknowledges a sample only when the writer sends a heartbeat; Fast DDS's
-  default periodic heartbeat is 3 s.  Each node waits at its end until its last messages are
-  acknowledged (wait_for_all_acked), so with the default every run ended with a 0.3-3 s wait
-  (2.5-3 s measured in most runs).  A 50 ms period makes that wait ~10 ms and costs nothing
-  measurable during the run (lockstep step time A/B within noise).
+  * heartbeatPeriod 50 ms (default 3 s).  A reliable reader acknowledges a sample only when the
+    writer sends a heartbeat.  Each node waits at its end until its last messages are
+    acknowledged (wait_for_all_acked), so with the default every run ended with a 0.3-3 s wait
+    (2.5-3 s in most runs); with 50 ms it is ~10 ms.  Lockstep step time A/B: within noise.
+
+  * max_samples 100000 for every writer and reader (default 5000).  rmw_fastrtps sets the history
+    depth from the ROS QoS (10000 for the graph's topics, up to 100000 for bag_player at full
+    speed) but leaves this limit, so a history never held more than 5000 samples, and a reader
+    5000 samples behind rejected the newest ones instead of keeping the last `depth`: measured,
+    6000 samples sent to a reader that did not take them, it kept samples 0..4999 (in one process
+    and across processes); with this profile, 12000 sent, it keeps 2000..11999, as KEEP_LAST
+    10000 should.  Memory is still allocated as samples arrive (PREALLOCATED_WITH_REALLOC).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="halfcar_ros_writer" is_default_profile="true">
+    <topic>
+      <resourceLimitsQos>
+        <max_samples>100000</max_samples>
+      </resourceLimitsQos>
+    </topic>
     <times>
       <heartbeatPeriod>
         <sec>0</sec>
@@ -19,4 +31,11 @@
       </heartbeatPeriod>
     </times>
   </data_writer>
+  <data_reader profile_name="halfcar_ros_reader" is_default_profile="true">
+    <topic>
+      <resourceLimitsQos>
+        <max_samples>100000</max_samples>
+      </resourceLimitsQos>
+    </topic>
+  </data_reader>
 </profiles>

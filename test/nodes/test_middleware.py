@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import subprocess
 import sys
 import time
 import xml.etree.ElementTree as ET
@@ -40,14 +41,49 @@ def test_a_users_profiles_file_wins(variable: str) -> None:
     assert env == {variable: "/home/me/my_profiles.xml"}
 
 
-def test_the_profile_sets_a_50_ms_writer_heartbeat_as_the_default_writer_profile() -> None:
+def test_the_profile_sets_a_50_ms_heartbeat_and_lifts_the_5000_sample_limit() -> None:
     root = ET.parse(PROFILES_FILE).getroot()
     writers = root.findall("p:data_writer", NS)
-    assert len(writers) == 1 and writers[0].get("is_default_profile") == "true"
+    readers = root.findall("p:data_reader", NS)
+    assert len(writers) == len(readers) == 1 and len(list(root)) == 2  # every other default stays
+    assert writers[0].get("is_default_profile") == readers[0].get("is_default_profile") == "true"
     period = writers[0].find("p:times/p:heartbeatPeriod", NS)
     assert period is not None
     assert (period.findtext("p:sec", namespaces=NS), period.findtext("p:nanosec", namespaces=NS)) == ("0", "50000000")
-    assert len(list(root)) == 1  # nothing else: every other Fast DDS default stays as it is
+    for entity in (*writers, *readers):
+        assert entity.findtext("p:topic/p:resourceLimitsQos/p:max_samples", namespaces=NS) == "100000"
+
+
+def test_a_reader_that_falls_behind_keeps_the_newest_depth_samples() -> None:
+    """KEEP_LAST as the QoS says: 12000 samples to a lockstep reader (depth 10000) that takes none
+    keep samples 2000..11999.  Fast DDS's default max_samples (5000) kept 0..4999 instead.  In a
+    fresh process: Fast DDS reads its profiles once per process."""
+    script = """
+import struct
+import rclpy
+from std_msgs.msg import Float64MultiArray
+from halfcar_ros.nodes.common import qos_for
+from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+use_halfcar_dds_profile()
+context = rclpy.Context()
+rclpy.init(context=context, domain_id=46)
+node = rclpy.create_node("behind", context=context)
+sub = node.create_subscription(Float64MultiArray, "/t", lambda _m: None, qos_for("lockstep"), raw=True)
+pub = node.create_publisher(Float64MultiArray, "/t", qos_for("lockstep"))
+message = Float64MultiArray()
+for i in range(12000):
+    message.data = [float(i)]
+    pub.publish(message)
+kept = []
+while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+    kept.append(int(struct.unpack("<d", taken[0][-8:])[0]))
+print(len(kept), kept[0], kept[-1])
+"""
+    env = {k: v for k, v in os.environ.items() if k not in PROFILES_ENV}
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env=env)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["10000", "2000", "11999"], result.stdout + result.stderr
 
 
 def test_the_profile_is_installed_with_the_package() -> None:
