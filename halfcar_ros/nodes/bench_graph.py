@@ -11,7 +11,10 @@ Side by side, in one run:
   :data:`PINGS` round trips after a warm-up);
 * **lockstep step time**: wall time per plant step of the real graph, all four nodes in one process
   (one Context, one EventsExecutor) and each node its own process (``run_graph``; the median of
-  :data:`LOCKSTEP_RUNS` runs);
+  :data:`LOCKSTEP_RUNS` runs of 5 s, all within the road's preload of
+  :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` rows), and one multi-process run twice as long as
+  the preload with its two phases side by side (``multi_process_long_run``: beyond the preload the
+  road rows come in bursts while the plant steps; no goal, for the record);
 * **realtime**: the plant's 1 kHz period error p50 / p99 / max and deadline misses over
   ``--realtime-seconds`` of ``run_graph --mode realtime`` (plus the command age): once with normal
   scheduling, :data:`REALTIME_RUNS` times with the default (SCHED_FIFO), the median run reported
@@ -37,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+from halfcar_ros.topics import ROAD_PRELOAD_ROWS
 
 PINGS = 2000
 #: lockstep runs of the default graph (the median is reported) and realtime runs of the default scheduling.
@@ -254,6 +258,20 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
     }
     best_pp = min(pp["two_processes_single"]["median_us"], pp["two_processes_events"]["median_us"])
     lock["multi_over_best_two_process_ping_pong"] = float(multi["step_time_us"]) / best_pp
+    if not quick:
+        # beyond the road's preload (ROAD_PRELOAD_ROWS steps) the rows come in bursts while the
+        # plant steps: one run twice as long, its two phases side by side (no goal; for the record)
+        from halfcar_ros.core.params import load_params
+
+        long_s = 2 * ROAD_PRELOAD_ROWS / load_params(_params_file()).sim.rate_hz
+        plant = run_graph("lockstep", long_s, DOMAIN_BASE + 5, fifo_priority=None)
+        lock["multi_process_long_run"] = {
+            "duration_s": long_s,
+            "step_time_us_preloaded": plant.get("step_time_us_preloaded"),
+            "step_time_us_beyond_preload": plant.get("step_time_us_beyond_preload"),
+            "beyond_preload_over_best_two_process_ping_pong": float(plant.get("step_time_us_beyond_preload", 0.0))
+            / best_pp,
+        }
     lock["goal_ratio_max"] = 1.5
     lock["goal_met"] = lock["multi_over_best_two_process_ping_pong"] <= 1.5
     results["lockstep"] = lock

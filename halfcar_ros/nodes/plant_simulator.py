@@ -127,6 +127,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.steps_done = 0
         self.step_wall_s = 0.0
         self.wall_first_state: float | None = None
+        self.wall_preload_end: float | None = None
         self._next_progress = 1.0
         if self.lockstep:
             self.watchdog = self.create_timer(0.05, self.on_watchdog)
@@ -219,6 +220,8 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.command = None
             self.state_published = False
             self.steps_done += 1
+            if self.steps_done == self.road_preload_last + 1:
+                self.wall_preload_end = time.monotonic()  # the next step needs the first row beyond the preload
 
     def wait_for_road(self) -> None:
         """lockstep: poll the road every :data:`ROAD_WAIT_POLL_S` until the row of the current step is there."""
@@ -367,6 +370,11 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             end = self.wall_finished if self.wall_finished is not None else time.monotonic()
             out["step_time_us"] = 1e6 * (end - self.wall_first_state) / self.steps_done
             out["advance_us_mean"] = 1e6 * self.step_wall_s / self.steps_done if self.lockstep else None
+            if self.wall_preload_end is not None and self.steps_done > self.road_preload_last + 1:
+                # the two phases of a run longer than the preload (road bursts only in the second)
+                preloaded = self.road_preload_last + 1
+                out["step_time_us_preloaded"] = 1e6 * (self.wall_preload_end - self.wall_first_state) / preloaded
+                out["step_time_us_beyond_preload"] = 1e6 * (end - self.wall_preload_end) / (self.steps_done - preloaded)
         if not self.lockstep:
             ages = self.ages[: max(self.steps_done, 1)]
             out["command_age_p50_ms"] = float(np.percentile(ages, 50) * 1e3)

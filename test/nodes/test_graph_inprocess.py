@@ -41,3 +41,23 @@ def test_lockstep_graph_equals_offline_simulation(algorithm: str) -> None:
     for name, summary in result.summaries.items():
         assert summary["rejected"] == 0, name
     assert result.summaries["plant_simulator"]["steps_done"] == n
+
+
+def test_a_lockstep_run_longer_than_the_road_preload_equals_offline_simulation() -> None:
+    """Beyond the preload the road rows come in bursts while the plant steps: the states still
+    equal the offline run's, and the plant reports the two phases' step times."""
+    from halfcar_ros.topics import ROAD_PRELOAD_ROWS
+
+    steps = ROAD_PRELOAD_ROWS + 1500
+    overrides = {"sim.duration": steps / 1000.0, "controller.algorithm": "composite", "sim.mode": "lockstep"}
+    result = run_inprocess(CONFIG, overrides, domain_id=60, timeout_s=120.0)
+    assert result.exit_codes == {name: 0 for name in result.exit_codes}, result.summaries
+    reference = simulate(load_params(CONFIG, overrides=overrides))
+    assert reference.params.sim.steps == steps
+    got = result.topics[STATE.name]
+    assert got.shape == (steps + 1, STATE.size)
+    np.testing.assert_allclose(got, reference.topics[STATE.name], rtol=0.0, atol=1e-9)
+    plant = result.summaries["plant_simulator"]
+    road = result.summaries["road_profile"]
+    assert (plant["rejected"], road["rows_published"], road["steps_done"]) == (0, steps + 1, steps)
+    assert plant["step_time_us_preloaded"] > 0 and plant["step_time_us_beyond_preload"] > 0
