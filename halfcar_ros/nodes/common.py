@@ -1322,6 +1322,27 @@ TEARDOWN_HUNG_TEXT = "teardown did not finish within"
 FAULTHANDLER_TIMEOUT_LINE = re.compile(r"^Timeout \(\d+:\d\d:\d\d(\.\d+)?\)!$", re.MULTILINE)
 
 
+def drop_realtime_priority() -> int:
+    """Put every thread of this process (the DDS threads too) back to normal scheduling.
+
+    SCHED_FIFO is set before ``rclpy.init`` so that the middleware's threads inherit it; once the
+    loop is over, the acknowledgement wait and the teardown run under normal scheduling, where
+    no thread of the process can starve another on its core (a realtime plant's teardown was the
+    one that hung in CI).  Returns how many threads were changed.
+    """
+    changed = 0
+    try:
+        tids = [int(tid) for tid in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        with contextlib.suppress(OSError):
+            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                changed += 1
+    return changed
+
+
 class TeardownWatchdog:
     """Ends the process if its teardown hangs, once everything the node owes is out.
 
@@ -1435,6 +1456,8 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
         if stop["flag"] and not node.done:
             node.extra["stopped_by_signal"] = True
             node.finish()
+        if priority:
+            drop_realtime_priority()  # the run is over: the end and the teardown need no SCHED_FIFO
         acked = time.monotonic()
         node.flush()
         node.extra["ack_wait_s"] = round(time.monotonic() - acked, 3)

@@ -259,3 +259,29 @@ def test_teardown_watchdog_backstop_ends_a_hang_that_holds_the_gil() -> None:
     assert 'File "<string>", line 5 in <module>' in result.stderr  # where it hung
     assert "teardown did not finish" not in result.stderr  # the Python thread never got the GIL
     assert hung_in_teardown(result.stdout + result.stderr)
+
+
+def test_drop_realtime_priority_puts_every_thread_back_to_normal_scheduling() -> None:
+    """The threads created under SCHED_FIFO (as the DDS threads are) all return to SCHED_OTHER."""
+    script = (
+        "import os, threading\n"
+        "from halfcar_ros.nodes.common import drop_realtime_priority\n"
+        "try:\n"
+        "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))\n"
+        "except OSError:\n"
+        "    print('not permitted'); raise SystemExit(0)\n"
+        "gate = threading.Event()\n"
+        "workers = [threading.Thread(target=gate.wait) for _ in range(3)]\n"
+        "for w in workers: w.start()\n"
+        "tids = [int(t) for t in os.listdir('/proc/self/task')]\n"
+        "before = sum(os.sched_getscheduler(t) == os.SCHED_FIFO for t in tids)\n"
+        "changed = drop_realtime_priority()\n"
+        "after = sum(os.sched_getscheduler(t) == os.SCHED_FIFO for t in tids)\n"
+        "gate.set()\n"
+        "print(before, changed, after)\n"
+    )
+    result, _wall = _run_script(script)
+    assert result.returncode == 0, result.stderr
+    if result.stdout.strip() == "not permitted":
+        pytest.skip("SCHED_FIFO is not permitted here")
+    assert result.stdout.split() == ["4", "4", "0"], result.stdout
