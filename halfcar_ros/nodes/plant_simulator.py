@@ -12,7 +12,9 @@ lockstep protocol (the plant owns time)
    (default -1: the controller and the power monitor, in realtime road_profile too; ``run_graph``
    adds the recorder), ``/halfcar/command`` has a publisher and the road's preload has arrived:
    rows 0 .. min(N, :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` - 1) (realtime: row 0), at most
-   :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`.
+   :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`.  A road source that sends no preload
+   (bag_player at the recorded speed, a node of one's own) gets :data:`ROAD_PRELOAD_WAIT_S` after
+   its row 0; then the plant starts with the rows it has (one log line).
 2. Step k: when road row k is there, publish state k; when command k (matched by its ``k``
    field) is there too, ``advance(u_k, road_k)`` to k + 1, and repeat.
 3. ``/clock`` = t_k is published at every ``clock_publish_every``-th step (default 25: 40 Hz of sim
@@ -81,6 +83,9 @@ Row = tuple[float, ...]
 
 #: lockstep: period of the steady timer that polls the road while the plant waits for a row [s].
 ROAD_WAIT_POLL_S = 0.001
+#: lockstep start-up: how long after road row 0 the plant waits for the rest of the preload before
+#: it starts with the rows it has [s].  road_profile's 8000 rows arrive within ~0.2-0.5 s.
+ROAD_PRELOAD_WAIT_S = 2.0
 #: lockstep: road rows taken after each state while the command is on its way, when fewer than
 #: ROAD_AHEAD rows are in hand (taking a whole burst of rows at once stalled one step in 100 by ~1 ms).
 ROAD_TAKE_PER_STEP = 3
@@ -103,6 +108,8 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.wait_for_subscribers = wait_for if wait_for >= 0 else (2 if self.lockstep else 3)
         # lockstep: the step of the last preloaded road row (all rows 0..this are in hand before state 0)
         self.road_preload_last = min(self.n_steps, ROAD_PRELOAD_ROWS - 1) if self.lockstep else 0
+        self.road_first_seen: float | None = None
+        self.road_preload_short = False
         self.clock_every = int(self.local_params["clock_publish_every"])
         self.state_pub = self.publisher(STATE.name)
         self.clock_pub = self.publisher(CLOCK_TOPIC, Clock) if self.lockstep else None
@@ -167,8 +174,30 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         return (
             self.state_pub.publisher.get_subscription_count() >= self.wait_for_subscribers
             and self.command_sub.get_publisher_count() >= 1
-            and self.have_road(self.road_preload_last)
+            and self.road_ready()
         )
+
+    def road_ready(self) -> bool:
+        """The road rows to start with: the preload (rows 0 .. ``road_preload_last``), or row 0 and
+        :data:`ROAD_PRELOAD_WAIT_S` of waiting for the rest (a road source that sends no preload,
+        e.g. ``bag_player`` at the recorded speed, or a user's own node that paces on ``/clock``)."""
+        if self.have_road(self.road_preload_last):
+            return True
+        if 0 not in self.road_rows:
+            return False
+        now = time.monotonic()
+        if self.road_first_seen is None:
+            self.road_first_seen = now
+        if now - self.road_first_seen < ROAD_PRELOAD_WAIT_S:
+            return False
+        if not self.road_preload_short:
+            self.road_preload_short = True
+            self.log(
+                "info",
+                f"starting with road rows 0..{max(self.road_rows)} of the preload 0..{self.road_preload_last} "
+                f"({ROAD_PRELOAD_WAIT_S:g} s after row 0; the road source sends no preload)",
+            )
+        return True
 
     def waiting_for(self) -> str:
         missing = []
@@ -177,9 +206,8 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             missing.append(f"{self.wait_for_subscribers} subscribers of {STATE.name} (have {have})")
         if self.command_sub.get_publisher_count() < 1:
             missing.append(f"a publisher of {COMMAND.name} (is the controller running?)")
-        if not self.have_road(self.road_preload_last):
-            what = f"rows 0..{self.road_preload_last}" if self.road_preload_last else "row 0"
-            missing.append(f"road {what} on {ROAD.name} (have {len(self.road_rows)}; is road_profile running?)")
+        if not self.have_road(0):
+            missing.append(f"road row 0 on {ROAD.name} (is road_profile running?)")
         return ", ".join(missing) or "nothing"
 
     def have_road(self, k: int) -> bool:

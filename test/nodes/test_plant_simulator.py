@@ -1,0 +1,91 @@
+"""plant_simulator's lockstep start-up with a road source that sends no preload (as processes).
+
+road_profile sends the first ``ROAD_PRELOAD_ROWS`` rows before the plant starts; another source
+(here bag_player playing a recorded road at the recorded speed, 1 row per ms) does not.  The
+plant then starts ``ROAD_PRELOAD_WAIT_S`` after row 0 with the rows it has, says so, and the run
+still equals the offline simulation.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from halfcar_ros.bag.reader import load_bag
+from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.topics import ROAD, STATE
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "halfcar.yaml"
+DOMAIN = 47
+
+
+def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offline(tmp_path: Path) -> None:
+    import rclpy
+
+    from halfcar_ros.nodes.common import make_executor
+    from halfcar_ros.nodes.inprocess import Collector
+    from halfcar_ros.nodes.plant_simulator import ROAD_PRELOAD_WAIT_S
+
+    lib = package_lib_dir()
+    bag = tmp_path / "offline"
+    made = subprocess.run(
+        [str(lib / "simulate"), "--params", str(CONFIG), "--controller", "composite", "--duration", "3",
+         "--out", str(bag), "--quiet"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert made.returncode == 0, made.stderr
+    env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    graph = ["--ros-args", "--params-file", str(CONFIG), "-p", "sim.mode:=lockstep", "-p", "sim.duration:=3.0",
+             "-p", "controller.algorithm:=composite"]  # fmt: skip
+    player = ["--ros-args", "-p", f"bag:={bag}", "-p", f"topics:=[{ROAD.name}]", "-p", "rate:=1.0",
+              "-p", "wait_for_subscribers:=1"]  # fmt: skip
+    commands = {
+        "plant_simulator": [str(lib / "plant_simulator"), *graph],
+        "controller": [str(lib / "controller"), *graph],
+        "power_monitor": [str(lib / "power_monitor"), *graph],
+        "bag_player": [str(lib / "bag_player"), *player],
+    }
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    collector = Collector(context, "lockstep", [STATE.name], name="test_observer")
+    executor = make_executor(context)
+    executor.add_node(collector.node)
+    logs = {name: (tmp_path / f"{name}.log").open("wb") for name in commands}
+    procs = {
+        name: subprocess.Popen(command, env=env, stdout=logs[name], stderr=subprocess.STDOUT)
+        for name, command in commands.items()
+    }
+    try:
+        deadline = time.monotonic() + 120
+        while procs["plant_simulator"].poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        drain = time.monotonic() + 5
+        while len(collector.rows[STATE.name]) < 3001 and time.monotonic() < drain:
+            executor.spin_once(timeout_sec=0.01)
+        codes = {name: proc.wait(timeout=30) for name, proc in procs.items()}
+    finally:
+        executor.shutdown()
+        collector.node.destroy_node()
+        rclpy.shutdown(context=context)
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        for log in logs.values():
+            log.close()
+    plant_log = (tmp_path / "plant_simulator.log").read_text()
+    assert codes == dict.fromkeys(commands, 0), {name: (tmp_path / f"{name}.log").read_text()[-600:] for name in codes}
+    assert f"of the preload 0..3000 ({ROAD_PRELOAD_WAIT_S:g} s after row 0; the road source sends no preload)" in (
+        plant_log
+    ), plant_log
+    reference = load_bag(bag).rows[STATE.name]
+    got = collector.array(STATE.name)
+    assert got.shape == reference.shape == (3001, STATE.size)
+    np.testing.assert_allclose(got, reference, rtol=0.0, atol=1e-9)
