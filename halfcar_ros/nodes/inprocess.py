@@ -69,7 +69,13 @@ def run_inprocess(
     timeout_s: float = 120.0,
     collect: bool = True,
 ) -> InprocessResult:
-    """Run road_profile, plant_simulator, controller and power_monitor in one Context (lockstep)."""
+    """Run road_profile, plant_simulator, controller and power_monitor in one Context (lockstep).
+
+    The process's DDS profile is halfcar_ros's only if this is its first ``rclpy.init`` (or
+    ``FASTRTPS_DEFAULT_PROFILES_FILE`` was set before that): Fast DDS reads profiles once per
+    process, and with its defaults no history holds more than 5000 samples, so a run longer than
+    5 s at 1 kHz would lose preloaded road rows and stop with a lockstep timeout at step 5000.
+    """
     import rclpy
 
     from halfcar_ros.nodes.controller import ControllerNode

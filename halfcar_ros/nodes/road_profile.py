@@ -102,7 +102,9 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         :data:`POLL_DONE_S` from here on.
         """
         plant_clocks = self.count_publishers(CLOCK_TOPIC)
-        self.plant_seen = self.plant_seen or plant_clocks >= 1
+        if plant_clocks >= 1 and not self.plant_seen:
+            self.plant_seen = True
+            self.log("info", f"every row is out; staying until the plant's final step (its {CLOCK_TOPIC} is here)")
         if self.latest_state_k >= self.n_steps:
             self.finish()  # and (flush) the plant acknowledges every row before the node exits
         elif self.plant_seen and plant_clocks == 0:

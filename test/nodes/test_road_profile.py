@@ -56,6 +56,11 @@ def test_road_profile_preloads_stays_for_a_late_reader_and_leaves_with_the_plant
         # every row of the 2 s run came out before the plant stepped (it has no controller) and
         # this late reader got them all from road_profile, which is still there
         assert len(got) == 2001 <= ROAD_PRELOAD_ROWS
+        # road_profile stays once it has seen the plant (only then can it notice the plant leave)
+        road_log = tmp_path / "road_profile.log"
+        while "staying until the plant's final step" not in road_log.read_text() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(0.5)
         assert procs["road_profile"].poll() is None
         procs["plant_simulator"].send_signal(signal.SIGINT)
         assert procs["plant_simulator"].wait(timeout=30) == 0
