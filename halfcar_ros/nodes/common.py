@@ -77,7 +77,7 @@ from halfcar_ros.core.params import (
     params_from_mapping,
     read_params_file,
 )
-from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+from halfcar_ros.nodes.middleware import profile_limit_warning, use_halfcar_dds_profile
 from halfcar_ros.topics import GRAPH_QOS, LAYOUTS, FloatArray, TopicLayout
 
 #: Exit codes: bad input (parameters, files) as argparse uses; a run that failed.
@@ -1444,6 +1444,9 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
         if sched_note:
             node.extra["scheduling"] = sched_note
         node.log("info", node.startup_text() + (f"; {sched_note}" if sched_note else ""))
+        dds_warning = profile_limit_warning(use_halfcar_dds_profile(), max(LOCKSTEP_DEPTH, REALTIME_DEPTH))
+        if dds_warning:
+            node.log("warning", dds_warning)
         if params.sim.mode == "realtime" and node.tick_rate_hz() is not None:
             rate = node.tick_rate_hz()
             capacity = int(params.sim.duration * rate) + 10

@@ -14,6 +14,7 @@ import fcntl
 import os
 import re
 import time
+import xml.etree.ElementTree as ET
 from collections.abc import MutableMapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +37,47 @@ def use_halfcar_dds_profile(env: MutableMapping[str, str] | None = None) -> str:
             return target[name]
     target[PROFILES_ENV[0]] = str(PROFILES_FILE)
     return str(PROFILES_FILE)
+
+
+#: Fast DDS's own max_samples, which a profiles file without one leaves in place.
+FASTDDS_DEFAULT_MAX_SAMPLES = 5000
+
+
+def profile_limit_warning(path: str, needed: int) -> str | None:
+    """One line if the profiles file at ``path`` (a user's) keeps histories below ``needed`` samples.
+
+    Fast DDS caps every history at the default writer / reader profile's ``max_samples`` (5000
+    when it is not set), whatever the history depth; the graph's histories are 10000 deep.
+    None for our own profile and for a file whose default profiles allow ``needed``.
+    """
+    if Path(path).resolve() == PROFILES_FILE.resolve():
+        return None
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as exc:
+        return f"FASTRTPS_DEFAULT_PROFILES_FILE {path}: not readable as XML ({exc}); Fast DDS may ignore it"
+    for kinds in (("data_writer", "publisher"), ("data_reader", "subscriber")):
+        defaults = [
+            element
+            for element in root.iter()
+            if element.tag.rsplit("}", 1)[-1] in kinds and element.get("is_default_profile") == "true"
+        ]
+        limits = [
+            int(text)
+            for element in defaults
+            for item in element.iter()
+            if item.tag.rsplit("}", 1)[-1] == "max_samples" and (text := (item.text or "").strip()).isdigit()
+        ]
+        value = max(limits) if limits else FASTDDS_DEFAULT_MAX_SAMPLES
+        if value < needed:
+            return (
+                f"FASTRTPS_DEFAULT_PROFILES_FILE {path}: the default {kinds[0]} profile allows {value} samples "
+                f"per history{'' if limits else ' (max_samples not set: Fast DDS default)'}, the graph's "
+                f"histories are {needed} deep: a reader that far behind loses the newest messages, and a "
+                "lockstep run past 5000 steps stalls on its road preload; set max_samples >= "
+                f"{needed} (see {PROFILES_FILE.name})"
+            )
+    return None
 
 
 #: Where Fast DDS keeps its shared-memory transport's files on Linux.

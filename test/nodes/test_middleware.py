@@ -21,6 +21,7 @@ from halfcar_ros.nodes.middleware import (
     PROFILES_ENV,
     PROFILES_FILE,
     ShmCleanup,
+    profile_limit_warning,
     remove_zombie_segments,
     use_halfcar_dds_profile,
 )
@@ -122,3 +123,56 @@ def test_zombie_segments_are_removed_and_live_or_young_ones_kept(tmp_path: Path)
 
 def test_a_missing_shm_folder_is_nothing_to_clean(tmp_path: Path) -> None:
     assert remove_zombie_segments(tmp_path / "absent") == ShmCleanup(0, 0, 0)
+
+
+def _profiles(folder: Path, writer_max: str | None, reader_max: str | None, tag: str = "data_writer") -> str:
+    def entity(kind: str, value: str | None) -> str:
+        limits = f"<topic><resourceLimitsQos><max_samples>{value}</max_samples></resourceLimitsQos></topic>"
+        return f'<{kind} profile_name="mine_{kind}" is_default_profile="true">{limits if value else ""}</{kind}>'
+
+    path = folder / "mine.xml"
+    path.write_text(
+        f'<profiles xmlns="{NS["p"]}">{entity(tag, writer_max)}{entity("data_reader", reader_max)}</profiles>'
+    )
+    return str(path)
+
+
+def test_a_users_profiles_file_that_keeps_the_5000_sample_cap_is_named_in_one_line(tmp_path: Path) -> None:
+    text = profile_limit_warning(_profiles(tmp_path, None, "20000"), 10000)
+    assert text is not None and "\n" not in text
+    assert text.startswith(f"FASTRTPS_DEFAULT_PROFILES_FILE {tmp_path / 'mine.xml'}: the default data_writer")
+    assert "allows 5000 samples per history (max_samples not set: Fast DDS default)" in text
+    low = profile_limit_warning(_profiles(tmp_path, "20000", "6000"), 10000)
+    assert low is not None and "data_reader profile allows 6000 samples" in low
+    assert profile_limit_warning(_profiles(tmp_path, "20000", "10000", tag="publisher"), 10000) is None
+    assert profile_limit_warning(str(PROFILES_FILE), 10000) is None
+    broken = tmp_path / "broken.xml"
+    broken.write_text("<profiles>")
+    assert "not readable as XML" in (profile_limit_warning(str(broken), 10000) or "")
+
+
+def test_a_node_started_with_such_a_file_says_so_at_start(tmp_path: Path) -> None:
+    import signal
+
+    from halfcar_ros.cli.run_graph import package_lib_dir
+
+    config = Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml"
+    env = {k: v for k, v in os.environ.items() if k not in PROFILES_ENV}
+    env.update(
+        FASTRTPS_DEFAULT_PROFILES_FILE=_profiles(tmp_path, None, None),
+        ROS_DOMAIN_ID="48",
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+    )
+    proc = subprocess.Popen(
+        [str(package_lib_dir() / "power_monitor"), "--ros-args", "--params-file", str(config)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert proc.stdout is not None
+    lines = [proc.stdout.readline(), proc.stdout.readline()]  # the start-up line, then the warning
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    assert "[WARN]" in lines[1] and "allows 5000 samples per history" in lines[1], lines
