@@ -1247,6 +1247,20 @@ def spin_events(executor: Any, should_stop: Callable[[], bool], timeout_s: float
         executor.spin_once(timeout_sec=timeout_s)
 
 
+def spin_until(executor: Any, condition: Callable[[], bool], timeout_s: float) -> bool:
+    """Handle events (``spin_once``, 10 ms at most each) until ``condition()`` or ``timeout_s`` [s] have passed.
+
+    Returns ``condition()``'s last value: for waits in tests and tools ("the reader matched",
+    "the player finished") that must neither hang nor sleep longer than needed.
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=0.01)
+    return bool(condition())
+
+
 def make_executor(context: Any) -> Any:
     """The executor of every node here: rclpy's EventsExecutor (3-6x faster than SingleThreaded)."""
     from rclpy.experimental import EventsExecutor

@@ -28,7 +28,7 @@ from halfcar_ros.bag.reader import iter_raw_messages, load_bag  # noqa: E402
 from halfcar_ros.bag.record import write_run  # noqa: E402
 from halfcar_ros.core.params import load_params, read_params_file  # noqa: E402
 from halfcar_ros.core.simulation import simulate  # noqa: E402
-from halfcar_ros.nodes.common import flat_overrides, make_executor  # noqa: E402
+from halfcar_ros.nodes.common import flat_overrides, make_executor, spin_until  # noqa: E402
 from halfcar_ros.topics import CLOCK_TOPIC, POWER, STATE, decode_clock, decode_rows  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -75,15 +75,6 @@ def _reader_qos() -> Any:
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
-
-
-def _spin_until(executor: Any, condition: Any, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        executor.spin_once(timeout_sec=0.01)
-    return condition()
 
 
 def _player(context: Any, bag: Path, **params: object) -> Any:
@@ -134,7 +125,7 @@ def test_played_state_into_fresh_power_monitor_gives_recorded_power(run_bag: Pat
     try:
         player.play(executor, lambda: False)
         assert player.done and player.exit_code == 0, player.error
-        assert _spin_until(executor, lambda: monitor.done and len(collector.blobs[POWER.name]) == n + 1, 20.0)
+        assert spin_until(executor, lambda: monitor.done and len(collector.blobs[POWER.name]) == n + 1, 20.0)
         assert player.flush(5.0)
     finally:
         executor.shutdown()
@@ -176,7 +167,7 @@ def test_rate_offset_filter_and_clock(run_bag: Path, ros_context: Any) -> None:
             player.play(executor, lambda: False)
             walls[rate] = time.monotonic() - start
             assert player.exit_code == 0, player.error
-            assert _spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 501, 10.0)
+            assert spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 501, 10.0)
             assert player.flush(5.0)
             executor.spin_once(timeout_sec=0.05)
             # the filter: only /halfcar/state (and the generated /clock), the offset: exactly k >= 500, bytes intact
@@ -257,8 +248,8 @@ def test_executable_plays_across_processes(run_bag: Path, monkeypatch: pytest.Mo
     ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(103))
     try:
-        assert _spin_until(executor, lambda: proc.poll() is not None, 30.0)
-        _spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 1001, 5.0)
+        assert spin_until(executor, lambda: proc.poll() is not None, 30.0)
+        spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 1001, 5.0)
         out = proc.communicate(timeout=5)[0]
     finally:
         if proc.poll() is None:
@@ -360,14 +351,14 @@ def test_executables_player_into_power_monitor_process(run_bag: Path, tmp_path: 
     )
     # The monitor exits once its readers have acknowledged everything; make sure this test's collector
     # is one of them (discovered) before any state is played.
-    assert _spin_until(executor, lambda: collector.node.count_publishers(POWER.name) >= 1, 30.0), "no power publisher"
+    assert spin_until(executor, lambda: collector.node.count_publishers(POWER.name) >= 1, 30.0), "no power publisher"
     argv = [sys.executable, "-m", "halfcar_ros.nodes.bag_player", "--ros-args", "-p", f"bag:={run_bag}"]
     for p in (f"topics:=[{STATE.name}]", "rate:=0.0", "wait_for_subscribers:=1", "durability:=transient_local"):
         argv += ["-p", p]
     player = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     try:
-        done = _spin_until(executor, lambda: player.poll() is not None and monitor.poll() is not None, 40.0)
-        _spin_until(executor, lambda: len(collector.blobs[POWER.name]) == bag.rows[POWER.name].shape[0], 5.0)
+        done = spin_until(executor, lambda: player.poll() is not None and monitor.poll() is not None, 40.0)
+        spin_until(executor, lambda: len(collector.blobs[POWER.name]) == bag.rows[POWER.name].shape[0], 5.0)
     finally:
         for proc in (player, monitor):
             if proc.poll() is None:

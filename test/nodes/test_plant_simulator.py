@@ -12,6 +12,7 @@ import os
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +25,9 @@ CONFIG = ROOT / "config" / "halfcar.yaml"
 DOMAIN = 47
 
 
-def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offline(tmp_path: Path) -> None:
+def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offline(
+    tmp_path: Path, start_nodes: Any
+) -> None:
     import rclpy
 
     from halfcar_ros.nodes.common import make_executor
@@ -57,11 +60,7 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
     collector = Collector(context, "lockstep", [STATE.name], name="test_observer")
     executor = make_executor(context)
     executor.add_node(collector.node)
-    logs = {name: (tmp_path / f"{name}.log").open("wb") for name in commands}
-    procs = {
-        name: subprocess.Popen(command, env=env, stdout=logs[name], stderr=subprocess.STDOUT)
-        for name, command in commands.items()
-    }
+    procs = start_nodes(commands, env)
     try:
         deadline = time.monotonic() + 120
         while procs["plant_simulator"].poll() is None and time.monotonic() < deadline:
@@ -74,12 +73,6 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
         executor.shutdown()
         collector.node.destroy_node()
         rclpy.shutdown(context=context)
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        for log in logs.values():
-            log.close()
     plant_log = (tmp_path / "plant_simulator.log").read_text()
     assert codes == dict.fromkeys(commands, 0), {name: (tmp_path / f"{name}.log").read_text()[-600:] for name in codes}
     assert f"of the preload 0..3000 ({ROAD_PRELOAD_WAIT_S:g} s after row 0; the road source sends no preload)" in (

@@ -8,21 +8,19 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from halfcar_ros.nodes.common import READER_ORDER_MARGIN_S, ReaderOrderGate, flat_overrides, make_executor, qos_for  # noqa: E402
+from halfcar_ros.nodes.common import (  # noqa: E402
+    READER_ORDER_MARGIN_S,
+    ReaderOrderGate,
+    flat_overrides,
+    make_executor,
+    qos_for,
+    spin_until,
+)
 from halfcar_ros.topics import STATE  # noqa: E402
 
 
 def _state_readers(node) -> dict[str, float]:
     return {info.node_name: time.monotonic() for info in node.get_subscriptions_info_by_topic(STATE.name)}
-
-
-def _spin_until(executor, condition, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
-        if condition():
-            return True
-    return False
 
 
 @pytest.fixture
@@ -43,24 +41,24 @@ def test_reader_order_gate_waits_for_the_writer_and_the_first_readers_then_the_m
     try:
         executor.add_node(watcher)
         gate = ReaderOrderGate(watcher, "/t_order", ("first_reader",), margin_s=0.2, timeout_s=30.0)
-        assert not _spin_until(executor, gate.ready, 0.3)
+        assert not spin_until(executor, gate.ready, 0.3)
         assert gate.missing() == ["a writer", "first_reader"]
         writer = rclpy.create_node("writer", context=context)
         others.append(writer)
         writer.create_publisher(Float64MultiArray, "/t_order", qos_for("lockstep"))
-        assert _spin_until(executor, lambda: gate.missing() == ["first_reader"], 10.0)
+        assert spin_until(executor, lambda: gate.missing() == ["first_reader"], 10.0)
         assert not gate.ready()
         reader = rclpy.create_node("first_reader_poll", context=context)  # a _poll helper counts as its node
         others.append(reader)
         reader.create_subscription(Float64MultiArray, "/t_order", lambda _m: None, qos_for("lockstep"), raw=True)
-        assert _spin_until(executor, lambda: gate.missing() == [], 10.0)
+        assert spin_until(executor, lambda: gate.missing() == [], 10.0)
         seen = time.monotonic()
-        assert _spin_until(executor, gate.ready, 10.0)
+        assert spin_until(executor, gate.ready, 10.0)
         assert time.monotonic() - seen >= 0.2 - 0.03  # the margin (the gate looks every 20 ms)
         assert not gate.timed_out
         lonely = ReaderOrderGate(watcher, "/t_order", ("nobody",), margin_s=0.0, timeout_s=0.3)
         started = time.monotonic()
-        assert _spin_until(executor, lonely.ready, 10.0)
+        assert spin_until(executor, lonely.ready, 10.0)
         assert lonely.timed_out and time.monotonic() - started >= 0.3
         assert "nobody" in lonely.waited_text() and "anyway" in lonely.waited_text()
     finally:
@@ -84,13 +82,13 @@ def test_power_monitor_subscribes_the_states_only_after_the_controller(context) 
         executor.add_node(monitor)
         executor.add_node(plant)
         state_pub = plant.create_publisher(Float64MultiArray, STATE.name, qos_for("lockstep"))
-        assert not _spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 1.5)
+        assert not spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 1.5)
         assert monitor.sub is None
         controller = rclpy.create_node("controller", context=context)
         controller.create_subscription(Float64MultiArray, STATE.name, lambda _m: None, qos_for("lockstep"), raw=True)
-        assert _spin_until(executor, lambda: state_pub.get_subscription_count() == 1, 10.0)
+        assert spin_until(executor, lambda: state_pub.get_subscription_count() == 1, 10.0)
         matched_controller = time.monotonic()
-        assert _spin_until(executor, lambda: state_pub.get_subscription_count() == 2, 10.0)
+        assert spin_until(executor, lambda: state_pub.get_subscription_count() == 2, 10.0)
         assert time.monotonic() - matched_controller >= READER_ORDER_MARGIN_S - 0.05
         names = sorted(_state_readers(plant))
         assert names == ["controller", "power_monitor_poll"], names

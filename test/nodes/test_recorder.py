@@ -19,7 +19,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from halfcar_ros.bag.reader import load_bag  # noqa: E402
 from halfcar_ros.bag.repair import repair_bag  # noqa: E402
-from halfcar_ros.nodes.common import flat_overrides, make_executor, qos_for  # noqa: E402
+from halfcar_ros.nodes.common import flat_overrides, make_executor, qos_for, spin_until  # noqa: E402
 from halfcar_ros.topics import CLOCK_TOPIC, STATE, encode_clock  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -30,15 +30,6 @@ def _rows(n: int, offset: int = 0) -> np.ndarray:
     rows[:, 1] = np.arange(offset, offset + n)
     rows[:, 0] = rows[:, 1] * 1e-3
     return rows
-
-
-def _spin_until(executor, condition, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
-        if condition():
-            return True
-    return False
 
 
 def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
@@ -80,11 +71,11 @@ def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
         for k, blob in enumerate(blobs):  # published before the match: transient local delivers them
             pub_state.publish(blob)
             pub_clock.publish(encode_clock(k * 1e-3))
-        assert _spin_until(executor, lambda: "/halfcar/status_test" in recorder._subs, 10.0)
-        assert _spin_until(executor, lambda: pub_status.get_subscription_count() > 0, 10.0)
+        assert spin_until(executor, lambda: "/halfcar/status_test" in recorder._subs, 10.0)
+        assert spin_until(executor, lambda: pub_status.get_subscription_count() > 0, 10.0)
         pub_status.publish(String(data='{"event": "x"}'))
         pub_other.publish(String(data="no"))
-        assert _spin_until(
+        assert spin_until(
             executor,
             lambda: recorder.counts.get(STATE.name, 0) == 300 and recorder.counts.get("/halfcar/status_test", 0) == 1,
             20.0,
@@ -296,13 +287,13 @@ def _state_gate(context, out: Path, complete: bool, match_timeout: float) -> tup
         pubs = [source.create_publisher(Float64MultiArray, t.name, qos) for t in (ROAD, COMMAND, CONTROLLER_STATE)]
         unmatched_before: list[str] = []
         if complete:
-            assert not _spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 1.0)
+            assert not spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 1.0)
             unmatched_before = recorder.unmatched_topics()
             pubs += [
                 source.create_publisher(Float64MultiArray, POWER.name, qos),
                 source.create_publisher(Clock, CLOCK_TOPIC, qos),
             ]
-        assert _spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 20.0)
+        assert spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 20.0)
         assert recorder.unmatched_topics() == ([] if complete else [POWER.name, CLOCK_TOPIC])
         recorder.finish()
         return unmatched_before, dict(recorder.extra)
@@ -362,8 +353,8 @@ def test_reader_order_the_recorder_subscribes_after_the_graphs_own_readers(tmp_p
         }
         pubs[CLOCK_TOPIC] = source.create_publisher(Clock, CLOCK_TOPIC, qos)
         subscribed = lambda topic: pubs[topic].get_subscription_count() > 0  # noqa: E731
-        assert _spin_until(executor, lambda: subscribed(CONTROLLER_STATE.name) and subscribed(POWER.name), 10.0)
-        assert not _spin_until(executor, lambda: any(map(subscribed, (COMMAND.name, ROAD.name, STATE.name))), 1.0)
+        assert spin_until(executor, lambda: subscribed(CONTROLLER_STATE.name) and subscribed(POWER.name), 10.0)
+        assert not spin_until(executor, lambda: any(map(subscribed, (COMMAND.name, ROAD.name, STATE.name))), 1.0)
 
         def reader(name: str, topic: str) -> None:
             node = rclpy.create_node(name, context=context)
@@ -371,14 +362,14 @@ def test_reader_order_the_recorder_subscribes_after_the_graphs_own_readers(tmp_p
             node.create_subscription(Float64MultiArray, topic, lambda _m: None, qos, raw=True)
 
         reader("plant_simulator", COMMAND.name)
-        assert _spin_until(executor, lambda: pubs[COMMAND.name].get_subscription_count() == 2, 10.0)
+        assert spin_until(executor, lambda: pubs[COMMAND.name].get_subscription_count() == 2, 10.0)
         assert not subscribed(ROAD.name) and not subscribed(STATE.name)
         reader("plant_simulator_poll", ROAD.name)
-        assert _spin_until(executor, lambda: pubs[ROAD.name].get_subscription_count() == 2, 10.0)
+        assert spin_until(executor, lambda: pubs[ROAD.name].get_subscription_count() == 2, 10.0)
         reader("controller", STATE.name)
-        assert not _spin_until(executor, lambda: pubs[STATE.name].get_subscription_count() > 1, 1.0)
+        assert not spin_until(executor, lambda: pubs[STATE.name].get_subscription_count() > 1, 1.0)
         reader("power_monitor_poll", STATE.name)
-        assert _spin_until(executor, lambda: pubs[STATE.name].get_subscription_count() == 3, 10.0)
+        assert spin_until(executor, lambda: pubs[STATE.name].get_subscription_count() == 3, 10.0)
         assert recorder.unmatched_topics() == []
         executor.shutdown()
         recorder.finish()

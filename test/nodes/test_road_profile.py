@@ -10,9 +10,9 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 from halfcar_ros.cli.run_graph import package_lib_dir
 from halfcar_ros.topics import ROAD, ROAD_PRELOAD_ROWS
@@ -22,7 +22,9 @@ CONFIG = ROOT / "config" / "halfcar.yaml"
 DOMAIN = 44
 
 
-def test_road_profile_preloads_stays_for_a_late_reader_and_leaves_with_the_plant(tmp_path: Path) -> None:
+def test_road_profile_preloads_stays_for_a_late_reader_and_leaves_with_the_plant(
+    tmp_path: Path, start_nodes: Any
+) -> None:
     import rclpy
     from std_msgs.msg import Float64MultiArray
 
@@ -35,11 +37,9 @@ def test_road_profile_preloads_stays_for_a_late_reader_and_leaves_with_the_plant
         "HALFCAR_SUMMARY_DIR": str(tmp_path),
     }
     args = ["--ros-args", "--params-file", str(CONFIG), "-p", "sim.mode:=lockstep", "-p", "sim.duration:=2.0"]
-    logs = {name: (tmp_path / f"{name}.log").open("wb") for name in ("plant_simulator", "road_profile")}
-    procs = {
-        name: subprocess.Popen([str(package_lib_dir() / name), *args], env=env, stdout=log, stderr=subprocess.STDOUT)
-        for name, log in logs.items()
-    }
+    procs = start_nodes(
+        {name: [str(package_lib_dir() / name), *args] for name in ("plant_simulator", "road_profile")}, env
+    )
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=DOMAIN)
@@ -69,12 +69,6 @@ def test_road_profile_preloads_stays_for_a_late_reader_and_leaves_with_the_plant
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        for log in logs.values():
-            log.close()
     text = (tmp_path / "road_profile.log").read_text()
     assert "the plant's /clock is gone at step 0; exiting" in text, text
     summary = json.loads((tmp_path / "road_profile.summary.json").read_text())
