@@ -316,16 +316,18 @@ class GraphQos:
 #: QoS per timing mode.  Reliable and transient-local in both: lockstep must never drop, and a
 #: reader that matches late (discovery on a loaded machine takes seconds) still receives the first
 #: road rows and states.  The depth is the slack a slow reader has before it loses messages.
-#: realtime 10000 (10 s at 1 kHz), not 1000: in 20 s soaks the recorder matched the power monitor's
+#: realtime 5000 (5 s at 1 kHz), not 1000: in 20 s soaks the recorder matched the power monitor's
 #: or the controller's writer 2-2.5 s after they started publishing and lost the first 1000-1500
-#: messages; with 10000, 0 lost in 10 min.  The price: a controller restarted mid-run first
-#: receives up to 10 s of old states (it closes the loop ~4 s after its start instead of ~1 s).
-#: A depth above 5000 needs halfcar_ros's DDS profile (nodes/fastdds_profiles.xml): Fast DDS's
-#: default max_samples of 5000 capped every history at 5000 and made a reader that far behind
-#: reject the newest samples.
+#: messages with 1000; 0 lost in 10 min with what was in effect 5000 (the depth said 10000, but
+#: Fast DDS's default max_samples capped every history at 5000 until session 4's DDS profile).
+#: More costs a restarted controller: a late reader is first sent the writer's whole history
+#: (measured, restarted at 3 s, 2 runs each: the loop closed 3.0-4.2 s later with depth 10000,
+#: 2.6-2.9 s with depth 5000, 1.2-2.2 s under the old 5000 cap; this VM is noisy).
+#: lockstep 10000: the road's preload (ROAD_PRELOAD_ROWS) plus the slack.  A depth above 5000
+#: needs halfcar_ros's DDS profile (nodes/fastdds_profiles.xml).
 GRAPH_QOS: dict[str, GraphQos] = {
     "lockstep": GraphQos("keep_last", 10000, "reliable", "transient_local"),
-    "realtime": GraphQos("keep_last", 10000, "reliable", "transient_local"),
+    "realtime": GraphQos("keep_last", 5000, "reliable", "transient_local"),
 }
 
 #: lockstep: the road rows road_profile publishes before the plant starts, and the plant waits to

@@ -47,7 +47,7 @@ def profile_limit_warning(path: str, needed: int) -> str | None:
     """One line if the profiles file at ``path`` (a user's) keeps histories below ``needed`` samples.
 
     Fast DDS caps every history at the default writer / reader profile's ``max_samples`` (5000
-    when it is not set), whatever the history depth; the graph's histories are 10000 deep.
+    when it is not set), whatever the history depth; the graph's lockstep histories are 10000 deep.
     None for our own profile and for a file whose default profiles allow ``needed``.
     """
     if Path(path).resolve() == PROFILES_FILE.resolve():
