@@ -7,7 +7,8 @@ The road (seed sine, bump, ISO 8608 class, CSV, flat; ``road.*`` parameters) is 
 t_k and t_(k+1).  The node stays :data:`LEAD` rows ahead of the plant (the plant needs row k before
 it can publish state k):
 
-* lockstep: once the plant's road reader has matched, the preload: rows 0 ..
+* lockstep: once a road reader has matched (the plant's; one matching later, e.g. the recorder,
+  gets the rows from the writer's history), the preload: rows 0 ..
   :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` - 1 (all of a run of up to 8 s at 1 kHz; the plant
   waits for them before it starts, so none of them is sent while it steps).  Then, whenever fewer
   than LEAD rows are left ahead of the plant's step, the next :data:`BATCH` rows: one burst every
@@ -69,14 +70,23 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.sub: Polled | None = None
         self.reader_gate = None if self.lockstep else ReaderOrderGate(self, STATE.name)
         if self.lockstep:
-            from rclpy.clock import Clock, ClockType
-
             self.preload = min(self.n_steps + 1, ROAD_PRELOAD_ROWS)
             self.plant_seen = False
             self.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
-            # steady clock: the node's own clock is sim time, which only moves with the plant
-            self.poll_period = POLL_S
-            self.poll_timer = self.create_timer(POLL_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.poll_timer: Any = None
+            self.poll_every(POLL_S)
+
+    def poll_every(self, period_s: float) -> None:
+        """lockstep: run :meth:`poll` every ``period_s`` on a steady clock (replacing the timer before).
+
+        Steady: the node's own clock is sim time, which only moves with the plant.
+        """
+        from rclpy.clock import Clock, ClockType
+
+        if self.poll_timer is not None:
+            self.poll_timer.cancel()
+        self.poll_period = period_s
+        self.poll_timer = self.create_timer(period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def poll(self) -> None:
         """lockstep: publish the next burst when fewer than LEAD rows are left ahead of the plant's step."""
@@ -84,7 +94,7 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
             return
         if self.next_k == 0:
             if self.pub.publisher.get_subscription_count() < 1:
-                return  # sent live to the plant's reader, not as a late joiner's repair of 8000 rows
+                return  # sent live to a matched reader, not as a late joiner's repair of 8000 rows
             self.publish_until(self.preload - 1)
         k = round(self.get_clock().now().nanoseconds * 1e-9 / self.h)
         if k > self.latest_state_k:
@@ -111,11 +121,7 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
             self.log("info", f"the plant's {CLOCK_TOPIC} is gone at step {self.latest_state_k}; exiting")
             self.finish()
         elif self.poll_period != POLL_DONE_S:
-            from rclpy.clock import Clock, ClockType
-
-            self.poll_timer.cancel()
-            self.poll_period = POLL_DONE_S
-            self.poll_timer = self.create_timer(POLL_DONE_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.poll_every(POLL_DONE_S)
 
     def publish_until(self, k_max: int) -> None:
         """Publish every row not yet published up to ``min(k_max, N)``."""

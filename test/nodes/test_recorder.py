@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,11 +33,18 @@ def _rows(n: int, offset: int = 0) -> np.ndarray:
     return rows
 
 
+def _recorder(context: Any, out: Path, mode: str, **params: object) -> Any:
+    """An in-process RecorderNode writing the bag ``out`` in ``mode``; ``params``: more of its parameters."""
+    from halfcar_ros.nodes.recorder import RecorderNode
+
+    return RecorderNode(
+        context=context, parameter_overrides=flat_overrides({"output": str(out), "sim.mode": mode, **params})
+    )
+
+
 def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray, String
-
-    from halfcar_ros.nodes.recorder import RecorderNode
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
     context = rclpy.Context()
@@ -44,18 +52,14 @@ def test_inprocess_recording_equals_what_was_published(tmp_path, monkeypatch):
     out = tmp_path / "rec"
     recorder = source = executor = None
     try:
-        recorder = RecorderNode(
-            context=context,
-            parameter_overrides=flat_overrides(
-                {
-                    "output": str(out),
-                    "flush_interval": 0.2,
-                    "discovery_period": 0.05,
-                    "sim.mode": "lockstep",
-                    "state_last": False,  # only /halfcar/state and /clock have publishers here
-                    "reader_order": False,  # and no graph readers to come after
-                }
-            ),
+        recorder = _recorder(
+            context,
+            out,
+            "lockstep",
+            flush_interval=0.2,
+            discovery_period=0.05,
+            state_last=False,  # only /halfcar/state and /clock have publishers here
+            reader_order=False,  # and no graph readers to come after
         )
         source = rclpy.create_node("source", context=context)
         qos = qos_for("lockstep")
@@ -227,20 +231,13 @@ def test_finish_records_what_is_still_queued(tmp_path, monkeypatch):
     """Acknowledged but not yet delivered messages (the executor did not spin) are recorded at close."""
     from std_msgs.msg import Float64MultiArray
 
-    from halfcar_ros.nodes.recorder import RecorderNode
-
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=37)
     out = tmp_path / "drain"
     recorder = source = None
     try:
-        recorder = RecorderNode(
-            context=context,
-            parameter_overrides=flat_overrides(
-                {"output": str(out), "sim.mode": "realtime", "state_last": False, "reader_order": False}
-            ),
-        )
+        recorder = _recorder(context, out, "realtime", state_last=False, reader_order=False)
         source = rclpy.create_node("source", context=context)
         pub = source.create_publisher(Float64MultiArray, STATE.name, qos_for("realtime"))
         deadline = time.monotonic() + 20
@@ -266,17 +263,12 @@ def _state_gate(context, out: Path, complete: bool, match_timeout: float) -> tup
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray
 
-    from halfcar_ros.nodes.recorder import RecorderNode
     from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD
 
-    overrides = {
-        "output": str(out),
-        "sim.mode": "lockstep",
-        "discovery_period": 0.05,
-        "match_timeout": match_timeout,
-        "reader_order": False,  # the readers-first gates are tested on their own
-    }
-    recorder = RecorderNode(context=context, parameter_overrides=flat_overrides(overrides))
+    # reader_order off: the readers-first gates are tested on their own
+    recorder = _recorder(
+        context, out, "lockstep", discovery_period=0.05, match_timeout=match_timeout, reader_order=False
+    )
     source = rclpy.create_node(f"source_{out.name}", context=context)
     executor = make_executor(context)
     try:
@@ -329,7 +321,6 @@ def test_reader_order_the_recorder_subscribes_after_the_graphs_own_readers(tmp_p
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray
 
-    from halfcar_ros.nodes.recorder import RecorderNode
     from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
@@ -338,10 +329,7 @@ def test_reader_order_the_recorder_subscribes_after_the_graphs_own_readers(tmp_p
     qos = qos_for("lockstep")
     nodes = []
     try:
-        recorder = RecorderNode(
-            context=context,
-            parameter_overrides=flat_overrides({"output": str(tmp_path / "order"), "sim.mode": "lockstep"}),
-        )
+        recorder = _recorder(context, tmp_path / "order", "lockstep")
         nodes.append(recorder)
         executor = make_executor(context)
         executor.add_node(recorder)
@@ -386,7 +374,6 @@ def test_taken_messages_are_written_in_order_of_reception_with_the_receive_time(
     from mcap.reader import make_reader
     from std_msgs.msg import Float64MultiArray
 
-    from halfcar_ros.nodes.recorder import RecorderNode
     from halfcar_ros.topics import COMMAND
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
@@ -395,12 +382,7 @@ def test_taken_messages_are_written_in_order_of_reception_with_the_receive_time(
     out = tmp_path / "order"
     recorder = source = None
     try:
-        recorder = RecorderNode(
-            context=context,
-            parameter_overrides=flat_overrides(
-                {"output": str(out), "sim.mode": "lockstep", "state_last": False, "reader_order": False}
-            ),
-        )
+        recorder = _recorder(context, out, "lockstep", state_last=False, reader_order=False)
         source = rclpy.create_node("source", context=context)
         qos = qos_for("lockstep")
         pubs = [source.create_publisher(Float64MultiArray, t.name, qos) for t in (STATE, COMMAND)]
