@@ -15,7 +15,9 @@ Side by side, in one run:
   measured right before it: the goal's ratio is the median over these pairs; all within the
   road's preload of :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` rows), and one multi-process run twice as long as
   the preload with its two phases side by side (``multi_process_long_run``: beyond the preload the
-  road rows come in bursts while the plant steps; no goal, for the record);
+  road rows come in bursts while the plant steps; no goal, for the record), and
+  :data:`LOCKSTEP_FIFO_RUNS` runs with the plant and the controller under SCHED_FIFO, each against
+  a ping-pong under SCHED_FIFO (``multi_process_sched_fifo``; like for like, no goal);
 * **realtime**: the plant's 1 kHz period error p50 / p99 / max and deadline misses over
   ``--realtime-seconds`` of ``run_graph --mode realtime`` (plus the command age): once with normal
   scheduling, :data:`REALTIME_RUNS` times with the default (SCHED_FIFO), the median run reported
@@ -35,6 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +50,10 @@ PINGS = 2000
 #: lockstep runs of the default graph (the median is reported) and realtime runs of the default scheduling.
 LOCKSTEP_RUNS = 5
 REALTIME_RUNS = 3
+#: lockstep runs with the plant and the controller under SCHED_FIFO :data:`FIFO_PRIORITY`, each
+#: against a ping-pong under SCHED_FIFO (no goal; what ``run_graph --fifo-priority`` buys).
+LOCKSTEP_FIFO_RUNS = 3
+FIFO_PRIORITY = 50
 #: ROS_DOMAIN_IDs DOMAIN_BASE .. DOMAIN_BASE + 7 are used ($HALFCAR_BENCH_DOMAIN_BASE, default 90).
 DOMAIN_BASE = int(os.environ.get("HALFCAR_BENCH_DOMAIN_BASE", "90"))
 WARMUP = 200
@@ -109,8 +116,14 @@ def pong_main(kind: str, domain: int, seconds: float) -> int:
     return 0
 
 
-def ping_pong(kind: str, two_processes: bool, domain: int, pings: int = PINGS) -> dict[str, float]:
-    """Round-trip times [us] of ``pings`` sequential ping-pongs (median, p99, mean)."""
+def ping_pong(
+    kind: str, two_processes: bool, domain: int, pings: int = PINGS, before_teardown: Callable[[], Any] | None = None
+) -> dict[str, float]:
+    """Round-trip times [us] of ``pings`` sequential ping-pongs (median, p99, mean), and the
+    scheduling policy (``os.SCHED_*``) of this process and of the ponger's.
+
+    ``before_teardown`` is called once the pings are done, before the ponger is stopped.
+    """
     import rclpy
     from std_msgs.msg import Float64MultiArray
 
@@ -157,12 +170,18 @@ def ping_pong(kind: str, two_processes: bool, domain: int, pings: int = PINGS) -
             if i >= WARMUP:
                 rtts.append(time.perf_counter() - t0)
         us = np.asarray(rtts) * 1e6
-        return {
+        result = {
             "median_us": float(np.median(us)),
             "p99_us": float(np.percentile(us, 99)),
             "mean_us": float(us.mean()),
+            "sched_policy": float(os.sched_getscheduler(0)),
         }
+        if proc is not None:
+            result["ponger_sched_policy"] = float(os.sched_getscheduler(proc.pid))
+        return result
     finally:
+        if before_teardown is not None:
+            before_teardown()
         if proc is not None:
             proc.terminate()
             proc.wait(timeout=10)
@@ -171,6 +190,39 @@ def ping_pong(kind: str, two_processes: bool, domain: int, pings: int = PINGS) -
         if pong_node is not None:
             pong_node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def ping_pong_fifo_main(priority: int, domain: int, pings: int) -> int:
+    """``bench_graph ping-fifo P DOMAIN PINGS``: a two-process EventsExecutor ping-pong with both
+    processes under SCHED_FIFO ``P`` (the ponger inherits it); prints the result as JSON, exit 3
+    if SCHED_FIFO is not permitted."""
+    from halfcar_ros.nodes.common import drop_realtime_priority
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        print(f"bench_graph: SCHED_FIFO {priority} not permitted: {exc}", file=sys.stderr)
+        return 3
+    result = ping_pong("events", True, domain, pings, before_teardown=drop_realtime_priority)
+    print(json.dumps(result))
+    return 0
+
+
+def ping_pong_fifo(priority: int, domain: int, pings: int) -> dict[str, float] | None:
+    """:func:`ping_pong_fifo_main` in a fresh process; None where SCHED_FIFO is not permitted."""
+    result = subprocess.run(
+        [sys.executable, "-m", "halfcar_ros.nodes.bench_graph", "ping-fifo", str(priority), str(domain), str(pings)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=str(_ROOT.parent.parent),
+    )
+    if result.returncode == 3:
+        return None
+    if result.returncode != 0:
+        raise RuntimeError(f"ping-pong under SCHED_FIFO failed: {result.stderr.strip()[-2000:]}")
+    out: dict[str, float] = json.loads(result.stdout.strip().splitlines()[-1])
+    return out
 
 
 def _params_file() -> str:
@@ -225,6 +277,31 @@ def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None
         if node.get("cpu_time_running_s")
     }
     return plant
+
+
+def _lockstep_sched_fifo(lock_s: float, pings: int, normal_steps: list[float]) -> dict[str, Any]:
+    """The default graph (normal scheduling) is the goal's figure; this is the same comparison with
+    the plant and the controller under SCHED_FIFO, set against a ping-pong whose two processes run
+    under SCHED_FIFO too (like for like: SCHED_FIFO shortens the bare round trip as well).  For the
+    record: how much faster a lockstep run gets with ``run_graph --fifo-priority``."""
+    pairs: list[dict[str, float]] = []
+    for _ in range(LOCKSTEP_FIFO_RUNS):
+        baseline = ping_pong_fifo(FIFO_PRIORITY, DOMAIN_BASE + 6, pings)
+        if baseline is None:
+            return {"skipped": f"SCHED_FIFO {FIFO_PRIORITY} is not permitted here"}
+        plant = run_graph("lockstep", lock_s, DOMAIN_BASE + 5, fifo_priority=FIFO_PRIORITY)
+        step = float(plant["step_time_us"])
+        rtt = baseline["median_us"]
+        pairs.append({"ping_pong_us": rtt, "step_time_us": step, "ratio": step / rtt})
+    steps = [pair["step_time_us"] for pair in pairs]
+    return {
+        "priority": FIFO_PRIORITY,
+        "step_time_us_by_run": steps,
+        "ping_pong_us_by_run": [pair["ping_pong_us"] for pair in pairs],
+        "ratio_by_run": [pair["ratio"] for pair in pairs],
+        "ratio_median": float(np.median([pair["ratio"] for pair in pairs])),
+        "step_time_over_normal_scheduling": float(np.median(steps) / np.median(normal_steps)),
+    }
 
 
 def _median_run(runs: list[dict[str, Any]], values: list[float]) -> dict[str, Any]:
@@ -284,6 +361,8 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
             "step_time_us_beyond_preload": plant.get("step_time_us_beyond_preload"),
             "beyond_preload_over_ping_pong": float(plant.get("step_time_us_beyond_preload", 0.0)) / baseline,
         }
+    if not quick:
+        lock["multi_process_sched_fifo"] = _lockstep_sched_fifo(lock_s, pings, [p["step_time_us"] for p in pairs])
     lock["goal_ratio_max"] = 1.5
     lock["goal_met"] = lock["multi_over_best_two_process_ping_pong"] <= 1.5
     results["lockstep"] = lock
@@ -346,6 +425,8 @@ def run_benchmark(quick: bool = False, realtime_seconds: float = 30.0) -> dict[s
 
 def main(argv: list[str] | None = None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list[:1] == ["ping-fifo"]:
+        return ping_pong_fifo_main(int(args_list[1]), int(args_list[2]), int(args_list[3]))
     if args_list[:1] == ["pong"]:
         return pong_main(args_list[1], int(args_list[2]), float(args_list[3]) if len(args_list) > 3 else 600.0)
     parser = argparse.ArgumentParser(prog="bench_graph", description=__doc__.splitlines()[0] if __doc__ else None)
