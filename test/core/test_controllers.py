@@ -468,3 +468,158 @@ def test_increment_data_needs_consecutive_rows(regression: str) -> None:
     assert P[0] == 0.0 and P[1] > 0.0
     assert P[2] == P[1] and P[3] == P[1]  # gap, then a repeated row: skipped
     assert P[4] > P[1]
+
+
+# ---------------------------------------------------------------------------------------------
+# The controller against MODEL.md sections 5 and 6 written out again here, step by step
+# ---------------------------------------------------------------------------------------------
+def _spec_reference(q0: float, v0: float, T: float, t: float) -> tuple[float, float, float]:
+    """q_d, q_d_dot, q_d_ddot of the quartic (1 - s)^3 (q0 + (3 q0 + v0 T) s), s = t / T; 0 from T on."""
+    if t >= T:
+        return 0.0, 0.0, 0.0
+    c = 3.0 * q0 + v0 * T
+    quartic = np.polynomial.Polynomial([q0, c - 3.0 * q0, 3.0 * q0 - 3.0 * c, 3.0 * c - q0, -c])  # in s
+    s = t / T
+    return float(quartic(s)), float(quartic.deriv(1)(s)) / T, float(quartic.deriv(2)(s)) / T**2
+
+
+def _spec_controller(p: Params, states: FloatArray) -> FloatArray:
+    """Columns u_f, u_r, theta_1_hat, theta_2_hat, e_2, e_4 for each state row, from MODEL.md alone.
+
+    Known suspension force with the cubic spring and the asymmetric damper; backstepping errors and
+    law; conventional law theta += h gamma p e_2, or the composite law, semi-implicit in W = P theta - Q
+    with P, Q forgotten at exp(-l h); clipping to the bounds; allocation and saturation per corner.
+    """
+    v, c, h = p.vehicle, p.controller, p.sim.dt
+    S = STATE.index
+
+    def force(d: float, d_dot: float, k: float, k_n: float, c_ext: float, c_comp: float) -> float:
+        damping = c_comp if (v.damper_asymmetric and d_dot <= 0.0) else c_ext
+        return k * d + k_n * d**3 + damping * d_dot
+
+    theta = [1.0 / c.M_hat_0, 1.0 / c.I_hat_0]
+    bounds = [(1.0 / c.M_max, 1.0 / c.M_min), (1.0 / c.I_max, 1.0 / c.I_min)]
+    gains = [(c.k_1, c.k_2), (c.k_3, c.k_4)]
+    gamma, kappa = [c.gamma_1, c.gamma_2], [c.kappa_1, c.kappa_2]
+    P, Q, p_filt, y_filt = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
+    lam, decay = math.exp(-h / c.filter_tau), math.exp(-c.forgetting * h)
+    previous: tuple[list[float], list[float]] | None = None
+    out = np.empty((states.shape[0], 6))
+    for k, r in enumerate(states):
+        F_f = force(r[S("d_f")], r[S("d_f_dot")], v.k_f, v.k_nf, v.c_f, v.c_f_comp)
+        F_r = force(r[S("d_r")], r[S("d_r_dot")], v.k_r, v.k_nr, v.c_r, v.c_r_comp)
+        F = [F_f + F_r, v.a * F_f - v.b * F_r]
+        applied = [r[S("u_f")] + r[S("u_r")], v.a * r[S("u_f")] - v.b * r[S("u_r")]]
+        q, q_dot = [r[S("z_c")], r[S("phi")]], [r[S("z_c_dot")], r[S("phi_dot")]]
+        if k == 0:
+            q_start, v_start = list(q), list(q_dot)
+        u, e_2 = [0.0, 0.0], [0.0, 0.0]
+        for j in (0, 1):
+            q_d, q_d_dot, q_d_ddot = _spec_reference(q_start[j], v_start[j], c.T_r, r[0])
+            k_a, k_b = gains[j]
+            e1 = q[j] - q_d
+            alpha = q_d_dot - k_a * math.tanh(e1)
+            e_2[j] = q_dot[j] - alpha
+            alpha_dot = q_d_ddot - k_a * (1.0 - math.tanh(e1) ** 2) * (q_dot[j] - q_d_dot)
+            p_j = applied[j] - F[j]
+            if c.algorithm == "conventional":
+                new = theta[j] + h * gamma[j] * p_j * e_2[j]
+            else:
+                data: tuple[float, float] | None = None
+                if c.regression == "accelerometer":
+                    data = (p_j, r[S("z_c_ddot") if j == 0 else S("phi_ddot")])
+                elif previous is not None:
+                    data = (applied[j] - 0.5 * (previous[0][j] + F[j]), (q_dot[j] - previous[1][j]) / h)
+                    if c.regression == "filtered":
+                        p_filt[j] = lam * p_filt[j] + (1.0 - lam) * data[0]
+                        y_filt[j] = lam * y_filt[j] + (1.0 - lam) * data[1]
+                        data = (p_filt[j], y_filt[j])
+                if data is not None:
+                    P[j] = decay * P[j] + h * data[0] ** 2
+                    Q[j] = decay * Q[j] + h * data[0] * data[1]
+                new = (theta[j] + h * gamma[j] * (p_j * e_2[j] + kappa[j] * Q[j])) / (
+                    1.0 + h * gamma[j] * kappa[j] * P[j]
+                )
+            theta[j] = min(max(new, bounds[j][0]), bounds[j][1])
+            u[j] = F[j] + (alpha_dot - e1 - k_b * math.tanh(e_2[j])) / theta[j]
+        previous = (F, q_dot)
+        u_f = (v.b * u[0] + u[1]) / (v.a + v.b)
+        u_r = (v.a * u[0] - u[1]) / (v.a + v.b)
+        out[k] = [max(-v.u_max, min(v.u_max, u_f)), max(-v.u_max, min(v.u_max, u_r)), *theta, *e_2]
+    return out
+
+
+@pytest.mark.parametrize(
+    ("algorithm", "regression", "nonlinear"),
+    [
+        ("conventional", "increment", False),
+        ("composite", "increment", False),
+        ("composite", "filtered", False),
+        ("composite", "accelerometer", False),
+        ("composite", "increment", True),
+    ],
+)
+def test_commands_and_estimates_equal_model_md_written_out_independently(
+    algorithm: str, regression: str, nonlinear: bool
+) -> None:
+    # the seed scenario starts displaced (2 cm, 0.01 rad, at rest), so the reference quartic is live
+    # for T_r; the nonlinear case has cubic springs and asymmetric dampers in plant and controller,
+    # and a forgetting rate
+    extra: dict[str, float | str | bool] = {}
+    if nonlinear:
+        extra = {
+            "vehicle.k_nf": 2.0e6,
+            "vehicle.k_nr": 3.0e6,
+            "vehicle.damper_asymmetric": True,
+            "vehicle.c_f_comp": 900.0,
+            "vehicle.c_r_comp": 1100.0,
+            "controller.forgetting": 0.5,
+        }
+    p = seed_params(
+        **{"controller.algorithm": algorithm, "controller.regression": regression, "sim.duration": 3.0}, **extra
+    )
+    run = simulate(p)
+    states = run.topics[STATE.name]
+    cs = run.topics[CONTROLLER_STATE.name]
+    command = run.topics["/halfcar/command"]
+    n = cs.shape[0]
+    ours = np.column_stack(
+        [
+            command[:, 2],
+            command[:, 3],
+            cs[:, CS("theta_1_hat")],
+            cs[:, CS("theta_2_hat")],
+            cs[:, CS("e_2")],
+            cs[:, CS("e_4")],
+        ]
+    )
+    spec = _spec_controller(p, states[:n])
+    for j, name in enumerate(("u_f", "u_r", "theta_1_hat", "theta_2_hat", "e_2", "e_4")):
+        scale = float(np.abs(spec[:, j]).max())
+        np.testing.assert_allclose(ours[:, j], spec[:, j], rtol=1e-9, atol=1e-11 * scale, err_msg=name)
+    # and the run did something: the reference moved, the estimates left their start
+    assert np.ptp(cs[:, CS("z_c_ref")]) > 0.01
+    if algorithm == "composite":
+        assert abs(1.0 / spec[-1, 2] - M_TRUE) < 0.05 * (M_TRUE - p.controller.M_hat_0)
+
+
+def test_composite_without_the_prediction_error_is_the_conventional_law() -> None:
+    conventional = simulate(seed_params(**{"controller.algorithm": "conventional", "sim.duration": 2.0}))
+    composite = simulate(
+        seed_params(
+            **{
+                "controller.algorithm": "composite",
+                "controller.kappa_1": 0.0,
+                "controller.kappa_2": 0.0,
+                "sim.duration": 2.0,
+            }
+        )
+    )
+    for topic in ("/halfcar/command", STATE.name):
+        np.testing.assert_allclose(composite.topics[topic], conventional.topics[topic], rtol=1e-12, atol=1e-15)
+    theta = [CS("theta_1_hat"), CS("theta_2_hat")]
+    np.testing.assert_allclose(
+        composite.topics[CONTROLLER_STATE.name][:, theta],
+        conventional.topics[CONTROLLER_STATE.name][:, theta],
+        rtol=1e-12,
+    )

@@ -114,6 +114,24 @@ def test_paper_power_of_a_damper_stroke(asymmetric: bool) -> None:
     assert _field(out, "e_act")[-1] == 0.0
 
 
+def test_paper_power_sees_heave_only_while_the_actuator_power_sees_pitch_too() -> None:
+    # pure pitch: body heave and wheels still, phi_dot = W sin(w t), travel rates a phi_dot and -b phi_dot
+    # (small angle), constant forces: P_paper = (F_d + u)(z_c_dot - z_w_dot) = 0 at every sample, while
+    # P_act = u_f a phi_dot - u_r b phi_dot
+    p = defaults()
+    a, b = p.vehicle.a, p.vehicle.b
+    W, w, U_f, U_r = 0.3, 2 * math.pi * 1.5, 800.0, -500.0
+    t = np.arange(0.0, 0.5 + H / 2, H)
+    T = float(t[-1])
+    phi_dot = W * np.sin(w * t)
+    out = _monitor(_rows(t, phi_dot=phi_dot, d_f_dot=a * phi_dot, d_r_dot=-b * phi_dot, u_f=U_f, u_r=U_r), p)
+    for name in ("p_paper_f", "p_paper_r", "e_paper_f", "e_paper_r"):
+        assert np.all(_field(out, name) == 0.0), name
+    np.testing.assert_allclose(_field(out, "p_act"), (U_f * a - U_r * b) * phi_dot, rtol=1e-12)
+    net = (U_f * a - U_r * b) * W / w * (1 - math.cos(w * T))
+    assert _field(out, "e_act")[-1] == pytest.approx(net, rel=1e-4)
+
+
 def test_first_sample_average_is_the_instantaneous_value() -> None:
     t = np.array([0.0, 0.001, 0.002])
     out = _monitor(_rows(t, u_f=100.0, d_f_dot=np.array([0.5, 0.5, 0.5]), z_c_dot=0.5))
