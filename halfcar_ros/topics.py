@@ -298,6 +298,15 @@ POWER = TopicLayout(
 
 CLOCK_TOPIC = "/clock"
 
+#: ``std_msgs/msg/String``, one message per graph node at its start, JSON
+#: ``{"node": name, "params_yaml": params-file text}``: the core parameters that node runs with
+#: (its params file and every override it was given).  Reliable and transient local (depth 1 per
+#: writer), so a recorder that matches late still gets each one.  Analysis takes the truth
+#: (vehicle, road, sim) from the plant's and the ``controller.*`` values from the controller's;
+#: without this topic (an older bag), from the recorder's own parameters in ``custom_data``.
+PARAMETERS_TOPIC = "/halfcar/parameters"
+STRING_TYPE = "std_msgs/msg/String"
+
 
 @dataclass(frozen=True)
 class GraphQos:

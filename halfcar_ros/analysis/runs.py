@@ -2,12 +2,16 @@
 
 Runs come from bags (:func:`load_run`, through :func:`halfcar_ros.bag.reader.load_bag`) or from
 memory (:func:`run_from_fields`, e.g. an offline :class:`~halfcar_ros.core.simulation.RunResult`
-or a synthetic run in a test).  Parameters are read from the bag's ``custom_data`` (the params-file
-YAML the recorder stored); a bag without them is analysed with the defaults, and the report says so.
+or a synthetic run in a test).  Parameters are the nodes' own, as each announced them on
+``/halfcar/parameters`` (:data:`~halfcar_ros.topics.PARAMETERS_TOPIC`): the plant's for the vehicle,
+road and sim, the controller's for ``controller.*``, every difference between nodes a note.  A bag
+without that topic is analysed with the parameters in its ``custom_data`` (the params-file YAML the
+recorder stored), one without either with the defaults, and the report says so.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Mapping
@@ -19,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from halfcar_ros.core.params import ParamError, Params, defaults, load_params
-from halfcar_ros.topics import CLOCK_TYPE, FLOAT64_MULTI_ARRAY
+from halfcar_ros.topics import CLOCK_TYPE, FLOAT64_MULTI_ARRAY, PARAMETERS_TOPIC
 
 Fields = dict[str, npt.NDArray[np.float64]]
 
@@ -110,9 +114,14 @@ def load_run(path: str | os.PathLike[str]) -> Run:
     else:
         params = defaults()
         notes.append("the bag carries no parameters: analysed with the defaults")
-    controller = _first(custom, _CONTROLLER_KEYS) or params.controller.algorithm
-    if controller != params.controller.algorithm and controller in ("passive", "conventional", "composite"):
-        params = params.with_values(**{"controller.algorithm": controller})
+    announced = _announced_params(bag.topics.get(PARAMETERS_TOPIC, {}).get("data", ()), str(path), notes)
+    if announced:
+        params = _params_of_the_nodes(announced, params if text else None, notes)
+        controller = params.controller.algorithm
+    else:
+        controller = _first(custom, _CONTROLLER_KEYS) or params.controller.algorithm
+        if controller != params.controller.algorithm and controller in ("passive", "conventional", "composite"):
+            params = params.with_values(**{"controller.algorithm": controller})
     # Numeric topics only (Float64MultiArray layouts and /clock); text topics such as /halfcar/status
     # are events, not signals.
     topics: dict[str, Fields] = {
@@ -130,6 +139,63 @@ def load_run(path: str | os.PathLike[str]) -> Run:
         version=_first(custom, _VERSION_KEYS),
         notes=notes,
     )
+
+
+def _announced_params(messages: Any, source: str, notes: list[str]) -> dict[str, Params]:
+    """``{node: Params}`` from the bag's ``PARAMETERS_TOPIC`` messages (the last one of each node)."""
+    out: dict[str, Params] = {}
+    for i, text in enumerate(messages):
+        try:
+            body = json.loads(str(text))
+            node, yaml_text = str(body["node"]), str(body["params_yaml"])
+        except (ValueError, KeyError, TypeError):
+            notes.append(f"{PARAMETERS_TOPIC} message {i} is not a node's parameters; ignored")
+            continue
+        node_params, node_notes = params_from_yaml_text(yaml_text, f"{source} ({PARAMETERS_TOPIC}, {node})")
+        out[node] = node_params
+        notes.extend(f"{node}: {note}" for note in node_notes if f"{node}: {note}" not in notes)
+    return out
+
+
+#: whose announced parameters analysis takes, section by section (the first node present wins)
+_OWNERS: dict[str, tuple[str, ...]] = {
+    "controller": ("controller", "plant_simulator", "power_monitor", "road_profile"),
+    "": ("plant_simulator", "road_profile", "power_monitor", "controller"),  # vehicle, road, sim
+}
+
+
+def _params_of_the_nodes(announced: Mapping[str, Params], recorder: Params | None, notes: list[str]) -> Params:
+    """The truth (vehicle, road, sim) from the plant's parameters, ``controller.*`` from the controller's.
+
+    Each difference between nodes is a note: a controller whose model differs from the plant is an
+    experiment of its own, and a recorder given other parameters than the nodes is a mistake this
+    corrects.
+    """
+    truth_owner = next(node for node in _OWNERS[""] if node in announced)
+    controller_owner = next(node for node in _OWNERS["controller"] if node in announced)
+    values = announced[truth_owner].flat()
+    values.update(
+        {key: value for key, value in announced[controller_owner].flat().items() if key.startswith("controller.")}
+    )
+    for node, node_params in sorted(announced.items()):
+        if node == truth_owner:
+            continue
+        # controller.* is only the controller's business; the rest should agree with the plant
+        differing = [
+            f"{key} {value!r} ({truth_owner}: {values[key]!r})"
+            for key, value in node_params.flat().items()
+            if not key.startswith("controller.") and value != values[key]
+        ]
+        if differing:
+            shown = ", ".join(differing[:4]) + (f" and {len(differing) - 4} more" if len(differing) > 4 else "")
+            notes.append(f"{node} ran with other parameters than {truth_owner}: {shown}; analysed with {truth_owner}'s")
+    if recorder is not None:
+        differing = sorted(key for key, value in recorder.flat().items() if values.get(key, value) != value)
+        if differing:
+            shown = ", ".join(differing[:5]) + (f" and {len(differing) - 5} more" if len(differing) > 5 else "")
+            notes.append(f"the recorder's parameters differ from the nodes' in {shown} (analysed with the nodes')")
+    base = announced[truth_owner]
+    return replace(base.with_values(**values), source=base.source)
 
 
 def unique_names(runs: list[Run]) -> None:

@@ -66,6 +66,7 @@ from halfcar_ros.topics import (
     CLOCK_TYPE,
     FLOAT64_MULTI_ARRAY,
     LAYOUTS,
+    STRING_TYPE,
     TopicLayout,
     decode_float64_multi_array,
     layout_for_label,
@@ -73,7 +74,6 @@ from halfcar_ros.topics import (
 
 U8Array = npt.NDArray[np.uint8]
 PROVISIONAL_MARK = "# PROVISIONAL"
-STRING_TYPE = "std_msgs/msg/String"
 
 
 @dataclass

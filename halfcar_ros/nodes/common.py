@@ -74,11 +74,12 @@ from halfcar_ros.core.params import (
     Params,
     ParamSpec,
     ParamValue,
+    dump_params_yaml,
     params_from_mapping,
     read_params_file,
 )
 from halfcar_ros.nodes.middleware import profile_limit_warning, use_halfcar_dds_profile
-from halfcar_ros.topics import GRAPH_QOS, LAYOUTS, FloatArray, TopicLayout
+from halfcar_ros.topics import GRAPH_QOS, LAYOUTS, PARAMETERS_TOPIC, FloatArray, TopicLayout
 
 #: Exit codes: bad input (parameters, files) as argparse uses; a run that failed.
 EXIT_OK = 0
@@ -619,6 +620,8 @@ def make_node_class() -> type:
         SIM_TIME_FROM_STATE = True
         #: realtime: busy-wait this long before each tick of the RateLoop (0: sleep only).
         BUSY_WAIT_S = 0.0
+        #: publish this node's parameters once on ``topics.PARAMETERS_TOPIC`` (the graph's four nodes).
+        ANNOUNCES_PARAMETERS = False
 
         def __init__(
             self,
@@ -650,6 +653,8 @@ def make_node_class() -> type:
             self.extra: dict[str, Any] = {}
             self._pubs: list[Pub] = []
             self._status = self.create_publisher(String, STATUS_TOPIC, 100)
+            if self.ANNOUNCES_PARAMETERS:
+                self.announce_parameters()
             self._status_sent = 0
             self._last_k: dict[str, int] = {}
             self.rate_loop: RateLoop | None = None
@@ -799,6 +804,18 @@ def make_node_class() -> type:
             if n <= 3 or n % 1000 == 0:
                 self.log("warning", f"rejected message ({reason}, #{n}): {detail}")
                 self.status("rejected", reason=reason, count=n, detail=detail)
+
+        def announce_parameters(self) -> None:
+            """Publish this node's effective core parameters on ``PARAMETERS_TOPIC`` (latched; see topics.py)."""
+            from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+            qos = QoSProfile(
+                depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+            )
+            pub = Pub(self.create_publisher(String, PARAMETERS_TOPIC, qos))
+            self._pubs.append(pub)  # the end of the run waits for its acknowledgement too
+            body = {"node": self.get_name(), "params_yaml": dump_params_yaml(self.params)}
+            pub.publisher.publish(String(data=json.dumps(body)))
 
         def status(self, event: str, **fields: Any) -> None:
             """Publish one status event (JSON) on /halfcar/status."""

@@ -37,6 +37,7 @@ class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
     """Answers ``/halfcar/state`` k with ``/halfcar/command`` k and ``/halfcar/controller_state`` k."""
 
     NODE_NAME = "controller"
+    ANNOUNCES_PARAMETERS = True
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)

@@ -96,6 +96,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
     """The plant: owns time in lockstep, a precise wall-clock loop in realtime."""
 
     NODE_NAME = "plant_simulator"
+    ANNOUNCES_PARAMETERS = True
     USE_SIM_TIME_IN_LOCKSTEP = False
     BUSY_WAIT_S = 0.0003
 

@@ -36,6 +36,7 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
     """Answers each ``/halfcar/state`` row with a ``/halfcar/power`` row."""
 
     NODE_NAME = "power_monitor"
+    ANNOUNCES_PARAMETERS = True
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)

@@ -60,7 +60,15 @@ from halfcar_ros.nodes.common import (
     run_node,
     take_messages,
 )
-from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, STATE
+from halfcar_ros.topics import (
+    CLOCK_TOPIC,
+    CLOCK_TYPE,
+    FLOAT64_MULTI_ARRAY,
+    LAYOUTS,
+    PARAMETERS_TOPIC,
+    STATE,
+    STRING_TYPE,
+)
 
 #: The recorder's own parameters (not physics): registered as its node-local parameters.
 RECORDER_PARAMS: tuple[ParamSpec, ...] = (
@@ -174,6 +182,9 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 self._pending[topic] = ReaderOrderGate(self, topic)
             else:
                 self._subscribe(topic, msgtype, qos_for(self.mode))
+        if self.wants(PARAMETERS_TOPIC):
+            # at start, transient local: each node's one message, however late this recorder matches it
+            self._subscribe(PARAMETERS_TOPIC, STRING_TYPE, self._latched_qos())
         self.discover()
         self._gate_timer: Any = None
         self._gate_started = time.monotonic()
@@ -265,6 +276,18 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
             if topic in self._subs or topic in self._pending or not self.wants(topic) or not types:
                 continue  # (open_gates subscribes the pending ones)
             self._subscribe(topic, types[0], self._adapted_qos(topic))
+
+    @staticmethod
+    def _latched_qos() -> Any:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        # one sample per writer; the reader keeps many: several nodes' samples can arrive between two takes
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=100,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
 
     def _adapted_qos(self, topic: str) -> Any:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -57,6 +57,7 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
     """Publishes the ROAD rows of the run, :data:`LEAD` steps ahead of the plant."""
 
     NODE_NAME = "road_profile"
+    ANNOUNCES_PARAMETERS = True
     #: lockstep: the ROS clock follows the plant's /clock (rclpy's TimeSource), not the states
     SIM_TIME_FROM_STATE = False
 

@@ -263,9 +263,15 @@ def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
 
 
 def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None:
-    """With the recorder: the bag (read back by the bag reader) holds exactly the offline run."""
+    """With the recorder: the bag (read back by the bag reader) holds exactly the offline run.
+
+    With two node-specific overrides (the plant's mass, the controller's initial estimate), which the
+    recorder is not given: the offline run with both equals the graph, and analysis takes each
+    from the node that ran with it (``/halfcar/parameters``), not from the recorder's parameters.
+    """
+    from halfcar_ros.analysis.runs import load_run
     from halfcar_ros.bag.reader import load_bag
-    from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD
+    from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, PARAMETERS_TOPIC, POWER, ROAD
 
     out = tmp_path / "bag"
     result = subprocess.run(
@@ -273,6 +279,7 @@ def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None
             *_run_graph(),
             "--params", str(CONFIG), "--controller", "conventional", "--mode", "lockstep", "--duration", "1",
             "--out", str(out), "--domain-id", "83", "--record", "--quiet",
+            "-p", "plant_simulator:vehicle.M:=1300.0", "-p", "controller:controller.M_hat_0:=1200.0",
         ],
         capture_output=True,
         text=True,
@@ -281,9 +288,22 @@ def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None
     assert result.returncode == 0, result.stdout + result.stderr
     assert (out / "metadata.yaml").is_file() and (out / "logs" / "summary.json").is_file()
     bag = load_bag(out)
-    reference = simulate(load_params(CONFIG, overrides={"sim.duration": 1.0, "controller.algorithm": "conventional"}))
+    overrides = {"sim.duration": 1.0, "controller.algorithm": "conventional", "vehicle.M": 1300.0}
+    reference = simulate(load_params(CONFIG, overrides={**overrides, "controller.M_hat_0": 1200.0}))
     for layout in (ROAD, STATE, COMMAND, CONTROLLER_STATE, POWER):
         got = bag.rows[layout.name]
         want = reference.topics[layout.name]
         assert got.shape == want.shape, layout.name
         np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9, err_msg=layout.name)
+    announced = [json.loads(text) for text in bag.topics[PARAMETERS_TOPIC]["data"]]
+    assert sorted(body["node"] for body in announced) == [
+        "controller",
+        "plant_simulator",
+        "power_monitor",
+        "road_profile",
+    ]
+    run = load_run(out)
+    assert run.params.vehicle.M == 1300.0 and run.params.controller.M_hat_0 == 1200.0
+    assert run.controller == "conventional"
+    assert any("recorder's parameters differ" in note and "vehicle.M" in note for note in run.notes), run.notes
+    assert any(note.startswith("controller ran with other parameters") for note in run.notes), run.notes
