@@ -160,6 +160,10 @@ def bag_files(path: str | os.PathLike[str]) -> tuple[Path, dict[str, Any], list[
         raise BagError(p, "no such bag (neither a bag directory nor an .mcap file)")
     meta_path = p / "metadata.yaml"
     if not meta_path.is_file():
+        if (p / "summary.json").is_file() and not any(p.glob("*.mcap")):
+            raise BagError(
+                p, "a run_graph folder with no bag (run with --no-record?): only logs and summaries, nothing to analyse"
+            )
         raise BagError(p, "no metadata.yaml: not a complete rosbag2 bag (a crashed recording? run bag_repair)")
     text = meta_path.read_text(encoding="utf-8")
     if text.startswith(PROVISIONAL_MARK):

@@ -230,13 +230,18 @@ class Proc:
         return self._teardown_verdict
 
     def error_line(self) -> str:
-        """The node's error: its last line with 'error' in it, else its last non-empty line."""
+        """The node's error: its last ERROR/FATAL log line, else its last line with 'error' in it
+        (a Python traceback's exception, say), else its last non-empty line."""
         try:
             lines = [ln.strip() for ln in self.log_path.read_text("utf-8", "replace").splitlines() if ln.strip()]
         except OSError:
             return "(no log)"
+        for marker in ("[ERROR]", "[FATAL]"):
+            for line in reversed(lines):
+                if line.startswith(marker):
+                    return line
         for line in reversed(lines):
-            if "error" in line.lower():
+            if "error" in line.lower() and not line.startswith("[INFO]"):
                 return line
         return lines[-1] if lines else "(no output)"
 

@@ -81,6 +81,8 @@ HalfcarNode = make_node_class()
 #: A validated ROAD or COMMAND row as Python floats (``Codec.decode_values``).
 Row = tuple[float, ...]
 
+#: Before the start, the plant says what it is still waiting for every this many seconds.
+WAITING_REPORT_S = 5.0
 #: lockstep: period of the steady timer that polls the road while the plant waits for a row [s].
 ROAD_WAIT_POLL_S = 0.001
 #: lockstep start-up: how long after road row 0 the plant waits for the rest of the preload before
@@ -120,6 +122,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.state_published = False
         self.started = False
         self.wall_start_wait = time.monotonic()
+        self._next_waiting_report = WAITING_REPORT_S
         self.last_progress = time.monotonic()
         self.road_sub = self.polled_subscription(ROAD, self.on_road, values=True)
         self.command_sub = self.subscribe(COMMAND, self.on_command, values=True)
@@ -199,6 +202,19 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 f"({ROAD_PRELOAD_WAIT_S:g} s after row 0; the road source sends no preload)",
             )
         return True
+
+    def report_waiting(self, now: float, mode: str) -> None:
+        """Before the start: every :data:`WAITING_REPORT_S` one line saying what is missing; the
+        error after :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`."""
+        waited = now - self.wall_start_wait
+        if waited > STARTUP_TIMEOUT_S:
+            self.fail(f"{mode} start-up: waited {STARTUP_TIMEOUT_S:g} s for {self.waiting_for()}")
+        elif waited >= self._next_waiting_report:
+            self._next_waiting_report += WAITING_REPORT_S
+            self.log(
+                "info",
+                f"waiting {waited:.0f} s for {self.waiting_for()} (gives up after {STARTUP_TIMEOUT_S:g} s)",
+            )
 
     def waiting_for(self) -> str:
         missing = []
@@ -306,8 +322,8 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         now = time.monotonic()
         if not self.started:
             self.pump()
-            if not self.started and now - self.wall_start_wait > STARTUP_TIMEOUT_S:
-                self.fail(f"lockstep start-up: waited {STARTUP_TIMEOUT_S:g} s for {self.waiting_for()}")
+            if not self.started:
+                self.report_waiting(now, "lockstep")
             return
         if not self.state_published:
             self.publish_clock()  # waiting for a road row: tell road_profile where the plant is
@@ -316,7 +332,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             if not self.state_published:
                 what = f"road row {k} on {ROAD.name} (is road_profile running?)"
             else:
-                what = f"the command of step {k} on {COMMAND.name} (is the controller running?)"
+                what = f"command for step {k} on {COMMAND.name} (is the controller running?)"
             self.fail(
                 f"lockstep timeout: no {what} within sim.lockstep_timeout = {self.params.sim.lockstep_timeout:g} s "
                 f"(t = {self.runner.t:.4f} s, step {k} of {self.n_steps})"
@@ -328,8 +344,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             return False
         if not self.started:
             if not self.peers_ready():
-                if time.monotonic() - self.wall_start_wait > STARTUP_TIMEOUT_S:
-                    self.fail(f"realtime start-up: waited {STARTUP_TIMEOUT_S:g} s for {self.waiting_for()}")
+                self.report_waiting(time.monotonic(), "realtime")
                 return False
             self.start()
         runner = self.runner

@@ -313,6 +313,12 @@ CASES: dict[str, Case] = {
         ["{dir}/bag", "no metadata.yaml", "run bag_repair"],
         setup=lambda d: ((d / "bag").mkdir(), (d / "bag" / "bag_0.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(64))),
     ),
+    "analyze_a_run_without_a_bag": Case(
+        "analyze",
+        ["{dir}/run", *OUT],
+        ["{dir}/run", "no bag (run with --no-record?)", "nothing to analyse"],
+        setup=lambda d: ((d / "run").mkdir(), (d / "run" / "summary.json").write_text("{}")),
+    ),
     "bag_repair_not_a_bag": Case("bag_repair", ["{dir}/nobag"], ["{dir}/nobag", "not a bag directory"]),
     "bag_repair_garbage_mcap": Case(
         "bag_repair",

@@ -201,6 +201,27 @@ def test_a_node_whose_teardown_hung_after_reporting_success_does_not_fail_the_ru
         ]
 
 
+@pytest.mark.parametrize(
+    ("lines", "expected"),
+    [
+        (  # the node's ERROR line, not the summary line after it (which mentions the error too)
+            [
+                "[ERROR] [1.0] [plant_simulator]: lockstep timeout: no command for step 7",
+                "[INFO] [1.1] [plant_simulator]: summary: steps 7, error lockstep timeout",
+            ],
+            0,
+        ),
+        (["[INFO] [1.0] [controller]: start", "Traceback (most recent call last):", "RuntimeError: boom"], 2),
+        (["[INFO] [1.0] [controller]: start", "killed"], 1),
+    ],
+)
+def test_the_error_line_of_a_failed_node(tmp_path: Path, lines: list[str], expected: int) -> None:
+    proc = _fake_node(tmp_path, "node", None, lines, 1)
+    proc.popen.wait(timeout=30)
+    proc.log.close()
+    assert proc.error_line() == lines[expected]
+
+
 def test_a_recorder_that_fails_fails_the_run(tmp_path: Path) -> None:
     """The recorder is not waited for, but its failure (e.g. the disk filled up) is the run's failure."""
     plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
