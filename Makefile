@@ -14,6 +14,8 @@ export MPLBACKEND := Agg
 
 SCENARIO ?= seed
 MODE     ?= lockstep
+# runs/demo for the default demo; runs/demo_<scenario>_<mode> for any other, so one demo never replaces another
+DEMO_OUT ?= runs/$(if $(and $(filter seed,$(SCENARIO)),$(filter lockstep,$(MODE))),demo,demo_$(basename $(notdir $(SCENARIO)))_$(MODE))
 SOURCES  := $(shell find halfcar_ros config -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.csv' \) 2>/dev/null) setup.py setup.cfg package.xml
 
 .PHONY: setup build demo test bench clean
@@ -24,7 +26,8 @@ $(STAMP): requirements.txt requirements-test.txt
 	echo "[setup] creating $(VENV) with $$python_exe ($$($$python_exe --version))"; \
 	[ -x $(PY) ] || $$python_exe -m venv $(VENV) || { echo "error: '$$python_exe -m venv' failed; on Debian install python3-venv" >&2; exit 1; }
 	@echo "[setup] installing pinned packages (requirements.txt, requirements-test.txt)"
-	@$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt -r requirements-test.txt 2>&1 | grep -v "^WARNING: Location" || true
+	@$(PY) -m pip install --disable-pip-version-check --progress-bar off -r requirements.txt -r requirements-test.txt 2>&1 \
+	    | grep --line-buffered -E "^(Collecting|Installing|Successfully|ERROR)" || true
 	@$(PY) -c "import rclpy, std_msgs.msg, numpy, mcap, rosbags, matplotlib" || { echo "error: the virtual environment is incomplete; remove .venv and run make again" >&2; exit 1; }
 	@touch $(STAMP)
 
@@ -38,7 +41,7 @@ $(BUILT): $(STAMP) $(SOURCES)
 
 demo: $(BUILT)
 	@source $(VENV)/bin/activate && source install/setup.bash && \
-	    python -m halfcar_ros.cli.demo --scenario "$(SCENARIO)" --mode "$(MODE)" --out runs/demo
+	    python -m halfcar_ros.cli.demo --scenario "$(SCENARIO)" --mode "$(MODE)" --out "$(DEMO_OUT)"
 
 test: $(BUILT)
 	@source $(VENV)/bin/activate && source install/setup.bash && \

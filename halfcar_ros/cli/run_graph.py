@@ -293,7 +293,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--mode", choices=MODES, help="sim.mode (default: the params file's)")
     parser.add_argument("--duration", type=float, help="sim.duration [s] (default: the params file's)")
     parser.add_argument("--out", required=True, help="output folder (must not exist)")
-    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the run (default: from the pid, 50..99)")
+    parser.add_argument(
+        "--domain-id",
+        type=int,
+        help="ROS_DOMAIN_ID of the run (default: $HALFCAR_DOMAIN_ID, else from the pid, 50..99; an exported "
+        "ROS_DOMAIN_ID is not used: every run gets its own)",
+    )
     parser.add_argument(
         "-p",
         "--param",
