@@ -40,10 +40,17 @@ def resolve_params(args: argparse.Namespace) -> Params:
 
 
 def _progress_printer(label: str, duration: float) -> ProgressCallback:
+    """On a terminal one line rewritten in place; otherwise (a log file, a pipe) whole lines."""
+    on_terminal = sys.stderr.isatty()
+    tenths_shown = [-1]  # not on a terminal: a line per tenth of the run
+
     def progress(k: int, n: int) -> None:
-        sys.stderr.write(f"\r[simulate] {label}: t = {duration * k / max(n, 1):6.2f} / {duration:.2f} s")
-        if k == n:
-            sys.stderr.write("\n")
+        text = f"[simulate] {label}: t = {duration * k / max(n, 1):6.2f} / {duration:.2f} s"
+        if on_terminal:
+            sys.stderr.write("\r" + text + ("\n" if k == n else ""))
+        elif (tenth := 10 * k // max(n, 1)) != tenths_shown[0]:
+            tenths_shown[0] = tenth
+            sys.stderr.write(text + "\n")
         sys.stderr.flush()
 
     return progress

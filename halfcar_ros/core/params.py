@@ -148,8 +148,23 @@ def _fmt(x: float) -> str:
 
 
 def _closest(name: str, candidates: tuple[str, ...] | list[str]) -> str | None:
-    match = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
-    return match[0] if match else None
+    """The candidate ``name`` was probably meant to be: the only one of its section whose last part
+    starts ``name``'s or is started by it, ignoring case (``vehicle.Mass`` -> ``vehicle.M``), else
+    the closest spelling in its section, else anywhere."""
+    pool = list(candidates)
+    section, _, leaf = name.rpartition(".")
+    same = [c for c in pool if c.rpartition(".")[0] == section]
+    typed = leaf.lower()
+    prefixed = [
+        c for c in same if (last := c.rpartition(".")[2].lower()) and (typed.startswith(last) or last.startswith(typed))
+    ]
+    if len(prefixed) == 1 and typed:
+        return prefixed[0]
+    for group in (same, pool):
+        match = difflib.get_close_matches(name, group, n=1, cutoff=0.5)
+        if match:
+            return match[0]
+    return None
 
 
 def _positive(name: str, default: float, unit: str, description: str, **kw: Any) -> ParamSpec:
