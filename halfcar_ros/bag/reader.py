@@ -429,14 +429,15 @@ def load_bag(
     path: str | os.PathLike[str],
     topics: list[str] | None = None,
     allow_incomplete: bool = False,
-    verify_crc: bool = False,
+    verify_crc: bool = True,
 ) -> Bag:
     """Load a bag directory (or one ``.mcap`` file) into numpy arrays per topic and field.
 
     ``topics`` restricts decoding to those topics.  A bag whose recording was cut short raises
     :class:`BagError` (run ``bag_repair``) unless ``allow_incomplete`` (then only the complete
-    chunks are read; the metadata may be provisional).  ``verify_crc`` checks every chunk's CRC
-    (about a third slower; off by default, as in rosbags).
+    chunks are read; the metadata may be provisional).  ``verify_crc`` (default on, as in the
+    ``mcap`` reader and rosbags) checks every chunk's CRC: a corrupt chunk is a :class:`BagError`,
+    never numbers read from damaged bytes.
     """
     try:
         bag_dir, info, files = bag_files(path)
@@ -504,6 +505,52 @@ def _load_file(
             raise BagError(file, str(exc)) from None
 
 
+def _checked_records(chunk: Any, source: Path, start: int) -> bytes:
+    """A chunk's decompressed records, after its CRC (if it has one) was checked."""
+    try:
+        records: bytes = chunk.decompressed()
+    except McapFormatError as exc:
+        raise BagError(source, str(exc)) from None
+    if chunk.uncompressed_crc and zlib.crc32(records) != chunk.uncompressed_crc:
+        raise BagError(source, f"chunk at byte {start - 9}: CRC mismatch (corrupt file)")
+    return records
+
+
+def verify_bag(path: str | os.PathLike[str]) -> int:
+    """Check that every MCAP file of a bag is complete and every chunk's CRC matches; the number of
+    chunks checked.  :class:`BagError` (one line) otherwise: for a player, before it publishes anything."""
+    _bag_dir, _info, files = bag_files(path)
+    checked = 0
+    for file in files:
+        with open(file, "rb") as f:
+            if os.fstat(f.fileno()).st_size == 0:
+                raise BagError(file, "empty MCAP file")
+            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        try:
+            buf = memoryview(mm)
+            try:
+                result = scan(buf)
+            except McapFormatError as exc:
+                raise BagError(file, str(exc)) from None
+            if not result.has_footer:
+                raise BagError(file, "MCAP file has no footer (the recording was cut short); run bag_repair on the bag")
+            for opcode, start, end in result.records:
+                if opcode == OP_CHUNK:
+                    try:
+                        chunk = parse_chunk(buf[start:end])
+                    except (IndexError, struct.error, UnicodeDecodeError, McapFormatError) as exc:
+                        raise BagError(file, f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+                    _checked_records(chunk, file, start)
+                    checked += 1
+            del buf
+        finally:
+            try:
+                mm.close()
+            except BufferError:
+                pass
+    return checked
+
+
 def iter_raw_messages(
     path: str | os.PathLike[str], topics: Sequence[str] | None = None
 ) -> Iterator[tuple[str, int, bytes]]:
@@ -563,7 +610,7 @@ def _stream_file(buf: memoryview, file: Path, wanted: set[str] | None) -> Iterat
             chunk = parse_chunk(content)
             first = chunk.start_time
             ordinal += 1
-            batch = take(memoryview(chunk.decompressed()), ordinal)
+            batch = take(memoryview(_checked_records(chunk, file, start)), ordinal)
         elif opcode == OP_MESSAGE:
             ordinal += 1
             batch = take(buf[start - 9 : end], ordinal)

@@ -280,6 +280,13 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
         else:
             rec = _Recovered()
             rep.incomplete_bytes = rep.size
+    if rep.complete and rep.bad_chunks:
+        # a finished file with damaged chunks is corruption, not a recording cut short: leave it as it is
+        raise BagError(
+            file,
+            f"complete MCAP file with {rep.bad_chunks} corrupt chunk(s) (CRC mismatch or undecodable): "
+            "the data are damaged, not cut short, and bag_repair cannot restore them; nothing changed",
+        )
     kept = [m for m in rec.messages if m[0] in rec.channels]
     rep.orphans = len(rec.messages) - len(kept)
     rep.messages = len(kept)

@@ -608,6 +608,9 @@ class FaultInjector:
                 graph.append(new)
                 entry["pid"] = new.popen.pid
             self.done.append(entry)
+            what = {"kill": "SIGKILL", "restart": "restart"}.get(fault.action, fault.action)
+            detail = f" (pid {entry['pid']})" if "pid" in entry else f" ({entry.get('note', '')})"
+            print(f"[run_graph] fault: {what} {fault.node}{detail} {elapsed:.2f} s after the plant started", flush=True)
 
 
 def supervise(

@@ -60,7 +60,7 @@ from pathlib import Path
 from typing import Any
 
 from halfcar_ros.bag.metadata import CLOCK_QOS, QosProfile, parse_qos, topics_from_metadata
-from halfcar_ros.bag.reader import bag_files, iter_raw_messages, load_bag
+from halfcar_ros.bag.reader import bag_files, iter_raw_messages, load_bag, verify_bag
 from halfcar_ros.bag.writer import BagError
 from halfcar_ros.core.params import (
     ROS_BUILTIN_PARAMETERS,
@@ -419,6 +419,7 @@ class BagPlayerNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.ack_timeout = float(local.get("ack_timeout", 5.0))  # type: ignore[arg-type]
         try:
             self.index = index_bag(self.bag_arg)
+            verify_bag(self.bag_arg)  # complete, every chunk's CRC: never play damaged bytes, fail before the start
         except BagError as exc:
             raise ParamError(exc.source, "bag", exc.message) from None
         known = self.index.topics

@@ -815,7 +815,7 @@ def make_node_class() -> type:
             pub = Pub(self.create_publisher(String, PARAMETERS_TOPIC, qos))
             self._pubs.append(pub)  # the end of the run waits for its acknowledgement too
             body = {"node": self.get_name(), "params_yaml": dump_params_yaml(self.params)}
-            pub.publisher.publish(String(data=json.dumps(body)))
+            pub.publish(String(data=json.dumps(body)))
 
         def status(self, event: str, **fields: Any) -> None:
             """Publish one status event (JSON) on /halfcar/status."""

@@ -210,8 +210,12 @@ def test_string_topics_are_decoded_and_their_definition_is_looked_up(tmp_path):
     assert got == texts
 
 
-def test_corrupt_chunk_is_detected_with_verify_crc(tmp_path, make_reference):
+def test_a_corrupt_chunk_is_an_error_for_the_loader_the_player_and_bag_repair(tmp_path, make_reference):
+    """One flipped byte in a chunk: never numbers read from damaged bytes, and nothing "repaired"."""
     import shutil
+
+    from halfcar_ros.bag.reader import iter_raw_messages, verify_bag
+    from halfcar_ros.bag.repair import repair_bag
 
     ref = make_reference(tmp_path / "c", n=40, chunk_size=4096)
     bad = tmp_path / "bad"
@@ -219,9 +223,16 @@ def test_corrupt_chunk_is_detected_with_verify_crc(tmp_path, make_reference):
     data = bytearray((bad / "c_0.mcap").read_bytes())
     data[len(data) // 3] ^= 0xFF  # inside a chunk's message data
     (bad / "c_0.mcap").write_bytes(bytes(data))
-    with pytest.raises(BagError, match="CRC"):
-        load_bag(bad, verify_crc=True)
-    assert load_bag(ref.path, verify_crc=True).message_count == len(ref.order)
+    for read in (load_bag, verify_bag, lambda path: list(iter_raw_messages(path))):
+        with pytest.raises(BagError, match="CRC mismatch"):
+            read(bad)
+    before = {p.name: p.read_bytes() for p in bad.iterdir()}
+    with pytest.raises(BagError, match="corrupt chunk"):
+        repair_bag(bad)
+    assert {p.name: p.read_bytes() for p in bad.iterdir()} == before
+    assert load_bag(ref.path).message_count == len(ref.order)
+    assert verify_bag(ref.path) >= 2
+    assert load_bag(bad, verify_crc=False).message_count == len(ref.order)  # opting out reads the bytes as they are
 
 
 def test_benchmark_runs_and_reports_rates():

@@ -64,6 +64,23 @@ def _params(name: str = "params.yaml") -> list[str]:
     return ["--params", "{dir}/" + name]
 
 
+def _corrupt_bag(folder: Path) -> None:
+    """A small finished bag in ``folder/bag`` with one byte of a chunk flipped."""
+    import numpy as np
+
+    from halfcar_ros.bag.record import write_topic_rows
+    from halfcar_ros.topics import STATE
+
+    rows = np.zeros((200, STATE.size))
+    rows[:, 0] = np.arange(200) * 1e-3
+    rows[:, 1] = np.arange(200)
+    write_topic_rows(folder / "bag", {STATE.name: rows})
+    mcap = next((folder / "bag").glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    mcap.write_bytes(bytes(data))
+
+
 def _node(name: str = "params.yaml") -> list[str]:
     return ["--ros-args", "--params-file", "{dir}/" + name]
 
@@ -296,6 +313,15 @@ CASES: dict[str, Case] = {
         "bag_player",
         ["--ros-args", "-p", "bag:={dir}/nobag"],
         ["{dir}/nobag", "'bag'", "no such bag", "neither a bag directory nor an .mcap file"],
+    ),
+    "bag_player_corrupt_bag": Case(
+        "bag_player",
+        ["--ros-args", "-p", "bag:={dir}/bag"],
+        ["{dir}/bag", "'bag'", "CRC mismatch (corrupt file)"],
+        setup=_corrupt_bag,
+    ),
+    "analyze_corrupt_bag": Case(
+        "analyze", ["{dir}/bag", *OUT], ["{dir}/bag", "CRC mismatch (corrupt file)"], setup=_corrupt_bag
     ),
     "bag_player_negative_rate": Case(
         "bag_player",

@@ -130,7 +130,7 @@ def test_silent_controller_ends_the_lockstep_run_after_the_timeout() -> None:
     plant, states = _run(overrides, domain=66, silent_from=20, timeout_s=30)
     elapsed = time.monotonic() - started
     assert plant.exit_code == 1
-    assert "lockstep timeout" in plant.error and "command of step 20" in plant.error, plant.error
+    assert "lockstep timeout" in plant.error and "command for step 20" in plant.error, plant.error
     assert "sim.lockstep_timeout = 0.5 s" in plant.error
     assert states.shape[0] == 21  # states 0..20 were published, nothing after
     assert elapsed < 15
