@@ -10,16 +10,22 @@ PNG figures.
 
 Output folder: created if missing.  An existing, non-empty ``--out`` is refused (exit 2) unless
 ``--force`` is given; ``--force`` overwrites the files this tool writes and leaves anything else in
-the folder alone.  A missing bag or a file that is not a bag: one line on stderr, exit 2.  Progress
+the folder alone.  A missing bag or a file that is not a bag: one line on stderr, exit 2.  So is a
+run that did not complete (states missing, or its ``run_graph`` summary says it failed), unless
+``--partial``: then it is analysed as recorded, with a note and a warning line.  Progress
 lines go to stderr (``--quiet`` silences them); the claim verdicts are printed on stdout.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ParamError
@@ -32,7 +38,35 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--force", action="store_true", help="write into an existing non-empty --out")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument(
+        "--partial",
+        action="store_true",
+        help="analyse runs that did not complete (a failed or interrupted run) too, each with a note",
+    )
     return parser
+
+
+def incomplete_reason(bag: str, run_: Any) -> str | None:
+    """Why a run is not a complete run of its parameters, or None: its states must be k = 0..N with
+    none missing, and a ``run_graph`` summary beside the bag (``logs/summary.json``) must say ok."""
+    reasons = []
+    k = np.asarray(run_.topics["/halfcar/state"].get("k", ()), dtype=np.float64)
+    # without recorded parameters (analysed with the defaults) the number of steps is not known
+    n = run_.params.sim.steps if run_.params.source != "<defaults>" else (int(k.max()) if k.size else 0)
+    have = int(np.unique(k).size)
+    if have != n + 1 or (k.size and (k.min() != 0 or k.max() != n)):
+        last = f"{k.max():g} (t = {k.max() * run_.params.sim.dt:.4g} s)" if k.size else "none"
+        reasons.append(f"{have} of its {n + 1} states (last step {last})")
+    for summary in (Path(bag) / "logs" / "summary.json", Path(bag).parent / "logs" / "summary.json"):
+        if summary.is_file():
+            try:
+                verdict = json.loads(summary.read_text(encoding="utf-8")).get("run", {})
+            except (OSError, ValueError):
+                break
+            if verdict.get("ok") is False:
+                reasons.append(f"run_graph reported: {verdict.get('error')}")
+            break
+    return "; ".join(reasons) or None
 
 
 def check_out_dir(out: Path, force: bool) -> None:
@@ -72,6 +106,12 @@ def run(argv: list[str] | None = None) -> int:
             ) from None
         if "/halfcar/state" not in run_.topics:
             raise UsageError(f"bag '{bag}': has no /halfcar/state topic (topics: {', '.join(run_.topics) or 'none'})")
+        reason = incomplete_reason(bag, run_)
+        if reason is not None:
+            if not args.partial:
+                raise UsageError(f"bag '{bag}': not a complete run: {reason}; analyse it anyway with --partial")
+            run_.notes.append(f"INCOMPLETE RUN, analysed as recorded (--partial): {reason}")
+            print(f"analyze: warning: bag '{bag}': not a complete run: {reason}", file=sys.stderr, flush=True)
         runs.append(run_)
     unique_names(runs)
     try:

@@ -70,3 +70,37 @@ def test_a_bag_without_parameters_is_analysed_with_defaults_and_says_so(tmp_path
     assert exit_info.value.code == 0
     doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert any("defaults" in note for note in doc["runs"]["passive"]["notes"])
+
+
+def test_an_incomplete_run_is_refused_unless_partial_and_then_marked(tmp_path: Path, runs, capsys) -> None:
+    """The states of a 3 s run that stop at 1.2 s (a run cut short): exit 2 and one line; --partial
+    analyses it with a note and a warning.  A run_graph summary saying the run failed counts too."""
+    from halfcar_ros.bag.metadata import run_custom_data
+    from halfcar_ros.bag.record import write_topic_rows
+    from halfcar_ros.cli.analyze import main
+    from halfcar_ros.core.params import dump_params_yaml
+
+    result, p = runs["composite"]
+    custom = run_custom_data(params_yaml=dump_params_yaml(p), controller="composite", mode="lockstep", road="sine")
+    cut = {topic: rows[rows[:, 1] <= 1200] for topic, rows in result.topics.items()}
+    bag = write_topic_rows(tmp_path / "cut", cut, custom)
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(bag), "--out", str(tmp_path / "out"), "--no-figures", "--quiet"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "not a complete run: 1201 of its 3001 states (last step 1200" in err, err
+    assert "--partial" in err and not (tmp_path / "out").exists()
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(bag), "--out", str(tmp_path / "out"), "--no-figures", "--quiet", "--partial"])
+    assert exit_info.value.code == 0
+    assert "warning" in capsys.readouterr().err
+    notes = json.loads((tmp_path / "out" / "metrics.json").read_text())["runs"]["composite"]["notes"]
+    assert any(note.startswith("INCOMPLETE RUN") for note in notes), notes
+
+    whole = write_topic_rows(tmp_path / "whole", result.topics, custom)
+    (whole / "logs").mkdir()
+    (whole / "logs" / "summary.json").write_text(json.dumps({"run": {"ok": False, "error": "controller exited"}}))
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(whole), "--out", str(tmp_path / "out2"), "--no-figures", "--quiet"])
+    assert exit_info.value.code == 2
+    assert "run_graph reported: controller exited" in capsys.readouterr().err
