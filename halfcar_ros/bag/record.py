@@ -10,6 +10,7 @@ version, the parameters (params-file YAML), the controller, the mode and the roa
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -88,7 +89,11 @@ def write_topic_rows(
 
 
 def write_run(result: RunResult, out: str | os.PathLike[str], mode: str = "offline") -> Path:
-    """Record an offline :class:`~halfcar_ros.core.simulation.RunResult` to the bag directory ``out``."""
+    """Record an offline :class:`~halfcar_ros.core.simulation.RunResult` to the bag directory ``out``.
+
+    All or nothing: interrupted or failing half way (Ctrl-C, a full disk), the folder is removed,
+    so no bag of part of the run is left that looks complete.
+    """
     check_output_dir(out)
     params = result.params
     custom = run_custom_data(
@@ -97,4 +102,8 @@ def write_run(result: RunResult, out: str | os.PathLike[str], mode: str = "offli
         mode=mode,
         road=params.road.type,
     )
-    return write_topic_rows(out, result.topics, custom_data=custom)
+    try:
+        return write_topic_rows(out, result.topics, custom_data=custom)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise

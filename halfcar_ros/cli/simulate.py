@@ -16,6 +16,7 @@ from pathlib import Path
 
 from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ALGORITHMS, Params, ParamValue, load_params
+from halfcar_ros.core.plant import PlantDivergedError
 from halfcar_ros.core.simulation import ProgressCallback, RunResult, simulate
 
 
@@ -67,7 +68,10 @@ def run(argv: list[str] | None = None) -> int:
     if args.duration is not None and args.duration <= 0:
         raise UsageError(f"--duration must be positive, got {args.duration}")
     progress = None if args.quiet else _progress_printer(params.controller.algorithm, params.sim.duration)
-    result = simulate(params, progress=progress)
+    try:
+        result = simulate(params, progress=progress)
+    except PlantDivergedError as exc:
+        raise UsageError(f"{params.source}: {exc}") from None
     if out is not None:
         from halfcar_ros.bag.record import write_run
 

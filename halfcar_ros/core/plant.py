@@ -61,6 +61,16 @@ _ROAD_SIZE = ROAD.size
 #: Names of the 8 state components, MODEL.md order.
 STATE_NAMES: tuple[str, ...] = ("z_c", "z_c_dot", "phi", "phi_dot", "z_f", "z_f_dot", "z_r", "z_r_dot")
 
+#: A state component beyond this (SI: m, m/s, rad, rad/s) means the integration diverged: a
+#: half-car a kilometre off its equilibrium is not a vehicle any more.
+DIVERGENCE_BOUND = 1.0e3
+
+
+class PlantDivergedError(ValueError):
+    """The state left :data:`DIVERGENCE_BOUND` or became non-finite: the parameters make the model or
+    RK4 at this step size unstable.  Raised by :meth:`PlantRunner.advance_values`; the step is undone."""
+
+
 # (z_c, vz, phi, vphi, z_f, vf, z_r, vr, u_f, u_r, z_rf, z_rr, v_rf, v_rr) -> (a_zc, a_phi, a_zf, a_zr)
 AccelFn = Callable[
     [float, float, float, float, float, float, float, float, float, float, float, float, float, float],
@@ -513,7 +523,19 @@ class PlantRunner:
         lim = self._umax
         uf = lim if uf > lim else -lim if uf < -lim else uf
         ur = lim if ur > lim else -lim if ur < -lim else ur
-        self._x = self._step(self._x, uf, ur, r)
+        x = self._step(self._x, uf, ur, r)
+        total = sum(x)
+        if total - total != 0.0 or max(x) > DIVERGENCE_BOUND or min(x) < -DIVERGENCE_BOUND:
+            self._diverged(x)
+        self._x = x
         self._uf = uf
         self._ur = ur
         self._k += 1
+
+    def _diverged(self, x: Sequence[float]) -> None:
+        worst = max(range(len(x)), key=lambda i: abs(x[i]) if x[i] == x[i] else math.inf)
+        raise PlantDivergedError(
+            f"the plant diverged in step {self._k} -> {self._k + 1} (t = {(self._k + 1) * self.h:.6g} s): "
+            f"{STATE_NAMES[worst]} = {x[worst]:.3g} (bound {DIVERGENCE_BOUND:g}); the vehicle parameters and "
+            f"sim.rate_hz = {1.0 / self.h:g} make the model or its RK4 step unstable"
+        )

@@ -72,7 +72,7 @@ from typing import Any
 
 import numpy as np
 
-from halfcar_ros.core.plant import PlantRunner
+from halfcar_ros.core.plant import PlantDivergedError, PlantRunner
 from halfcar_ros.nodes.common import LOCKSTEP_DEPTH, STARTUP_TIMEOUT_S, make_node_class, run_node
 from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, ROAD_PRELOAD_ROWS, STATE, encode_clock
 
@@ -260,7 +260,11 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 return
             road = self.road_rows.pop(k)
             started = time.perf_counter()
-            runner.advance_values(command[2], command[3], road)
+            try:
+                runner.advance_values(command[2], command[3], road)
+            except PlantDivergedError as exc:
+                self.fail(str(exc))
+                return
             self.step_wall_s += time.perf_counter() - started
             self.command = None
             self.state_published = False
@@ -365,10 +369,14 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         command = self.command
         age = t - (command[0] if command is not None else 0.0)
         fallback = age > self.params.sim.command_timeout
-        if fallback or command is None:
-            runner.advance_values(0.0, 0.0, road)
-        else:
-            runner.advance_values(command[2], command[3], road)
+        try:
+            if fallback or command is None:
+                runner.advance_values(0.0, 0.0, road)
+            else:
+                runner.advance_values(command[2], command[3], road)
+        except PlantDivergedError as exc:
+            self.fail(str(exc))
+            return True
         self.ages[k] = age
         if fallback:
             self.fallback_steps += 1

@@ -108,6 +108,12 @@ CASES: dict[str, Case] = {
         ["{dir}/params.yaml", "'vehicle.M'", "write 1100.0", "allowed: a floating-point number > 0 [kg]"],
         {"params.yaml": seed_with("      M: 1100.0", "      M: 1100")},
     ),
+    "simulate_diverging_plant": Case(
+        "simulate",
+        [*_params(), *OUT],
+        ["{dir}/params.yaml", "the plant diverged in step 0 -> 1", "z_f_dot", "sim.rate_hz = 1000"],
+        {"params.yaml": seed_with("      m_f: 80.0", "      m_f: 0.01")},
+    ),
     "simulate_wrong_type_string": Case(
         "simulate",
         [*_params(), *OUT],

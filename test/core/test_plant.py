@@ -532,3 +532,24 @@ def test_hermite_midstep_error_is_fourth_order() -> None:
         assert worst <= bound_coeff * dt**4 * 1.0001
         errs.append(worst)
     assert errs[0] / errs[1] == pytest.approx(16.0, rel=0.05)
+
+
+def test_a_diverging_plant_stops_with_an_error_naming_the_step_and_the_state() -> None:
+    """A 10 g wheel on a 190 kN/m tyre: the wheel hop (~4400 rad/s) is beyond RK4's stability limit
+    at 1 ms (|h w| < 2.8); the first step blows up, and the plant says so instead of publishing it."""
+    from halfcar_ros.core.plant import PlantDivergedError, PlantRunner
+    from halfcar_ros.core.simulation import simulate
+
+    p = defaults().with_values(**{"vehicle.m_f": 0.01, "sim.duration": 1.0})
+    runner = PlantRunner(p)
+    before = runner.state_values(make_road(p).rows(2, p.sim.dt).tolist()[0])
+    with pytest.raises(PlantDivergedError, match=r"diverged in step 0 -> 1 \(t = 0.001 s\): z_f_dot = "):
+        runner.advance_values(0.0, 0.0, make_road(p).rows(2, p.sim.dt).tolist()[0])
+    assert runner.k == 0 and runner.state_values(make_road(p).rows(2, p.sim.dt).tolist()[0]) == before  # undone
+    # a 1 kg wheel: overdamped wheel-hop pole at about -2900 1/s, just beyond RK4's real-axis limit
+    # (h lambda > -2.785) at 1 ms: diverges after tens of steps; at 0.1 ms (-0.29) it does not
+    wheel = p.with_values(**{"vehicle.m_f": 1.0})
+    with pytest.raises(PlantDivergedError, match="z_f_dot"):
+        simulate(wheel)
+    states = simulate(wheel.with_values(**{"sim.rate_hz": 10000.0})).topics["/halfcar/state"]
+    assert np.abs(states[:, 2:10]).max() < 10.0

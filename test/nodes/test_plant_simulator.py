@@ -82,3 +82,14 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
     got = collector.array(STATE.name)
     assert got.shape == reference.shape == (3001, STATE.size)
     np.testing.assert_allclose(got, reference, rtol=0.0, atol=1e-9)
+
+
+def test_a_diverging_plant_node_fails_the_run_with_the_step_and_state_instead_of_publishing_it() -> None:
+    from halfcar_ros.nodes.inprocess import run_inprocess
+
+    result = run_inprocess(str(CONFIG), {"vehicle.m_f": 1.0, "sim.duration": 1.0}, domain_id=DOMAIN + 1, timeout_s=5.0)
+    plant = result.summaries["plant_simulator"]
+    assert result.exit_codes["plant_simulator"] == 1
+    assert "the plant diverged in step 56 -> 57" in plant["error"], plant["error"]
+    states = result.topics[STATE.name]
+    assert states.shape[0] == 57 and np.isfinite(states).all()  # states 0..56, none of the diverged one
