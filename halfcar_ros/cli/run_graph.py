@@ -164,6 +164,23 @@ def parse_fault(action: str, text: str) -> Fault:
     return Fault(action, name, seconds)
 
 
+#: Signals that end a run cleanly (every node stopped, the bag closed, summary.json written).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+_PR_SET_PDEATHSIG = 1
+
+
+def _stop_with_parent() -> None:
+    """In a child, before exec: SIGTERM it when run_graph dies (even by SIGKILL), so no node or
+    recorder outlives the run (the children are in sessions of their own, away from the terminal's
+    signals).  Linux only; elsewhere nothing happens."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
 def hung_in_teardown(log_text: str) -> bool:
     """Whether a node's log shows its teardown watchdog ending it, after its summary line."""
     at = log_text.rfind("summary: ")
@@ -392,6 +409,10 @@ def main_impl(argv: list[str] | None = None) -> int:
     params_file = Path(args.params).resolve()
     if args.fifo_priority is not None and not 0 <= args.fifo_priority <= 99:
         raise UsageError(f"--fifo-priority {args.fifo_priority}: allowed: an integer 0..99")
+    if args.timeout is not None and not 0.0 < args.timeout < float("inf"):
+        raise UsageError(f"--timeout {args.timeout:g}: allowed: a finite number of seconds > 0")
+    if args.extra_subscribers < 0:
+        raise UsageError(f"--extra-subscribers {args.extra_subscribers}: allowed: an integer >= 0")
     try:
         params, overrides = effective_params(args)
         make_road(params)  # reads and checks a CSV road file, as road_profile will
@@ -467,20 +488,26 @@ def main_impl(argv: list[str] | None = None) -> int:
     def launch(name: str, command: list[str], log_name: str | None = None) -> Proc:
         log_path = log_dir / f"{log_name or name}.log"
         log = log_path.open("wb")
-        popen = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        popen = subprocess.Popen(
+            command,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,
+            preexec_fn=_stop_with_parent,
+        )
         proc = Proc(name, popen, log_path, log, command=command)
         procs.append(proc)
         return proc
 
-    previous_sigint = signal.getsignal(signal.SIGINT)
-    previous_sigterm = signal.getsignal(signal.SIGTERM)
+    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
 
     def on_signal(signum: int, _frame: object) -> None:
         nonlocal interrupted
         interrupted = True
 
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    for sig in STOP_SIGNALS:  # a closed terminal (SIGHUP) ends the run as cleanly as Ctrl-C
+        signal.signal(sig, on_signal)
     recorder: Proc | None = None
     injector = FaultInjector(faults, procs, launch)
     try:
@@ -512,8 +539,8 @@ def main_impl(argv: list[str] | None = None) -> int:
                 failure = f"recorder exited with code {recorder.poll()}: {recorder.error_line()}"
         for p in procs:
             p.log.close()
-        signal.signal(signal.SIGINT, previous_sigint)
-        signal.signal(signal.SIGTERM, previous_sigterm)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     if interrupted and failure is None:
         failure = "interrupted"
     final_dir = log_dir
@@ -532,8 +559,9 @@ def main_impl(argv: list[str] | None = None) -> int:
             f"({shm['freed_bytes'] / 1e6:.1f} MB)",
             flush=True,
         )
+    notices = [f"--{f.action} {f.node}@{f.at_s:g} did not happen: the run ended first" for f in injector.pending]
     summary = write_run_summary(
-        final_dir, params, procs, domain_id, record, time.monotonic() - started, failure, injector.done, shm
+        final_dir, params, procs, domain_id, record, time.monotonic() - started, failure, injector.done, shm, notices
     )
     for warning in summary["run"]["warnings"]:
         print(f"run_graph: warning: {warning}", file=sys.stderr, flush=True)
@@ -668,6 +696,7 @@ def write_run_summary(
     failure: str | None,
     faults: list[dict[str, Any]] | None = None,
     shm_removed: dict[str, int] | None = None,
+    notices: list[str] | None = None,
 ) -> dict[str, Any]:
     """``summary.json``: the run and every node's summary (its JSON file and its summary log line).
 
@@ -676,7 +705,7 @@ def write_run_summary(
     """
     nodes: dict[str, Any] = {}
     killed: dict[str, int] = {}
-    warnings: list[str] = []
+    warnings: list[str] = list(notices or [])
     for p in procs:
         entry: dict[str, Any] = {"exit_code": p.poll()}
         key = p.name
@@ -702,6 +731,16 @@ def write_run_summary(
                     f"{p.name}: its teardown hung after its summary; its watchdog ended the process "
                     f"(exit code {p.poll()}; see {log.name})"
                 )
+        if p.killed and p.name == RECORDER:
+            warnings.append(
+                f"the recorder was killed (injected fault): the bag is incomplete; run bag_repair {folder.parent}"
+            )
+        holds = entry.get("road_holds") if p.name == "plant_simulator" else None
+        if isinstance(holds, int) and holds > 0:
+            warnings.append(
+                f"plant_simulator: the road row was late on {holds} steps, and the road was held (frozen at the "
+                "newest row) over them (road_holds)"
+            )
         nodes[key] = entry
     summary = {
         "run": {

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import os
 import subprocess
 import time
 from pathlib import Path
@@ -264,6 +265,8 @@ def test_recorder_killed_bag_repair_recovers_everything_before_the_last_flush(tm
     fault = summary["run"]["faults"][0]
     assert fault["node"] == "recorder" and summary["nodes"]["recorder.killed1"]["exit_code"] == -9
     assert summary["nodes"]["plant_simulator"]["exit_code"] == 0  # the run went on without its recorder
+    assert any("recorder was killed" in w and f"bag_repair {out}" in w for w in summary["run"]["warnings"])
+    assert "run bag_repair" in result.stderr
     repair = subprocess.run(
         [str(package_lib_dir() / "bag_repair"), str(out)], capture_output=True, text=True, timeout=60
     )
@@ -295,3 +298,67 @@ def test_unwritable_output_is_one_line_before_any_node_runs(tmp_path: Path, wher
     assert time.monotonic() - started < 20
     assert "Traceback" not in result.stderr and result.stdout == ""
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]  # no run_graph_* log folder, no node logs
+
+
+def _processes_with(marker: str) -> list[int]:
+    """pids of live processes whose command line contains ``marker``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode("utf-8", "replace")
+            except OSError:
+                continue
+            if marker in cmdline and int(entry.name) != os.getpid():
+                pids.append(int(entry.name))
+    return pids
+
+
+def _start_and_wait_for_steps(tmp_path: Path, domain: str) -> tuple[subprocess.Popen[str], Path, str]:
+    """A long recorded realtime run_graph, its params file a copy of its own (to find its processes)."""
+    params = tmp_path / "mine.yaml"
+    params.write_text(CONFIG.read_text())
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [str(package_lib_dir() / "run_graph"), "--params", str(params), "--mode", "realtime", "--duration", "60",
+         "--out", str(out), "--record", "--domain-id", domain],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        logs = list(out.glob("**/plant_simulator.log")) + list(tmp_path.glob("run_graph_*/plant_simulator.log"))
+        if any("starting" in log.read_text("utf-8", "replace") for log in logs):
+            break
+        time.sleep(0.2)
+    else:
+        proc.kill()
+        pytest.fail("the plant did not start within 60 s")
+    time.sleep(1.0)
+    return proc, out, str(params)
+
+
+def test_sighup_to_run_graph_ends_the_run_cleanly(tmp_path: Path) -> None:
+    """A closed terminal: every node stopped, the bag closed and valid, summary.json written, exit 130."""
+    import signal
+
+    from halfcar_ros.bag.reader import load_bag
+
+    proc, out, marker = _start_and_wait_for_steps(tmp_path, "108")
+    proc.send_signal(signal.SIGHUP)
+    assert proc.wait(timeout=60) == 130
+    assert _summary(out)["run"]["error"] == "interrupted"
+    assert load_bag(out).rows[STATE.name].shape[0] > 500
+    assert _processes_with(marker) == []
+
+
+def test_a_sigkilled_run_graph_leaves_no_node_or_recorder_running(tmp_path: Path) -> None:
+    import signal
+
+    proc, _out, marker = _start_and_wait_for_steps(tmp_path, "109")
+    assert len(_processes_with(marker)) >= 5  # run_graph and its children
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 30
+    while _processes_with(marker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _processes_with(marker) == []

@@ -269,6 +269,9 @@ def test_bad_params_file_is_one_line_and_exit_2_before_any_node_starts(tmp_path:
         ["--domain-id", "300"],
         ["-p", "plant_simulator:clock_publish_every:=0"],  # a node's own parameter, checked for that node
         ["-p", "plantsim:clock_publish_every:=1"],  # no such node
+        ["--timeout", "-5"],
+        ["--timeout", "nan"],
+        ["--extra-subscribers", "-4"],
     ],
 )
 def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
