@@ -368,8 +368,8 @@ def effective_params(args: argparse.Namespace) -> tuple[Params, dict[str, object
     overrides: dict[str, object] = {}
     for item in args.param:
         name, sep, text = item.partition(":=")
-        if not sep or not name:
-            raise UsageError(f"-p {item}: expected NAME:=VALUE or NODE:NAME:=VALUE")
+        if not sep or not name or not text:
+            raise UsageError(f"-p {item}: expected NAME:=VALUE or NODE:NAME:=VALUE (a value after :=)")
         node, colon, local_name = name.rpartition(":")
         if colon:
             if node not in (*NODES, RECORDER) or not local_name:

@@ -258,13 +258,15 @@ def parse_ros_args(argv: Sequence[str]) -> RosArgs:
             in_ros = True
         elif arg == "--":
             in_ros = False
-        elif in_ros and arg == "--params-file" and i + 1 < len(args):
+        elif in_ros and arg in ("--params-file", "-p", "--param") and i + 1 == len(args):
+            raise ParamError("<command line>", arg, "nothing after it; allowed: --params-file FILE, -p name:=value")
+        elif in_ros and arg == "--params-file":
             out.params_files.append(args[i + 1])
             i += 1
-        elif in_ros and arg in ("-p", "--param") and i + 1 < len(args):
+        elif in_ros and arg in ("-p", "--param"):
             name, sep, text = args[i + 1].partition(":=")
-            if not sep:
-                raise ParamError("<command line>", args[i + 1], "expected -p name:=value")
+            if not sep or not text:
+                raise ParamError("<command line>", args[i + 1], "expected -p name:=value (a value after :=)")
             node, colon, param = name.rpartition(":")
             if colon:
                 out.node_overrides.setdefault(node, {})[param] = parse_value(text)
@@ -1462,7 +1464,19 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
             sched_note = f"SCHED_FIFO priority {priority}"
         except (OSError, AttributeError) as exc:
             sched_note = f"SCHED_FIFO {priority} not permitted ({exc}); normal scheduling"
-    context, stop = init_rclpy(args)
+    try:
+        context, stop = init_rclpy(args)
+    except Exception as exc:  # rcl's own parse of --ros-args (RCLError): e.g. "-p name:=" with no value
+        if priority:
+            drop_realtime_priority()
+        reason = one_line(str(exc)).split(", at ")[0]
+        print(
+            f"{prog}: error: command line: rcl rejected the ROS arguments ({reason}); allowed: --ros-args "
+            "[--params-file FILE] [-p name:=value] ... (a value after every :=, a file after --params-file)",
+            file=sys.stderr,
+            flush=True,
+        )
+        return EXIT_BAD_INPUT
     node = None
     executor = None
     code = EXIT_OK

@@ -279,6 +279,17 @@ CASES: dict[str, Case] = {
         ["'controller.algorithm'", "'adaptive'", "allowed: one of passive, conventional, composite"],
         {"params.yaml": section("sim:\n  rate_hz: 1000.0")},
     ),
+    "controller_empty_value": Case(
+        "controller",
+        [*_node(), "-p", "algorithm:="],
+        ["<command line>", "'algorithm:='", "a value after :="],
+        {"params.yaml": section("sim:\n  rate_hz: 1000.0")},
+    ),
+    "power_monitor_params_file_without_a_path": Case(
+        "power_monitor",
+        ["--ros-args", "--params-file"],
+        ["<command line>", "'--params-file'", "nothing after it"],
+    ),
     "road_profile_csv_non_numeric": Case(
         "road_profile",
         _node(),
