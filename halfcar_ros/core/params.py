@@ -552,6 +552,20 @@ def _cross_check(p: Params, source: str) -> None:
     s = p.sim
     if s.steps < 1:
         raise ParamError(source, "sim.duration", f"{s.duration} s at {s.rate_hz} Hz is less than one step")
+    if abs(s.steps - s.duration * s.rate_hz) > 1e-6 * max(1.0, s.steps):
+        raise ParamError(
+            source,
+            "sim.duration",
+            f"{s.duration:g} s is not a whole number of steps at {s.rate_hz:g} Hz ({s.duration * s.rate_hz:.6g}); "
+            f"allowed: a multiple of the step {1.0 / s.rate_hz:g} s, e.g. {s.steps / s.rate_hz:g}",
+        )
+    if s.command_timeout < 1.0 / s.rate_hz:
+        raise ParamError(
+            source,
+            "sim.command_timeout",
+            f"{s.command_timeout:g} s is shorter than one step ({1.0 / s.rate_hz:g} s): every command would be "
+            "stale and the plant passive all along; allowed: at least one step",
+        )
 
 
 def read_params_file(path: str | Path, node: str | None = None) -> dict[str, object]:

@@ -96,6 +96,8 @@ BAD_VALUES = [
     ("vehicle:\n  Mass: 1100.0", "vehicle.Mass", "did you mean 'vehicle.M'"),
     ("vehicle:\n  kf: 1.0", "vehicle.kf", "did you mean 'vehicle.k_f'"),
     ("vehicel:\n  M: 1100.0", "vehicel.M", "did you mean 'vehicle.M'"),
+    ("sim:\n  duration: 1.0005", "sim.duration", "not a whole number of steps at 1000 Hz (1000.5)"),
+    ("sim:\n  command_timeout: 1.0e-7", "sim.command_timeout", "shorter than one step (0.001 s)"),
     ("road:\n  type: csv", "road.csv_path", "CSV file"),
     ("road:\n  type: csv\n  csv_path: nowhere.csv", "road.csv_path", "does not exist"),
     ("vehicle:\n  M: [1100.0]", "vehicle.M", "single value"),
