@@ -20,7 +20,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -70,27 +73,36 @@ def incomplete_reason(bag: str, run_: Any) -> str | None:
 
 
 def check_out_dir(out: Path, force: bool) -> None:
-    """Refuse a file, or a non-empty folder unless ``force``."""
+    """Refuse a file, a non-empty folder unless ``force``, and a place where no folder can be made."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not force:
         raise UsageError(f"--out {out}: folder exists and is not empty; choose another or pass --force to overwrite")
+    existing = out if out.exists() else next(p for p in out.absolute().parents if p.exists())
+    if not existing.is_dir():
+        raise UsageError(f"--out {out}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out}: {existing} is not writable")
 
 
-def run(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    started = time.monotonic()
+def _staging_dir(out: Path) -> Path | None:
+    """A new ``--out`` is written into a hidden sibling first and renamed at the end, so an
+    interrupted or failed analysis leaves nothing; an existing one (``--force``) is written in place."""
+    if out.exists():
+        return None
+    nearest = next(p for p in out.absolute().parents if p.exists())  # out's parents are made at the end
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=nearest))
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot create a folder there ({exc.strerror})") from None
+    umask = os.umask(0)
+    os.umask(umask)
+    staging.chmod(0o777 & ~umask)  # as mkdir would make it, not mkdtemp's 0700
+    return staging
 
-    def say(text: str) -> None:
-        if not args.quiet:
-            print(f"[analyze {time.monotonic() - started:5.1f} s] {text}", file=sys.stderr, flush=True)
 
-    out = Path(args.out)
-    check_out_dir(out, args.force)
-    for bag in args.bags:
-        if not Path(bag).exists():
-            raise UsageError(f"bag '{bag}': no such file or folder")
-    from halfcar_ros.analysis.report import analyze_runs
+def _load_runs(args: argparse.Namespace, say: Any) -> list[Any]:
+    """Every BAG as a run (one-line UsageError / BagError otherwise), with distinct names."""
     from halfcar_ros.analysis.runs import load_run, unique_names
 
     runs = []
@@ -114,10 +126,36 @@ def run(argv: list[str] | None = None) -> int:
             print(f"analyze: warning: bag '{bag}': not a complete run: {reason}", file=sys.stderr, flush=True)
         runs.append(run_)
     unique_names(runs)
+    return runs
+
+
+def run(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    started = time.monotonic()
+
+    def say(text: str) -> None:
+        if not args.quiet:
+            print(f"[analyze {time.monotonic() - started:5.1f} s] {text}", file=sys.stderr, flush=True)
+
+    out = Path(args.out)
+    check_out_dir(out, args.force)
+    for bag in args.bags:
+        if not Path(bag).exists():
+            raise UsageError(f"bag '{bag}': no such file or folder")
+    from halfcar_ros.analysis.report import analyze_runs
+
+    staging = _staging_dir(out)
     try:
-        doc = analyze_runs(runs, out, figures=not args.no_figures, progress=say)
+        runs = _load_runs(args, say)
+        doc = analyze_runs(runs, staging or out, figures=not args.no_figures, progress=say)
+        if staging is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(str(staging), str(out))
     except ValueError as exc:  # a topic lacking fields or samples: name it in one line
         raise UsageError(f"analysis failed: {exc}") from None
+    finally:
+        if staging is not None and staging.exists():
+            shutil.rmtree(staging, ignore_errors=True)
     claims = doc.get("claims", [])
     if isinstance(claims, list):
         for scenario in claims:

@@ -246,3 +246,29 @@ def test_runs_of_different_scenarios_are_judged_and_drawn_separately(tmp_path: P
     figures = set(doc["figures"])  # type: ignore[arg-type]
     assert {"scenario1_body.png", "scenario2_body.png", "scenario2_energy_balance.png"} <= figures
     assert all((tmp_path / name).is_file() for name in figures)
+
+
+def test_an_interrupted_analysis_leaves_no_output_folder(tmp_path: Path, monkeypatch) -> None:
+    """Ctrl-C half way (some figures written): no --out, no staging folder; a rerun needs no --force."""
+    from halfcar_ros.analysis import report
+    from halfcar_ros.cli.analyze import main
+
+    bags = _write_bags(tmp_path)
+    real = report.analyze_runs
+
+    def interrupted(runs, out_dir, **kwargs):
+        (out_dir / "body.png").write_bytes(b"half a figure")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "analyze_runs", interrupted)
+    out = tmp_path / "deeper" / "report"
+    with pytest.raises(SystemExit) as exit_info:
+        main([*map(str, bags), "--out", str(out), "--no-figures", "--quiet"])
+    assert exit_info.value.code == 130
+    assert not out.exists() and not (tmp_path / "deeper").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    monkeypatch.setattr(report, "analyze_runs", real)
+    with pytest.raises(SystemExit) as exit_info:
+        main([*map(str, bags), "--out", str(out), "--no-figures", "--quiet"])
+    assert exit_info.value.code == 0 and (out / "metrics.json").is_file()
+    assert oct(out.stat().st_mode & 0o777) != oct(0o700)

@@ -356,6 +356,16 @@ CASES: dict[str, Case] = {
         ["{dir}/bag", "no metadata.yaml", "run bag_repair"],
         setup=lambda d: ((d / "bag").mkdir(), (d / "bag" / "bag_0.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(64))),
     ),
+    "analyze_out_under_a_file": Case(
+        "analyze",
+        ["{dir}/bag", "--out", "{dir}/afile/sub", "--quiet"],
+        ["--out {dir}/afile/sub", "{dir}/afile is not a folder"],
+        {"afile": "x"},
+        setup=_corrupt_bag,
+    ),
+    "analyze_out_under_proc": Case(
+        "analyze", ["{dir}/bag", "--out", "/proc/halfcar_out", "--quiet"], ["/proc"], setup=_corrupt_bag
+    ),
     "analyze_a_run_without_a_bag": Case(
         "analyze",
         ["{dir}/run", *OUT],
