@@ -389,6 +389,11 @@ def effective_params(args: argparse.Namespace) -> tuple[Params, dict[str, object
     for name in NODES:
         ros_args = RosArgs([args.params], {}, {name: {**overrides, **node_overrides(name, args)}})
         views[name] = prevalidate(name, ros_args)[0]
+    if args.record is not False:
+        import halfcar_ros.nodes.recorder  # noqa: F401  (registers the recorder's own parameters)
+
+        recorder_args = RosArgs([args.params], {}, {RECORDER: {**overrides, **node_overrides(RECORDER, args)}})
+        prevalidate(RECORDER, recorder_args)  # its compression, flush_interval, ... before anything starts
     algorithm = views["controller"].controller.algorithm  # the law the controller node will run
     return views["plant_simulator"].with_values(**{"controller.algorithm": algorithm}), overrides
 

@@ -128,7 +128,7 @@ class ParamSpec:
             if not isinstance(value, str):
                 raise ParamError(source, self.name, f"got {value!r}; allowed: {self.allowed()}")
             if self.choices is not None and value not in self.choices:
-                hint = _closest(value, self.choices)
+                hint = closest_name(value, self.choices)
                 raise ParamError(
                     source,
                     self.name,
@@ -147,7 +147,7 @@ def _fmt(x: float) -> str:
     return f"{x:g}"
 
 
-def _closest(name: str, candidates: tuple[str, ...] | list[str]) -> str | None:
+def closest_name(name: str, candidates: tuple[str, ...] | list[str]) -> str | None:
     """The candidate ``name`` was probably meant to be: the only one of its section whose last part
     starts ``name``'s or is started by it, ignoring case (``vehicle.Mass`` -> ``vehicle.M``), else
     the closest spelling in its section, else anywhere."""
@@ -503,7 +503,7 @@ def params_from_mapping(values: Mapping[str, object], source: str, base_dir: Pat
     """
     for name in values:
         if name not in SPECS:
-            hint = _closest(name, list(SPECS))
+            hint = closest_name(name, list(SPECS))
             raise ParamError(
                 source,
                 name,
@@ -596,7 +596,7 @@ def read_params_file(path: str | Path, node: str | None = None) -> dict[str, obj
     for key, section in document.items():
         name = str(key).lstrip("/") if str(key) != "/**" else "/**"
         if name not in ("/**", *NODE_NAMES):
-            hint = _closest(name, list(NODE_NAMES))
+            hint = closest_name(name, list(NODE_NAMES))
             raise ParamError(
                 source,
                 "",

@@ -74,6 +74,7 @@ from halfcar_ros.core.params import (
     Params,
     ParamSpec,
     ParamValue,
+    closest_name,
     dump_params_yaml,
     params_from_mapping,
     read_params_file,
@@ -332,7 +333,10 @@ def prevalidate(node_name: str, ros_args: RosArgs) -> tuple[Params, dict[str, ob
         elif name in SPECS:
             flat[name] = SPECS[name].check(value, src)
         else:
-            params_from_mapping({name: value}, src)  # raises: unknown parameter, with the closest name
+            hint = closest_name(name, [*SPECS, *local_specs])
+            raise ParamError(
+                src, name, "unknown parameter" + (f"; did you mean '{hint}'?" if hint else "; see README 'Parameters'")
+            )
     base_dir: Path | None = None
     csv = merged.get("road.csv_path")
     if csv is not None and csv[1] != cli:

@@ -273,6 +273,8 @@ def test_bad_params_file_is_one_line_and_exit_2_before_any_node_starts(tmp_path:
         ["--timeout", "nan"],
         ["--extra-subscribers", "-4"],
         ["-p", "controller:algorithm:="],  # rcl would reject an empty value in the node, after the start
+        ["-p", "recorder:compression:=gzip"],  # the recorder's own parameters are checked before it starts
+        ["-p", "recorder:flush_intervall:=1.0"],
     ],
 )
 def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
