@@ -246,6 +246,17 @@ class Proc:
             self._teardown_verdict = self.hung_in_teardown() and self.reported_exit_code() == 0
         return self._teardown_verdict
 
+    def ended(self) -> str:
+        """How the process ended: 'exited with code N' or 'was killed by SIGKILL (exit code -9)'."""
+        code = self.poll()
+        if code is not None and code < 0:
+            try:
+                name = signal.Signals(-code).name
+            except ValueError:
+                name = f"signal {-code}"
+            return f"was killed by {name} (exit code {code})"
+        return f"exited with code {code}"
+
     def error_line(self) -> str:
         """The node's error: its last ERROR/FATAL log line, else its last line with 'error' in it
         (a Python traceback's exception, say), else its last non-empty line."""
@@ -541,7 +552,7 @@ def main_impl(argv: list[str] | None = None) -> int:
         if recorder is not None:
             stop([recorder])
             if failure is None and recorder.succeeded() is False and not recorder.killed:
-                failure = f"recorder exited with code {recorder.poll()}: {recorder.error_line()}"
+                failure = f"recorder {recorder.ended()}: {recorder.error_line()}"
         for p in procs:
             p.log.close()
         for sig, handler in previous.items():
@@ -593,7 +604,7 @@ def wait_ready(recorder: Proc, interrupted: Any) -> str | None:
             return None
         code = recorder.poll()
         if code is not None:
-            return f"recorder exited with code {code} before recording: {recorder.error_line()}"
+            return f"recorder {recorder.ended()} before recording: {recorder.error_line()}"
         if interrupted():
             return "interrupted"
         time.sleep(0.05)
@@ -675,7 +686,7 @@ def supervise(
             progress.update(float(match.group(1)))
         for p in (*graph, *observers):
             if p.succeeded() is False and not p.killed:
-                return f"{p.name} exited with code {p.poll()}: {p.error_line()}"
+                return f"{p.name} {p.ended()}: {p.error_line()}"
         if plant.succeeded() and plant_done_at is None:
             plant_done_at = time.monotonic()
         if all(p.poll() is not None for p in graph):

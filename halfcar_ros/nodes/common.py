@@ -1033,9 +1033,10 @@ class ReaderOrderGate:
         """One line for the log: after whose readers the observer subscribed, and how long it waited."""
         waited = time.monotonic() - self.started
         if self.timed_out:
+            missing = " / ".join(self.missing()) or "first readers"
             return (
-                f"no {' / '.join(self.missing()) or 'first readers'} on {self.topic} after {self.timeout_s:g} s; "
-                f"subscribed anyway (the writer may deliver to this reader first)"
+                f"still missing on {self.topic} after {self.timeout_s:g} s: {missing}; "
+                "subscribed anyway (the writer may deliver to this reader first)"
             )
         if not self.first:
             return f"subscribed {self.topic} ({waited:.2f} s after start)"

@@ -222,6 +222,16 @@ def test_the_error_line_of_a_failed_node(tmp_path: Path, lines: list[str], expec
     assert proc.error_line() == lines[expected]
 
 
+def test_a_node_killed_by_a_signal_is_named_as_such(tmp_path: Path) -> None:
+    log_path = tmp_path / "controller.log"
+    log = log_path.open("wb")
+    script = "import os, signal\nprint('[INFO] [1.0] [controller]: start')\nos.kill(os.getpid(), signal.SIGKILL)\n"
+    proc = Proc("controller", subprocess.Popen([sys.executable, "-c", script], stdout=log), log_path, log)
+    proc.popen.wait(timeout=30)
+    log.close()
+    assert proc.ended() == "was killed by SIGKILL (exit code -9)"
+
+
 def test_a_recorder_that_fails_fails_the_run(tmp_path: Path) -> None:
     """The recorder is not waited for, but its failure (e.g. the disk filled up) is the run's failure."""
     plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
