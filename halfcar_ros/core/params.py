@@ -315,7 +315,14 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("sim.substeps", 1, "", "RK4 substeps per plant step", low=1, high=1000),
     _positive("sim.duration", 5.0, "s", "run duration", high=1.0e6),
     ParamSpec("sim.mode", "lockstep", "", "timing mode", choices=MODES),
-    _positive("sim.lockstep_timeout", 5.0, "s", "lockstep: wall time to wait for a step's command or road sample"),
+    ParamSpec(
+        "sim.lockstep_timeout",
+        5.0,
+        "s",
+        "lockstep: wall time to wait for a step's command or road sample (at least 10 ms: a step's round "
+        "trip between processes takes ~0.3 ms, and one scheduling hiccup of a loaded machine several ms)",
+        low=0.01,
+    ),
     _positive(
         "sim.command_timeout", 0.005, "s", "realtime: command age after which the plant falls back to passive (u = 0)"
     ),
