@@ -50,8 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def incomplete_reason(bag: str, run_: Any) -> str | None:
-    """Why a run is not a complete run of its parameters, or None: its states must be k = 0..N with
-    none missing, and a ``run_graph`` summary beside the bag (``logs/summary.json``) must say ok."""
+    """Why a run is not a complete, clean run of its parameters, or None: its states must be k = 0..N,
+    each once and finite, and a ``run_graph`` summary beside the bag (``logs/summary.json``) must
+    say ok."""
     reasons = []
     k = np.asarray(run_.topics["/halfcar/state"].get("k", ()), dtype=np.float64)
     # without recorded parameters (analysed with the defaults) the number of steps is not known
@@ -60,6 +61,12 @@ def incomplete_reason(bag: str, run_: Any) -> str | None:
     if have != n + 1 or (k.size and (k.min() != 0 or k.max() != n)):
         last = f"{k.max():g} (t = {k.max() * run_.params.sim.dt:.4g} s)" if k.size else "none"
         reasons.append(f"{have} of its {n + 1} states (last step {last})")
+    if k.size > have:
+        reasons.append(f"{k.size - have} states repeat a step index (a second publisher of /halfcar/state?)")
+    columns = np.column_stack([np.asarray(v, dtype=np.float64) for v in run_.topics["/halfcar/state"].values()])
+    bad = int((~np.isfinite(columns)).any(axis=1).sum()) if columns.size else 0
+    if bad:
+        reasons.append(f"{bad} states with non-finite values (this package's plant stops instead of publishing one)")
     for summary in (Path(bag) / "logs" / "summary.json", Path(bag).parent / "logs" / "summary.json"):
         if summary.is_file():
             try:

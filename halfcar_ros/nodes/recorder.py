@@ -40,6 +40,7 @@
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -378,7 +379,14 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         bag, self.bag = self.bag, None
         if bag is not None:
             bag.close()
-            self.log("info", f"bag closed: {self.output} ({sum(self.counts.values())} messages)")
+            recorded = sum(self.counts.values())
+            self.log("info", f"bag closed: {self.output} ({recorded} messages)")
+            if recorded == 0:
+                self.log(
+                    "warning",
+                    "the bag is empty: no publisher of the recorded topics was seen (ROS_DOMAIN_ID "
+                    f"{os.environ.get('ROS_DOMAIN_ID', 'unset')}: the graph's? the same discovery range?)",
+                )
 
     def finish(self) -> None:
         super().finish()

@@ -97,6 +97,13 @@ def test_an_incomplete_run_is_refused_unless_partial_and_then_marked(tmp_path: P
     notes = json.loads((tmp_path / "out" / "metrics.json").read_text())["runs"]["composite"]["notes"]
     assert any(note.startswith("INCOMPLETE RUN") for note in notes), notes
 
+    rogue = {topic: rows.copy() for topic, rows in result.topics.items()}
+    rogue[STATE.name][100:112, 2:] = np.nan  # 12 states of someone else's, full of NaN
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(write_topic_rows(tmp_path / "nan", rogue, custom)), "--out", str(tmp_path / "o"), "--quiet"])
+    assert exit_info.value.code == 2
+    assert "12 states with non-finite values" in capsys.readouterr().err
+
     whole = write_topic_rows(tmp_path / "whole", result.topics, custom)
     (whole / "logs").mkdir()
     (whole / "logs" / "summary.json").write_text(json.dumps({"run": {"ok": False, "error": "controller exited"}}))
