@@ -528,12 +528,7 @@ def verify_bag(path: str | os.PathLike[str]) -> int:
             mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         try:
             buf = memoryview(mm)
-            try:
-                result = scan(buf)
-            except McapFormatError as exc:
-                raise BagError(file, str(exc)) from None
-            if not result.has_footer:
-                raise BagError(file, "MCAP file has no footer (the recording was cut short); run bag_repair on the bag")
+            result = _scan_complete(buf, file)
             for opcode, start, end in result.records:
                 if opcode == OP_CHUNK:
                     try:
@@ -575,13 +570,19 @@ def iter_raw_messages(
                 pass
 
 
-def _stream_file(buf: memoryview, file: Path, wanted: set[str] | None) -> Iterator[tuple[str, int, bytes]]:
+def _scan_complete(buf: memoryview, file: Path) -> Any:
+    """The records of a finished MCAP file; :class:`BagError` if it is malformed or cut short."""
     try:
         result = scan(buf)
     except McapFormatError as exc:
         raise BagError(file, str(exc)) from None
     if not result.has_footer:
         raise BagError(file, "MCAP file has no footer (the recording was cut short); run bag_repair on the bag")
+    return result
+
+
+def _stream_file(buf: memoryview, file: Path, wanted: set[str] | None) -> Iterator[tuple[str, int, bytes]]:
+    result = _scan_complete(buf, file)
     topic_of: dict[int, str] = {}
     pending: list[tuple[int, int, str, bytes]] = []  # (log time, position, topic, data)
     pending_end = -1
