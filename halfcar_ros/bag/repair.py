@@ -254,7 +254,8 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
     """
     bag = Path(path)
     if not bag.is_dir():
-        raise BagError(bag, "not a bag directory (no such directory)")
+        what = "a file; bag_repair takes the bag's folder" if bag.exists() else "no such directory"
+        raise BagError(bag, f"not a bag directory ({what})")
     info, _provisional, reason = _read_existing_metadata(bag)
     files = _mcap_files(bag, info)
     if not files:

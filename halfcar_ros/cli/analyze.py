@@ -75,6 +75,7 @@ def incomplete_reason(bag: str, run_: Any) -> str | None:
                 break
             if verdict.get("ok") is False:
                 reasons.append(f"run_graph reported: {verdict.get('error')}")
+            run_.notes.extend(f"run_graph warned: {w}" for w in verdict.get("warnings") or [])
             break
     return "; ".join(reasons) or None
 

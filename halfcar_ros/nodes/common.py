@@ -562,7 +562,8 @@ class Pub:
         self.count = 0
         self.stalls = 0
 
-    def publish(self, blob: bytes) -> None:
+    def publish(self, blob: Any) -> None:
+        """Publish serialized bytes (the graph's rows) or a message object (e.g. a ``String``)."""
         self.publisher.publish(blob)
         self.count += 1
 

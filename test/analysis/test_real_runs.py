@@ -111,3 +111,22 @@ def test_an_incomplete_run_is_refused_unless_partial_and_then_marked(tmp_path: P
         main([str(whole), "--out", str(tmp_path / "out2"), "--no-figures", "--quiet"])
     assert exit_info.value.code == 2
     assert "run_graph reported: controller exited" in capsys.readouterr().err
+
+
+def test_run_graph_warnings_beside_a_bag_become_notes_of_the_run(tmp_path: Path, runs) -> None:
+    from halfcar_ros.bag.metadata import run_custom_data
+    from halfcar_ros.bag.record import write_topic_rows
+    from halfcar_ros.cli.analyze import main
+    from halfcar_ros.core.params import dump_params_yaml
+
+    result, p = runs["passive"]
+    custom = run_custom_data(params_yaml=dump_params_yaml(p), controller="passive", mode="realtime", road="sine")
+    bag = write_topic_rows(tmp_path / "held", result.topics, custom)
+    (bag / "logs").mkdir()
+    warning = "plant_simulator: the road row was late on 3 steps, and the road was held over them (road_holds)"
+    (bag / "logs" / "summary.json").write_text(json.dumps({"run": {"ok": True, "warnings": [warning]}}))
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(bag), "--out", str(tmp_path / "out"), "--no-figures", "--quiet"])
+    assert exit_info.value.code == 0
+    notes = json.loads((tmp_path / "out" / "metrics.json").read_text())["runs"]["passive"]["notes"]
+    assert f"run_graph warned: {warning}" in notes
