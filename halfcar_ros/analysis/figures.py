@@ -197,8 +197,20 @@ FIGURES: tuple[tuple[str, str, tuple[Panel, ...]], ...] = (
         "estimates.png",
         "Parameter estimates against the plant's truth",
         (
-            Panel("mass M̂ [kg]", _adaptive_cs("M_hat"), lambda r: (r.params.vehicle.M,), "truth", "center right"),
-            Panel("inertia Î [kg m²]", _adaptive_cs("I_hat"), lambda r: (r.params.vehicle.I,), "truth", "center right"),
+            Panel(
+                r"mass estimate $\hat{M}$ [kg]",
+                _adaptive_cs("M_hat"),
+                lambda r: (r.params.vehicle.M,),
+                "truth",
+                "center right",
+            ),
+            Panel(
+                r"inertia estimate $\hat{I}$ [kg m²]",
+                _adaptive_cs("I_hat"),
+                lambda r: (r.params.vehicle.I,),
+                "truth",
+                "center right",
+            ),
         ),
     ),
 )
