@@ -553,9 +553,8 @@ def _cross_check(p: Params, source: str) -> None:
                 source, "road.csv_path", "road.type is 'csv' but no file is given; allowed: a CSV file path"
             )
         if not Path(r.csv_path).is_file():
-            raise ParamError(
-                source, "road.csv_path", f"file '{r.csv_path}' does not exist; allowed: an existing CSV file"
-            )
+            what = "is not a file" if Path(r.csv_path).exists() else "does not exist"
+            raise ParamError(source, "road.csv_path", f"file '{r.csv_path}' {what}; allowed: an existing CSV file")
     s = p.sim
     if s.steps < 1:
         raise ParamError(source, "sim.duration", f"{s.duration} s at {s.rate_hz} Hz is less than one step")

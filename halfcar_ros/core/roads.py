@@ -486,7 +486,10 @@ def make_road(params: Params) -> RoadProfile:
             r.iso_class, r.iso_seed, r.iso_n_min, r.iso_n_max, r.iso_n_count, r.speed, tau, r.iso_fade_length
         )
     if r.type == "csv":
-        return CsvRoad(r.csv_path, r.csv_abscissa, r.speed, tau)
+        try:
+            return CsvRoad(r.csv_path, r.csv_abscissa, r.speed, tau)
+        except ParamError as exc:  # the file's own error, and which parameter named the file
+            raise ParamError(exc.source, exc.param, f"{exc.message} (the road.csv_path of {params.source})") from None
     if r.type == "flat":
         return FlatRoad(tau)
     raise ParamError(params.source, "road.type", f"got '{r.type}'; allowed: sine, bump, iso8608, csv, flat")

@@ -293,7 +293,7 @@ CASES: dict[str, Case] = {
     "road_profile_csv_non_numeric": Case(
         "road_profile",
         _node(),
-        ["{dir}/road.csv", "line 3", "'zero' is not a number"],
+        ["{dir}/road.csv", "line 3", "'zero' is not a number", "(the road.csv_path of {dir}/params.yaml)"],
         {"params.yaml": CSV_ROAD, "road.csv": "time,height\n0.0,0.0\n0.1,zero\n"},
     ),
     "road_profile_csv_missing": Case(
