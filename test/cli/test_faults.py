@@ -354,7 +354,9 @@ def test_sighup_to_run_graph_ends_the_run_cleanly(tmp_path: Path) -> None:
 def test_a_sigkilled_run_graph_leaves_no_node_or_recorder_running(tmp_path: Path) -> None:
     import signal
 
-    proc, _out, marker = _start_and_wait_for_steps(tmp_path, "109")
+    from halfcar_ros.bag.reader import load_bag
+
+    proc, out, marker = _start_and_wait_for_steps(tmp_path, "109")
     assert len(_processes_with(marker)) >= 5  # run_graph and its children
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=10)
@@ -362,3 +364,4 @@ def test_a_sigkilled_run_graph_leaves_no_node_or_recorder_running(tmp_path: Path
     while _processes_with(marker) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert _processes_with(marker) == []
+    assert load_bag(out).rows[STATE.name].shape[0] > 500  # the recorder, sent SIGTERM, closed its bag
