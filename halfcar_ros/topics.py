@@ -299,8 +299,9 @@ POWER = TopicLayout(
 CLOCK_TOPIC = "/clock"
 
 #: ``std_msgs/msg/String``, one message per graph node at its start, JSON
-#: ``{"node": name, "params_yaml": params-file text}``: the core parameters that node runs with
-#: (its params file and every override it was given).  Reliable and transient local (depth 1 per
+#: ``{"node": name, "role": kind, "params_yaml": params-file text}`` (``role``: ``plant_simulator``,
+#: ``controller``, ...; ``node``: its name, remapped or not): the core parameters that node runs
+#: with (its params file and every override it was given).  Reliable and transient local (depth 1 per
 #: writer), so a recorder that matches late still gets each one.  Analysis takes the truth
 #: (vehicle, road, sim) from the plant's and the ``controller.*`` values from the controller's;
 #: without this topic (an older bag), from the recorder's own parameters in ``custom_data``.

@@ -69,12 +69,15 @@ def params_from_yaml_text(text: str, source: str) -> tuple[Params, list[str]]:
         path = Path(tmp) / "params.yaml"
         path.write_text(text, encoding="utf-8")
         try:
-            params = load_params(path)
+            params = load_params(path, runnable=False)
         except ParamError as exc:
             if exc.param != "road.csv_path":
                 raise ParamError(source, exc.param, f"stored parameters invalid: {exc.message}") from None
-            params = load_params(path, overrides={"road.type": "flat", "road.csv_path": ""})
-            notes.append(f"road CSV file not found here ({exc.message}); road parameters shown as recorded")
+            params = load_params(path, overrides={"road.type": "flat", "road.csv_path": ""}, runnable=False)
+            notes.append(
+                f"road CSV file not found here ({exc.message}); analysed with the road samples in the bag, "
+                "its parameters shown with road.type flat"
+            )
     return replace(params, source=source), notes
 
 
@@ -121,7 +124,7 @@ def load_run(path: str | os.PathLike[str]) -> Run:
     else:
         controller = _first(custom, _CONTROLLER_KEYS) or params.controller.algorithm
         if controller != params.controller.algorithm and controller in ("passive", "conventional", "composite"):
-            params = params.with_values(**{"controller.algorithm": controller})
+            params = params.with_values(runnable=False, **{"controller.algorithm": controller})
     # Numeric topics only (Float64MultiArray layouts and /clock); text topics such as /halfcar/status
     # are events, not signals.
     topics: dict[str, Fields] = {
@@ -148,12 +151,14 @@ def _announced_params(messages: Any, source: str, notes: list[str]) -> dict[str,
         try:
             body = json.loads(str(text))
             node, yaml_text = str(body["node"]), str(body["params_yaml"])
-        except (ValueError, KeyError, TypeError):
-            notes.append(f"{PARAMETERS_TOPIC} message {i} is not a node's parameters; ignored")
+            role = str(body.get("role") or node)
+            node_params, node_notes = params_from_yaml_text(yaml_text, f"{source} ({PARAMETERS_TOPIC}, {node})")
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ParamError is a ValueError
+            detail = f": {exc}" if isinstance(exc, ParamError) else ""
+            notes.append(f"{PARAMETERS_TOPIC} message {i} is not a node's parameters; ignored{detail}")
             continue
-        node_params, node_notes = params_from_yaml_text(yaml_text, f"{source} ({PARAMETERS_TOPIC}, {node})")
-        out[node] = node_params
-        notes.extend(f"{node}: {note}" for note in node_notes if f"{node}: {note}" not in notes)
+        out[role] = node_params
+        notes.extend(note for note in node_notes if note not in notes)
     return out
 
 
@@ -171,8 +176,11 @@ def _params_of_the_nodes(announced: Mapping[str, Params], recorder: Params | Non
     experiment of its own, and a recorder given other parameters than the nodes is a mistake this
     corrects.
     """
-    truth_owner = next(node for node in _OWNERS[""] if node in announced)
-    controller_owner = next(node for node in _OWNERS["controller"] if node in announced)
+    truth_owner = next((node for node in _OWNERS[""] if node in announced), None)
+    controller_owner = next((node for node in _OWNERS["controller"] if node in announced), None)
+    if truth_owner is None or controller_owner is None:  # none of the graph's nodes announced
+        notes.append(f"{PARAMETERS_TOPIC} came from no node of the graph ({', '.join(sorted(announced))}); ignored")
+        return recorder if recorder is not None else defaults()
     values = announced[truth_owner].flat()
     values.update(
         {key: value for key, value in announced[controller_owner].flat().items() if key.startswith("controller.")}
@@ -195,7 +203,7 @@ def _params_of_the_nodes(announced: Mapping[str, Params], recorder: Params | Non
             shown = ", ".join(differing[:5]) + (f" and {len(differing) - 5} more" if len(differing) > 5 else "")
             notes.append(f"the recorder's parameters differ from the nodes' in {shown} (analysed with the nodes')")
     base = announced[truth_owner]
-    return replace(base.with_values(**values), source=base.source)
+    return replace(base.with_values(runnable=False, **values), source=base.source)
 
 
 def unique_names(runs: list[Run]) -> None:

@@ -63,11 +63,18 @@ def incomplete_reason(bag: str, run_: Any) -> str | None:
         reasons.append(f"{have} of its {n + 1} states (last step {last})")
     if k.size > have:
         reasons.append(f"{k.size - have} states repeat a step index (a second publisher of /halfcar/state?)")
+    power = run_.topics.get("/halfcar/power")
+    if power is not None and "k" in power:
+        power_k = int(np.unique(np.asarray(power["k"])).size)
+        if power_k != have:
+            reasons.append(f"{power_k} power rows for {have} states (the power monitor stopped early?)")
     columns = np.column_stack([np.asarray(v, dtype=np.float64) for v in run_.topics["/halfcar/state"].values()])
     bad = int((~np.isfinite(columns)).any(axis=1).sum()) if columns.size else 0
     if bad:
         reasons.append(f"{bad} states with non-finite values (this package's plant stops instead of publishing one)")
-    for summary in (Path(bag) / "logs" / "summary.json", Path(bag).parent / "logs" / "summary.json"):
+    here = Path(bag)
+    # a bag folder's own logs/ (run_graph); for a bare .mcap file, the logs/ beside it
+    for summary in [here / "logs" / "summary.json"] if here.is_dir() else [here.parent / "logs" / "summary.json"]:
         if summary.is_file():
             try:
                 verdict = json.loads(summary.read_text(encoding="utf-8")).get("run", {})

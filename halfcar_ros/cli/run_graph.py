@@ -517,10 +517,17 @@ def main_impl(argv: list[str] | None = None) -> int:
         return proc
 
     previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    on_terminal = [fd for fd in (1, 2) if os.isatty(fd)]
 
     def on_signal(signum: int, _frame: object) -> None:
         nonlocal interrupted
         interrupted = True
+        if signum == signal.SIGHUP:  # the terminal is gone: writing to it would fail (EIO) mid-clean-up
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            for fd in on_terminal:  # (a hung-up terminal is no longer a tty for isatty: decided at start)
+                with contextlib.suppress(OSError):
+                    os.dup2(devnull, fd)
+            os.close(devnull)
 
     for sig in STOP_SIGNALS:  # a closed terminal (SIGHUP) ends the run as cleanly as Ctrl-C
         signal.signal(sig, on_signal)

@@ -149,17 +149,24 @@ def _fmt(x: float) -> str:
 
 def closest_name(name: str, candidates: tuple[str, ...] | list[str]) -> str | None:
     """The candidate ``name`` was probably meant to be: the only one of its section whose last part
-    starts ``name``'s or is started by it, ignoring case (``vehicle.Mass`` -> ``vehicle.M``), else
-    the closest spelling in its section, else anywhere."""
+    starts ``name``'s (``vehicle.Mass`` -> ``vehicle.M``) or is started by it, else the same ignoring
+    case for last parts of two letters or more, else the closest spelling in its section, else
+    anywhere (``vehicle.mf`` -> ``vehicle.m_f``)."""
     pool = list(candidates)
     section, _, leaf = name.rpartition(".")
     same = [c for c in pool if c.rpartition(".")[0] == section]
-    typed = leaf.lower()
-    prefixed = [
-        c for c in same if (last := c.rpartition(".")[2].lower()) and (typed.startswith(last) or last.startswith(typed))
-    ]
-    if len(prefixed) == 1 and typed:
-        return prefixed[0]
+    if leaf:
+        for fold in (str, str.lower):
+            typed = fold(leaf)
+            prefixed = []
+            for c in same:
+                last = fold(c.rpartition(".")[2])
+                if fold is str.lower and (len(last) < 2 or len(typed) < 2):
+                    continue
+                if last and (typed.startswith(last) or last.startswith(typed)):
+                    prefixed.append(c)
+            if len(prefixed) == 1:
+                return prefixed[0]
     for group in (same, pool):
         match = difflib.get_close_matches(name, group, n=1, cutoff=0.5)
         if match:
@@ -469,14 +476,16 @@ class Params:
     sim: SimParams
     source: str = "<defaults>"
 
-    def with_values(self, **dotted: ParamValue) -> Params:
+    def with_values(self, runnable: bool = True, **dotted: ParamValue) -> Params:
         """A copy with some values replaced, e.g. ``p.with_values(**{"controller.algorithm": "passive"})``.
+
+        ``runnable=False`` skips the checks that only a run to come needs (see :func:`params_from_mapping`).
 
         Replacements are validated like a params file.
         """
         flat = self.flat()
         flat.update(dotted)
-        return params_from_mapping(flat, self.source)
+        return params_from_mapping(flat, self.source, runnable=runnable)
 
     def flat(self) -> dict[str, ParamValue]:
         """Every parameter as ``{dotted name: value}``."""
@@ -502,7 +511,9 @@ def defaults() -> Params:
     return params_from_mapping({}, "<defaults>")
 
 
-def params_from_mapping(values: Mapping[str, object], source: str, base_dir: Path | None = None) -> Params:
+def params_from_mapping(
+    values: Mapping[str, object], source: str, base_dir: Path | None = None, runnable: bool = True
+) -> Params:
     """Validate ``{dotted name: value}`` (missing names take their defaults) and build :class:`Params`.
 
     ``source`` names where the values came from (a file path) in error messages; ``base_dir``
@@ -527,6 +538,8 @@ def params_from_mapping(values: Mapping[str, object], source: str, base_dir: Pat
         groups[group] = cls(**{f.name: checked[f"{group}.{f.name}"] for f in fields(cls)})
     params = Params(source=source, **groups)
     _cross_check(params, source)
+    if runnable:
+        _check_runnable(params, source)
     return params
 
 
@@ -558,19 +571,32 @@ def _cross_check(p: Params, source: str) -> None:
     s = p.sim
     if s.steps < 1:
         raise ParamError(source, "sim.duration", f"{s.duration} s at {s.rate_hz} Hz is less than one step")
-    if abs(s.steps - s.duration * s.rate_hz) > 1e-6 * max(1.0, s.steps):
+
+
+#: realtime: the command the plant applies is normally 1-2 steps old (computed from the previous
+#: state, then on its way); ``sim.command_timeout`` below this many steps makes the plant passive
+#: most of the time.
+MIN_COMMAND_TIMEOUT_STEPS = 3
+
+
+def _check_runnable(p: Params, source: str) -> None:
+    """Checks for a run to come, not for describing a recorded one (analysis of an older bag skips them)."""
+    s = p.sim
+    if abs(s.steps - s.duration * s.rate_hz) > 1e-9 * max(1.0, s.steps):
         raise ParamError(
             source,
             "sim.duration",
-            f"{s.duration:g} s is not a whole number of steps at {s.rate_hz:g} Hz ({s.duration * s.rate_hz:.6g}); "
+            f"{s.duration:g} s is not a whole number of steps at {s.rate_hz:g} Hz ({s.duration * s.rate_hz:.10g}); "
             f"allowed: a multiple of the step {1.0 / s.rate_hz:g} s, e.g. {s.steps / s.rate_hz:g}",
         )
-    if s.command_timeout < 1.0 / s.rate_hz:
+    floor = MIN_COMMAND_TIMEOUT_STEPS / s.rate_hz
+    if s.mode == "realtime" and s.command_timeout < floor:
         raise ParamError(
             source,
             "sim.command_timeout",
-            f"{s.command_timeout:g} s is shorter than one step ({1.0 / s.rate_hz:g} s): every command would be "
-            "stale and the plant passive all along; allowed: at least one step",
+            f"{s.command_timeout:g} s is shorter than {MIN_COMMAND_TIMEOUT_STEPS} steps ({floor:g} s): the command the "
+            "plant applies is normally 1-2 steps old, so it would be passive most of the time; allowed: at least "
+            f"{floor:g} s",
         )
 
 
@@ -641,14 +667,18 @@ def _flatten(tree: Mapping[Any, Any], prefix: str, source: str) -> dict[str, obj
 ROS_BUILTIN_PARAMETERS: frozenset[str] = frozenset({"use_sim_time", "start_type_description_service"})
 
 
-def load_params(path: str | Path, node: str | None = None, overrides: Mapping[str, object] | None = None) -> Params:
-    """Read and validate a ROS 2 params file (see :func:`read_params_file`); ``overrides`` win."""
+def load_params(
+    path: str | Path, node: str | None = None, overrides: Mapping[str, object] | None = None, runnable: bool = True
+) -> Params:
+    """Read and validate a ROS 2 params file (see :func:`read_params_file`); ``overrides`` win.
+
+    ``runnable=False``: the parameters of a recorded run, without the checks a run to come needs."""
     values = read_params_file(path, node)
     for builtin in ROS_BUILTIN_PARAMETERS:
         values.pop(builtin, None)
     if overrides:
         values.update(overrides)
-    return params_from_mapping(values, str(path), base_dir=Path(path).resolve().parent)
+    return params_from_mapping(values, str(path), base_dir=Path(path).resolve().parent, runnable=runnable)
 
 
 def dump_params_yaml(params: Params) -> str:

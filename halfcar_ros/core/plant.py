@@ -62,10 +62,11 @@ _ROAD_SIZE = ROAD.size
 STATE_NAMES: tuple[str, ...] = ("z_c", "z_c_dot", "phi", "phi_dot", "z_f", "z_f_dot", "z_r", "z_r_dot")
 
 #: The sum of the state components (SI: m, m/s, rad, rad/s) beyond this, or not finite, means the
-#: integration diverged: a half-car a kilometre (or a km/s) off its equilibrium is not a vehicle any
-#: more.  The sum, not each component, to keep the check at one ``sum`` per step; a diverging mode
-#: dominates the sum within a few steps.
-DIVERGENCE_BOUND = 1.0e3
+#: integration diverged.  The displacements are absolute, so they follow the road's own height (a
+#: CSV road may climb hundreds of metres); 1e6 is far beyond any road and any vehicle's speeds,
+#: and an unstable RK4 step grows exponentially, so it still stops a few steps after it starts.
+#: The sum, not each component, to keep the check at one ``sum`` per step (~0.1 us).
+DIVERGENCE_BOUND = 1.0e6
 
 
 class PlantDivergedError(ValueError):
@@ -538,6 +539,6 @@ class PlantRunner:
         worst = max(range(len(x)), key=lambda i: abs(x[i]) if x[i] == x[i] else math.inf)
         raise PlantDivergedError(
             f"the plant diverged in step {self._k} -> {self._k + 1} (t = {(self._k + 1) * self.h:.6g} s): "
-            f"{STATE_NAMES[worst]} = {x[worst]:.3g} (state sum beyond ±{DIVERGENCE_BOUND:g}); the vehicle "
-            f"parameters and sim.rate_hz = {1.0 / self.h:g} make the model or its RK4 step unstable"
+            f"{STATE_NAMES[worst]} = {x[worst]:.3g} (state sum beyond ±{DIVERGENCE_BOUND:g}); RK4 at "
+            f"sim.rate_hz = {1.0 / self.h:g} is unstable for these vehicle parameters, or they make the model unstable"
         )

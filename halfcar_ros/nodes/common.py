@@ -821,7 +821,8 @@ def make_node_class() -> type:
             )
             pub = Pub(self.create_publisher(String, PARAMETERS_TOPIC, qos))
             self._pubs.append(pub)  # the end of the run waits for its acknowledgement too
-            body = {"node": self.get_name(), "params_yaml": dump_params_yaml(self.params)}
+            # "role": the node's kind, whatever its name was remapped to (-r __node:=...)
+            body = {"node": self.get_name(), "role": self.NODE_NAME, "params_yaml": dump_params_yaml(self.params)}
             pub.publish(String(data=json.dumps(body)))
 
         def status(self, event: str, **fields: Any) -> None:
@@ -1472,13 +1473,13 @@ def run_node(node_name: str, factory: Callable[..., Any], argv: Sequence[str] | 
             sched_note = f"SCHED_FIFO {priority} not permitted ({exc}); normal scheduling"
     try:
         context, stop = init_rclpy(args)
-    except Exception as exc:  # rcl's own parse of --ros-args (RCLError): e.g. "-p name:=" with no value
+    except Exception as exc:  # RCLError: rcl's own parse of --ros-args, or of ROS_* variables
         if priority:
             drop_realtime_priority()
         reason = one_line(str(exc)).split(", at ")[0]
         print(
-            f"{prog}: error: command line: rcl rejected the ROS arguments ({reason}); allowed: --ros-args "
-            "[--params-file FILE] [-p name:=value] ... (a value after every :=, a file after --params-file)",
+            f"{prog}: error: rclpy.init failed ({reason}); check the --ros-args ([--params-file FILE] "
+            "[-p name:=value] ...) and the ROS_* environment variables (ROS_DOMAIN_ID: an integer)",
             file=sys.stderr,
             flush=True,
         )

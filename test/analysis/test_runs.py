@@ -74,3 +74,27 @@ def test_a_malformed_parameters_message_is_a_note_and_ignored(tmp_path: Path) ->
     run = load_run(_bag(tmp_path / "b", {"plant_simulator": {"vehicle.M": 1250.0}}, extra=("not json", '{"node": 1}')))
     assert run.params.vehicle.M == 1250.0
     assert sum("is not a node's parameters; ignored" in note for note in run.notes) == 2
+
+
+def test_a_remapped_node_counts_by_its_role_and_unknown_announcers_are_ignored(tmp_path: Path) -> None:
+    recorder = defaults()
+    custom = run_custom_data(
+        params_yaml=dump_params_yaml(recorder), controller="composite", mode="lockstep", road="sine"
+    )
+    plant = {
+        "node": "my_plant",
+        "role": "plant_simulator",
+        "params_yaml": dump_params_yaml(defaults().with_values(**{"vehicle.M": 1250.0})),
+    }
+    stranger = {"node": "someone", "params_yaml": dump_params_yaml(defaults().with_values(**{"vehicle.M": 900.0}))}
+    for name, bodies in (("remapped", [plant]), ("strangers", [stranger])):
+        with BagWriter(tmp_path / name, custom_data=custom) as bag:
+            bag.add_topic(PARAMETERS_TOPIC, STRING_TYPE)
+            for stamp, body in enumerate(bodies, 1):
+                bag.write(PARAMETERS_TOPIC, stamp, _string_cdr(json.dumps(body)))
+            bag.add_topic(STATE.name, "std_msgs/msg/Float64MultiArray")
+            bag.write(STATE.name, 10, STATE.encode([0.0] * STATE.size))
+    assert load_run(tmp_path / "remapped").params.vehicle.M == 1250.0
+    run = load_run(tmp_path / "strangers")
+    assert run.params.vehicle.M == 1100.0  # the recorder's: no node of the graph announced
+    assert any("came from no node of the graph (someone)" in note for note in run.notes), run.notes

@@ -314,15 +314,19 @@ def _processes_with(marker: str) -> list[int]:
     return pids
 
 
-def _start_and_wait_for_steps(tmp_path: Path, domain: str) -> tuple[subprocess.Popen[str], Path, str]:
-    """A long recorded realtime run_graph, its params file a copy of its own (to find its processes)."""
+def _start_and_wait_for_steps(
+    tmp_path: Path, domain: str, terminal: int | None = None
+) -> tuple[subprocess.Popen[str], Path, str]:
+    """A long recorded realtime run_graph, its params file a copy of its own (to find its processes);
+    its output to ``terminal`` (a pty's slave end) or nowhere."""
     params = tmp_path / "mine.yaml"
     params.write_text(CONFIG.read_text())
     out = tmp_path / "run"
+    sink = terminal if terminal is not None else subprocess.DEVNULL
     proc = subprocess.Popen(
         [str(package_lib_dir() / "run_graph"), "--params", str(params), "--mode", "realtime", "--duration", "60",
          "--out", str(out), "--record", "--domain-id", domain],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        stdout=sink, stderr=sink, text=True,
     )  # fmt: skip
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -338,12 +342,19 @@ def _start_and_wait_for_steps(tmp_path: Path, domain: str) -> tuple[subprocess.P
 
 
 def test_sighup_to_run_graph_ends_the_run_cleanly(tmp_path: Path) -> None:
-    """A closed terminal: every node stopped, the bag closed and valid, summary.json written, exit 130."""
+    """A closed terminal: every node stopped, the bag closed and valid, summary.json written, exit 130.
+
+    run_graph writes to a pseudo-terminal that is hung up (its master closed) before the SIGHUP, as
+    when a terminal window closes: from then on every write to it fails (EIO)."""
+    import pty
     import signal
 
     from halfcar_ros.bag.reader import load_bag
 
-    proc, out, marker = _start_and_wait_for_steps(tmp_path, "108")
+    master, slave = pty.openpty()
+    proc, out, marker = _start_and_wait_for_steps(tmp_path, "108", terminal=slave)
+    os.close(slave)
+    os.close(master)
     proc.send_signal(signal.SIGHUP)
     assert proc.wait(timeout=60) == 130
     assert _summary(out)["run"]["error"] == "interrupted"

@@ -92,12 +92,14 @@ BAD_VALUES = [
     ("sim:\n  substeps: 0", "sim.substeps", "in [1, 1000]"),
     ("sim:\n  substeps: 2.0", "sim.substeps", "integer"),
     ("sim:\n  mode: turbo", "sim.mode", "lockstep, realtime"),
-    ("vehicle:\n  mass: 1100.0", "vehicle.mass", "did you mean 'vehicle.M'"),
+    ("vehicle:\n  mass: 1100.0", "vehicle.mass", "did you mean"),
+    ("vehicle:\n  mf: 80.0", "vehicle.mf", "did you mean 'vehicle.m_f'"),
     ("vehicle:\n  Mass: 1100.0", "vehicle.Mass", "did you mean 'vehicle.M'"),
     ("vehicle:\n  kf: 1.0", "vehicle.kf", "did you mean 'vehicle.k_f'"),
     ("vehicel:\n  M: 1100.0", "vehicel.M", "did you mean 'vehicle.M'"),
     ("sim:\n  duration: 1.0005", "sim.duration", "not a whole number of steps at 1000 Hz (1000.5)"),
-    ("sim:\n  command_timeout: 1.0e-7", "sim.command_timeout", "shorter than one step (0.001 s)"),
+    ("sim:\n  mode: realtime\n  command_timeout: 0.002", "sim.command_timeout", "shorter than 3 steps (0.003 s)"),
+    ("sim:\n  duration: 1000.0005", "sim.duration", "not a whole number of steps at 1000 Hz (1000000.5)"),
     ("road:\n  type: csv", "road.csv_path", "CSV file"),
     ("road:\n  type: csv\n  csv_path: nowhere.csv", "road.csv_path", "does not exist"),
     ("vehicle:\n  M: [1100.0]", "vehicle.M", "single value"),
@@ -185,3 +187,13 @@ def test_simulate_executable_exits_2_with_one_line(tmp_path: Path, body: str, pa
     assert len(lines) == 1, result.stderr
     assert f"'{param}'" in lines[0] and str(path) in lines[0]
     assert not out.exists(), "nothing may be left behind on bad input"
+
+
+def test_checks_for_a_run_to_come_are_not_applied_to_a_recorded_run(tmp_path: Path) -> None:
+    """A lockstep run at 100 Hz keeps the default command_timeout (realtime only); the parameters of
+    a recorded run (analysis) are read without the run-time checks, so an older bag stays readable."""
+    load_params(write(tmp_path, section("sim:\n  rate_hz: 100.0")))
+    odd = write(tmp_path, section("sim:\n  duration: 1.0005"))
+    with pytest.raises(ParamError):
+        load_params(odd)
+    assert load_params(odd, runnable=False).sim.duration == 1.0005

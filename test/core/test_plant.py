@@ -553,3 +553,19 @@ def test_a_diverging_plant_stops_with_an_error_naming_the_step_and_the_state() -
         simulate(wheel)
     states = simulate(wheel.with_values(**{"sim.rate_hz": 10000.0})).topics["/halfcar/state"]
     assert np.abs(states[:, 2:10]).max() < 10.0
+
+
+def test_a_road_hundreds_of_metres_high_is_not_divergence(tmp_path) -> None:
+    """The displacements are absolute and follow the road: a smooth climb of 500 m in 30 s (a CSV
+    road) runs to the end, the body riding 500 m up."""
+    from halfcar_ros.core.simulation import simulate
+
+    t = np.linspace(0.0, 30.0, 301)
+    height = 250.0 * (1.0 - np.cos(np.pi * t / 30.0))
+    csv = tmp_path / "hill.csv"
+    csv.write_text("time,height\n" + "".join(f"{a:.6f},{b:.9f}\n" for a, b in zip(t, height, strict=True)))
+    p = defaults().with_values(
+        **{"road.type": "csv", "road.csv_path": str(csv), "sim.duration": 30.0, "controller.algorithm": "passive"}
+    )
+    states = simulate(p).topics["/halfcar/state"]
+    assert abs(states[-1, 2] - 500.0) < 1.0  # z_c at the top of the hill

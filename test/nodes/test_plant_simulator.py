@@ -9,6 +9,7 @@ still equals the offline simulation.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -90,6 +91,8 @@ def test_a_diverging_plant_node_fails_the_run_with_the_step_and_state_instead_of
     result = run_inprocess(str(CONFIG), {"vehicle.m_f": 1.0, "sim.duration": 1.0}, domain_id=DOMAIN + 1, timeout_s=5.0)
     plant = result.summaries["plant_simulator"]
     assert result.exit_codes["plant_simulator"] == 1
-    assert "the plant diverged in step 56 -> 57" in plant["error"], plant["error"]
+    match = re.search(r"the plant diverged in step (\d+) -> \d+", plant["error"] or "")
+    assert match, plant["error"]
     states = result.topics[STATE.name]
-    assert states.shape[0] == 57 and np.isfinite(states).all()  # states 0..56, none of the diverged one
+    # states 0..k published, none of the diverged one
+    assert states.shape[0] == int(match.group(1)) + 1 and np.isfinite(states).all()
