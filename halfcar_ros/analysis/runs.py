@@ -162,11 +162,16 @@ def _announced_params(messages: Any, source: str, notes: list[str]) -> dict[str,
     return out
 
 
-#: whose announced parameters analysis takes, section by section (the first node present wins)
-_OWNERS: dict[str, tuple[str, ...]] = {
-    "controller": ("controller", "plant_simulator", "power_monitor", "road_profile"),
-    "": ("plant_simulator", "road_profile", "power_monitor", "controller"),  # vehicle, road, sim
-}
+#: whose announced parameters analysis takes (the first node present wins): for the truth
+#: (vehicle, initial state, road, sim), and for ``controller.*``
+_TRUTH_OWNERS = ("plant_simulator", "road_profile", "power_monitor", "controller")
+_CONTROLLER_OWNERS = ("controller", "plant_simulator", "power_monitor", "road_profile")
+
+
+def _listed(items: list[str], shown: int) -> str:
+    """The first ``shown`` items, comma-separated, and how many more there are."""
+    more = len(items) - shown
+    return ", ".join(items[:shown]) + (f" and {more} more" if more > 0 else "")
 
 
 def _params_of_the_nodes(announced: Mapping[str, Params], recorder: Params | None, notes: list[str]) -> Params:
@@ -176,8 +181,8 @@ def _params_of_the_nodes(announced: Mapping[str, Params], recorder: Params | Non
     experiment of its own, and a recorder given other parameters than the nodes is a mistake this
     corrects.
     """
-    truth_owner = next((node for node in _OWNERS[""] if node in announced), None)
-    controller_owner = next((node for node in _OWNERS["controller"] if node in announced), None)
+    truth_owner = next((node for node in _TRUTH_OWNERS if node in announced), None)
+    controller_owner = next((node for node in _CONTROLLER_OWNERS if node in announced), None)
     if truth_owner is None or controller_owner is None:  # none of the graph's nodes announced
         notes.append(f"{PARAMETERS_TOPIC} came from no node of the graph ({', '.join(sorted(announced))}); ignored")
         return recorder if recorder is not None else defaults()
@@ -195,12 +200,12 @@ def _params_of_the_nodes(announced: Mapping[str, Params], recorder: Params | Non
             if not key.startswith("controller.") and value != values[key]
         ]
         if differing:
-            shown = ", ".join(differing[:4]) + (f" and {len(differing) - 4} more" if len(differing) > 4 else "")
+            shown = _listed(differing, 4)
             notes.append(f"{node} ran with other parameters than {truth_owner}: {shown}; analysed with {truth_owner}'s")
     if recorder is not None:
         differing = sorted(key for key, value in recorder.flat().items() if values.get(key, value) != value)
         if differing:
-            shown = ", ".join(differing[:5]) + (f" and {len(differing) - 5} more" if len(differing) > 5 else "")
+            shown = _listed(differing, 5)
             notes.append(f"the recorder's parameters differ from the nodes' in {shown} (analysed with the nodes')")
     base = announced[truth_owner]
     return replace(base.with_values(runnable=False, **values), source=base.source)

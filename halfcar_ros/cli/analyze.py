@@ -72,19 +72,22 @@ def incomplete_reason(bag: str, run_: Any) -> str | None:
     bad = int((~np.isfinite(columns)).any(axis=1).sum()) if columns.size else 0
     if bad:
         reasons.append(f"{bad} states with non-finite values (this package's plant stops instead of publishing one)")
-    here = Path(bag)
-    # a bag folder's own logs/ (run_graph); for a bare .mcap file, the logs/ beside it
-    for summary in [here / "logs" / "summary.json"] if here.is_dir() else [here.parent / "logs" / "summary.json"]:
-        if summary.is_file():
-            try:
-                verdict = json.loads(summary.read_text(encoding="utf-8")).get("run", {})
-            except (OSError, ValueError):
-                break
-            if verdict.get("ok") is False:
-                reasons.append(f"run_graph reported: {verdict.get('error')}")
-            run_.notes.extend(f"run_graph warned: {w}" for w in verdict.get("warnings") or [])
-            break
+    verdict = run_graph_verdict(bag)
+    if verdict.get("ok") is False:
+        reasons.append(f"run_graph reported: {verdict.get('error')}")
     return "; ".join(reasons) or None
+
+
+def run_graph_verdict(bag: str) -> dict[str, Any]:
+    """The ``run`` part of the ``run_graph`` summary beside a bag ({} if there is none): a bag
+    folder's own ``logs/summary.json``; for a bare ``.mcap`` file, the ``logs/`` beside it."""
+    here = Path(bag)
+    summary = (here if here.is_dir() else here.parent) / "logs" / "summary.json"
+    try:
+        verdict = json.loads(summary.read_text(encoding="utf-8")).get("run", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return verdict if isinstance(verdict, dict) else {}
 
 
 def check_out_dir(out: Path, force: bool) -> None:
@@ -93,11 +96,16 @@ def check_out_dir(out: Path, force: bool) -> None:
         raise UsageError(f"--out {out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not force:
         raise UsageError(f"--out {out}: folder exists and is not empty; choose another or pass --force to overwrite")
-    existing = out if out.exists() else next(p for p in out.absolute().parents if p.exists())
+    existing = _nearest_existing(out)
     if not existing.is_dir():
         raise UsageError(f"--out {out}: {existing} is not a folder")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise UsageError(f"--out {out}: {existing} is not writable")
+
+
+def _nearest_existing(path: Path) -> Path:
+    """``path`` itself if it exists, else its nearest existing parent."""
+    return next(p for p in (path.absolute(), *path.absolute().parents) if p.exists())
 
 
 def _staging_dir(out: Path) -> Path | None:
@@ -105,9 +113,8 @@ def _staging_dir(out: Path) -> Path | None:
     interrupted or failed analysis leaves nothing; an existing one (``--force``) is written in place."""
     if out.exists():
         return None
-    nearest = next(p for p in out.absolute().parents if p.exists())  # out's parents are made at the end
-    try:
-        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=nearest))
+    try:  # out's missing parents are made at the end
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=_nearest_existing(out.parent)))
     except OSError as exc:
         raise UsageError(f"--out {out}: cannot create a folder there ({exc.strerror})") from None
     umask = os.umask(0)
@@ -133,6 +140,7 @@ def _load_runs(args: argparse.Namespace, say: Any) -> list[Any]:
             ) from None
         if "/halfcar/state" not in run_.topics:
             raise UsageError(f"bag '{bag}': has no /halfcar/state topic (topics: {', '.join(run_.topics) or 'none'})")
+        run_.notes.extend(f"run_graph warned: {w}" for w in run_graph_verdict(bag).get("warnings") or [])
         reason = incomplete_reason(bag, run_)
         if reason is not None:
             if not args.partial:
