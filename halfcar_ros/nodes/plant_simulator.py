@@ -347,10 +347,13 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if self.done:
             return False
         if not self.started:
-            if not self.peers_ready():
+            if self.peers_ready():
+                # step 0 in the next period: the start's logging and status message took 1.8 ms of
+                # this one, which made the first counted tick a deadline miss in every run
+                self.start()
+            else:
                 self.report_waiting(time.monotonic(), "realtime")
-                return False
-            self.start()
+            return False
         runner = self.runner
         k = runner.k
         t = runner.t
