@@ -43,3 +43,54 @@ def start_nodes(tmp_path: Path) -> Iterator[Callable[[dict[str, list[str]], dict
             proc.kill()
             proc.wait()
         log.close()
+
+
+#: A process that pins itself to one CPU, waits until CLOCK_MONOTONIC time ``at`` and then holds the
+#: CPU at SCHED_FIFO 99 for ``seconds``: a machine stall made to order (exit 3: not permitted).
+_HOG = """
+import os, sys, time
+cpu, at, seconds = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+os.sched_setaffinity(0, {cpu})
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
+except OSError:
+    sys.exit(3)
+while time.perf_counter() < at:
+    time.sleep(0.001)
+while time.perf_counter() < at + seconds:
+    pass
+"""
+
+
+def fifo_permitted() -> bool:
+    try:
+        import os
+
+        policy = os.sched_getscheduler(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, policy, os.sched_param(0))
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
+@pytest.fixture
+def machine_stall() -> Iterator[Callable[[list[int], float, float], list[subprocess.Popen[bytes]]]]:
+    """``machine_stall(cpus, at, seconds)``: hold each of ``cpus`` at SCHED_FIFO 99 from perf time ``at``.
+
+    Skips the test where SCHED_FIFO is not permitted; the processes are waited for at the end.
+    """
+    import sys
+
+    if not fifo_permitted():
+        pytest.skip("SCHED_FIFO is not permitted here")
+    started: list[subprocess.Popen[bytes]] = []
+
+    def stall(cpus: list[int], at: float, seconds: float) -> list[subprocess.Popen[bytes]]:
+        for cpu in cpus:
+            started.append(subprocess.Popen([sys.executable, "-c", _HOG, str(cpu), repr(at), repr(seconds)]))
+        return started
+
+    yield stall
+    for proc in started:
+        proc.wait(timeout=30)

@@ -59,11 +59,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from halfcar_ros import stall_probe
 from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ALGORITHMS, MODES, ParamError, Params, dump_params_yaml
 from halfcar_ros.core.roads import make_road
@@ -369,6 +370,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NODE@SECONDS",
         help="fault injection: start NODE again (after a --kill) this long after the plant started (repeatable)",
     )
+    parser.add_argument(
+        "--stall-probe",
+        action="store_true",
+        help="realtime: run a SCHED_FIFO 99 stall probe on every CPU and say which of the plant's deadline "
+        "misses coincided with a machine stall (summary.json: machine_stalls)",
+    )
     parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
@@ -434,6 +441,8 @@ def main_impl(argv: list[str] | None = None) -> int:
         make_road(params)  # reads and checks a CSV road file, as road_profile will
     except ParamError as exc:
         raise ParamError(exc.source.replace(str(params_file), args.params), exc.param, exc.message) from None
+    if args.stall_probe and params.sim.mode != "realtime":
+        raise UsageError("--stall-probe: allowed in realtime runs only (a lockstep run has no deadlines)")
     out = Path(args.out)
     if out.exists():
         raise UsageError(f"--out {out} already exists; choose a new folder")
@@ -532,11 +541,14 @@ def main_impl(argv: list[str] | None = None) -> int:
     for sig in STOP_SIGNALS:  # a closed terminal (SIGHUP) ends the run as cleanly as Ctrl-C
         signal.signal(sig, on_signal)
     recorder: Proc | None = None
+    probes: list[tuple[subprocess.Popen[bytes], Path]] = []
     injector = FaultInjector(faults, procs, launch)
     try:
         if record:
             recorder = launch(RECORDER, recorder_command(exes[RECORDER], params_file, node_args(RECORDER), out))
             failure = wait_ready(recorder, lambda: interrupted)
+        if failure is None and args.stall_probe:
+            probes = start_stall_probes(log_dir, env)
         if failure is None:
             for name in NODES:
                 extra = ["-p", f"{name}:wait_for_subscribers:={wait_for}"] if name == "plant_simulator" else []
@@ -556,6 +568,7 @@ def main_impl(argv: list[str] | None = None) -> int:
         progress.end()
         graph = [p for p in procs if p is not recorder]
         stop(graph)
+        stop_stall_probes(probes)
         if recorder is not None:
             stop([recorder])
             if failure is None and recorder.succeeded() is False and not recorder.killed:
@@ -584,7 +597,17 @@ def main_impl(argv: list[str] | None = None) -> int:
         )
     notices = [f"--{f.action} {f.node}@{f.at_s:g} did not happen: the run ended first" for f in injector.pending]
     summary = write_run_summary(
-        final_dir, params, procs, domain_id, record, time.monotonic() - started, failure, injector.done, shm, notices
+        final_dir,
+        params,
+        procs,
+        domain_id,
+        record,
+        time.monotonic() - started,
+        failure,
+        injector.done,
+        shm,
+        notices,
+        [final_dir / path.name for _, path in probes] if args.stall_probe else None,
     )
     for warning in summary["run"]["warnings"]:
         print(f"run_graph: warning: {warning}", file=sys.stderr, flush=True)
@@ -593,12 +616,88 @@ def main_impl(argv: list[str] | None = None) -> int:
             node = summary["nodes"].get(name)
             if node is not None and "summary_line" in node:
                 print(f"[run_graph] {name}: {node['summary_line']}", flush=True)
+    stalls = summary.get("machine_stalls")
+    if stalls is not None and not args.quiet:
+        print(f"[run_graph] {stall_text(stalls)}", flush=True)
     if failure is not None:
         print(f"run_graph: error: {failure}", file=sys.stderr, flush=True)
         return 130 if failure == "interrupted" else 1
     if not args.quiet:
         print(f"[run_graph] done in {time.monotonic() - started:.1f} s; results in {out}", flush=True)
     return 0
+
+
+def start_stall_probes(folder: Path, env: Mapping[str, str]) -> list[tuple[subprocess.Popen[bytes], Path]]:
+    """One :mod:`halfcar_ros.stall_probe` per CPU of this process, each writing ``stall_probe.cpu<N>.json``."""
+    probes = []
+    for cpu in sorted(os.sched_getaffinity(0)):
+        path = folder / f"stall_probe.cpu{cpu}.json"
+        with (folder / f"stall_probe.cpu{cpu}.log").open("wb") as log:
+            popen = subprocess.Popen(
+                [sys.executable, "-m", "halfcar_ros.stall_probe", "--cpu", str(cpu), "--out", str(path)],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env=dict(env),
+                start_new_session=True,
+                preexec_fn=_stop_with_parent,
+            )
+        probes.append((popen, path))
+    return probes
+
+
+def stop_stall_probes(probes: Sequence[tuple[subprocess.Popen[bytes], Path]], grace: float = 5.0) -> None:
+    """SIGTERM every probe (each then writes its file) and wait; SIGKILL one that does not end."""
+    for popen, _ in probes:
+        with contextlib.suppress(ProcessLookupError):
+            popen.terminate()
+    for popen, _ in probes:
+        try:
+            popen.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            popen.kill()
+            popen.wait()
+
+
+def machine_stalls(plant: Mapping[str, Any], probe_files: Sequence[Path], warnings: list[str]) -> dict[str, Any]:
+    """The plant's deadline-miss episodes against the stall probes' gaps (:func:`stall_probe.attribute`)."""
+    records = []
+    for path in probe_files:
+        try:
+            records.append(json.loads(path.read_text("utf-8")))
+        except (OSError, ValueError) as exc:
+            warnings.append(f"stall probe: {path.name} unreadable ({exc.__class__.__name__}); its CPU is not covered")
+    windows = plant.get("deadline_miss_windows") or []
+    out = stall_probe.attribute(windows, records)
+    episodes = plant.get("deadline_miss_episodes")
+    out["all_episodes_listed"] = episodes is None or episodes == len(windows)
+    ticks = plant.get("ticks")
+    if isinstance(ticks, (int, float)) and ticks > 0:
+        out["deadline_miss_fraction"] = plant.get("deadline_miss_fraction")
+        out["deadline_miss_fraction_outside_machine_stalls"] = out["misses_outside_machine_stalls"] / ticks
+    weak = [r.get("scheduling") for r in records if not str(r.get("scheduling", "")).startswith("SCHED_FIFO")]
+    if weak:
+        warnings.append(
+            f"stall probe: not under SCHED_FIFO ({weak[0]}); its gaps include the guest's own scheduling delays"
+        )
+    return out
+
+
+def stall_text(stalls: Mapping[str, Any]) -> str:
+    """One line: the plant's deadline misses and how many of them fell in machine stalls."""
+    gaps = sum(int(p["gaps"]) for p in stalls["probes"])
+    gap_max = max((float(p["gap_max_ms"]) for p in stalls["probes"]), default=0.0)
+    text = (
+        f"stall probe: {gaps} machine stalls seen on {len(stalls['probes'])} CPUs (longest {gap_max:.1f} ms); "
+        f"plant deadline misses {stalls['misses']} in {stalls['episodes']} episodes, "
+        f"{stalls['misses_in_machine_stalls']} of them ({stalls['episodes_in_machine_stalls']} episodes) during a "
+        "machine stall"
+    )
+    outside = stalls.get("deadline_miss_fraction_outside_machine_stalls")
+    if isinstance(outside, float):
+        text += f"; outside them {100 * outside:.3f} % of ticks"
+    if not stalls.get("all_episodes_listed", True):
+        text += " (only the first episodes were listed)"
+    return text
 
 
 def wait_ready(recorder: Proc, interrupted: Any) -> str | None:
@@ -720,6 +819,7 @@ def write_run_summary(
     faults: list[dict[str, Any]] | None = None,
     shm_removed: dict[str, int] | None = None,
     notices: list[str] | None = None,
+    stall_probes: list[Path] | None = None,
 ) -> dict[str, Any]:
     """``summary.json``: the run and every node's summary (its JSON file and its summary log line).
 
@@ -785,6 +885,8 @@ def write_run_summary(
         },
         "nodes": nodes,
     }
+    if stall_probes is not None:
+        summary["machine_stalls"] = machine_stalls(nodes.get("plant_simulator", {}), stall_probes, warnings)
     (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
     return summary
 

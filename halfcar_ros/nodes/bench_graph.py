@@ -247,8 +247,11 @@ def lockstep_inprocess(duration: float, domain: int) -> dict[str, float]:
     return {"step_time_us": float(plant["step_time_us"]), "steps": float(plant["steps_done"])}
 
 
-def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None = 0) -> dict[str, Any]:
-    """One ``run_graph`` run; the plant's summary (``fifo_priority`` None: the nodes' default scheduling)."""
+def run_graph(
+    mode: str, duration: float, domain: int, fifo_priority: int | None = 0, stall_probe: bool = False
+) -> dict[str, Any]:
+    """One ``run_graph`` run; the plant's summary (``fifo_priority`` None: the nodes' default
+    scheduling; ``stall_probe``: with ``--stall-probe``, its ``machine_stalls`` under that key)."""
     from halfcar_ros.cli.run_graph import package_lib_dir
 
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
@@ -260,6 +263,7 @@ def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None
                 "--duration", str(float(duration)), "--out", str(out), "--domain-id", str(domain),
                 "--no-record", "--quiet",
                 *(["--fifo-priority", str(fifo_priority)] if fifo_priority is not None else []),
+                *(["--stall-probe"] if stall_probe else []),
             ],
             capture_output=True,
             text=True,
@@ -269,6 +273,8 @@ def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None
             raise RuntimeError(f"run_graph {mode} failed: {result.stderr.strip()}")
         summary = json.loads((out / "summary.json").read_text())
     plant: dict[str, Any] = summary["nodes"]["plant_simulator"]
+    if "machine_stalls" in summary:
+        plant["machine_stalls"] = summary["machine_stalls"]
     plant["controller_compute_us_mean"] = summary["nodes"]["controller"].get("compute_us_mean")
     steps = max(int(plant.get("steps_done") or 0), 1)
     plant["cpu_us_per_step"] = {
@@ -277,6 +283,37 @@ def run_graph(mode: str, duration: float, domain: int, fifo_priority: int | None
         if node.get("cpu_time_running_s")
     }
     return plant
+
+
+def _realtime_stall_probed(rt_s: float, runs: int) -> dict[str, Any]:
+    """Where the misses come from: default realtime runs with ``run_graph --stall-probe``.
+
+    Separate from the goal's runs, which run unprobed: the probe's own wake-ups (2000 per second
+    per CPU at SCHED_FIFO 99) change the conditions a little.  Per run: the plant's miss fraction,
+    the part of it outside machine stalls (deadline-miss episodes that overlapped no probe gap),
+    the stalls the probes saw and the share of the run their gap windows covered.
+    """
+    rows = []
+    for _ in range(runs):
+        plant = run_graph("realtime", rt_s, DOMAIN_BASE + 7, fifo_priority=None, stall_probe=True)
+        stalls = plant.get("machine_stalls") or {}
+        probes = stalls.get("probes") or []
+        rows.append(
+            {
+                "deadline_miss_fraction": plant.get("deadline_miss_fraction"),
+                "deadline_miss_fraction_outside_machine_stalls": stalls.get(
+                    "deadline_miss_fraction_outside_machine_stalls"
+                ),
+                "miss_episodes": stalls.get("episodes"),
+                "miss_episodes_in_machine_stalls": stalls.get("episodes_in_machine_stalls"),
+                "period_error_p99_ms": plant.get("period_error_p99_ms"),
+                "machine_stalls_seen": sum(int(p.get("gaps", 0)) for p in probes),
+                "machine_stall_max_ms": max((float(p.get("gap_max_ms", 0.0)) for p in probes), default=0.0),
+                "probe_gap_coverage": stalls.get("probe_gap_coverage"),
+                "probe_scheduling": sorted({str(p.get("scheduling")) for p in probes}),
+            }
+        )
+    return {"runs": rows}
 
 
 def _lockstep_sched_fifo(lock_s: float, pings: int, normal_steps: list[float]) -> dict[str, Any]:
@@ -410,6 +447,7 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
     realtime["goal_met"] = bool(
         (default.get("period_error_p99_ms") or 1e9) <= 0.5 and (default.get("deadline_miss_fraction") or 0.0) <= 0.001
     )
+    realtime["stall_probed"] = _realtime_stall_probed(rt_s, 1 if quick else REALTIME_RUNS)
     results["realtime"] = realtime
     if out is not None:
         folder = Path(out)

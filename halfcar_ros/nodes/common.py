@@ -1138,6 +1138,10 @@ def _set_timer_slack(ns: int = 1) -> None:
         libc.prctl(29, ns, 0, 0, 0)  # PR_SET_TIMERSLACK
 
 
+#: Deadline-miss episodes a :class:`LoopStats` keeps with their times (later ones are counted only).
+MISS_EPISODES_KEPT = 1000
+
+
 class LoopStats:
     """Timing of a :class:`RateLoop`: per-tick start and lateness [s], in preallocated arrays.
 
@@ -1152,6 +1156,12 @@ class LoopStats:
         self.n = 0
         self.ticks = 0
         self.deadline_misses = 0
+        #: runs of consecutive missed ticks: [first tick, misses, due of the first, end of the last
+        #: (CLOCK_MONOTONIC s, ``time.perf_counter``), max lateness [s]], the first MISS_EPISODES_KEPT
+        self.miss_episodes: list[list[float]] = []
+        self.miss_episode_count = 0
+        self._last_miss = -2
+        self._first_start: float | None = None
         #: garbage collections during the loop, by generation, and their pauses [s]
         self.gc_collections = [0, 0, 0]
         self.gc_pause_max = 0.0
@@ -1169,11 +1179,47 @@ class LoopStats:
         self.gc_pause_max = max(self.gc_pause_max, pause)
 
     def add(self, start: float, late: float) -> None:
+        if self._first_start is None:
+            self._first_start = start
         self.ticks += 1
         if self.n < self.starts.size:
             self.starts[self.n] = start
             self.lateness[self.n] = late
             self.n += 1
+
+    def add_miss(self, tick: int, due: float, end: float, late: float) -> None:
+        """Tick ``tick`` (due at ``due``, late by ``late``) ended at ``end``, after its deadline."""
+        self.deadline_misses += 1
+        if tick == self._last_miss + 1 and self.miss_episode_count:
+            if self.miss_episode_count > len(self.miss_episodes):  # an episode beyond the kept ones
+                self._last_miss = tick
+                return
+            episode = self.miss_episodes[-1]
+            episode[1] += 1
+            episode[3] = end
+            episode[4] = max(episode[4], late)
+        else:
+            self.miss_episode_count += 1
+            if len(self.miss_episodes) < MISS_EPISODES_KEPT:
+                self.miss_episodes.append([float(tick), 1.0, due, end, late])
+        self._last_miss = tick
+
+    def miss_windows(self) -> list[dict[str, float]]:
+        """The kept miss episodes: ``at_s`` from the first counted tick, ``perf_from``/``perf_to`` on
+        CLOCK_MONOTONIC (``time.perf_counter``: the clock a machine-stall probe stamps its gaps with)."""
+        origin = self._first_start or 0.0
+        return [
+            {
+                "tick": int(tick),
+                "misses": int(misses),
+                "at_s": round(due - origin, 6),
+                "duration_ms": round((end - due) * 1e3, 4),
+                "late_max_ms": round(late * 1e3, 4),
+                "perf_from": due,
+                "perf_to": end,
+            }
+            for tick, misses, due, end, late in self.miss_episodes
+        ]
 
     def report(self, period: float) -> dict[str, Any]:
         if self.n < 2:
@@ -1190,6 +1236,8 @@ class LoopStats:
             "lateness_max_ms": float(late.max() * 1e3),
             "deadline_misses": float(self.deadline_misses),
             "deadline_miss_fraction": float(self.deadline_misses / self.ticks),
+            "deadline_miss_episodes": self.miss_episode_count,
+            "deadline_miss_windows": self.miss_windows(),
             "gc_collections_by_generation": list(self.gc_collections),
             "gc_pause_max_ms": self.gc_pause_max * 1e3,
             "gc_pause_total_ms": self.gc_pause_total * 1e3,
@@ -1263,7 +1311,7 @@ class RateLoop:
             if counted:
                 self.stats.add(start, start - due)
                 if end > due + period:
-                    self.stats.deadline_misses += 1
+                    self.stats.add_miss(i, due, end, start - due)
             i += 1
 
 

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -344,3 +345,54 @@ def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None
     assert run.controller == "conventional"
     assert any("recorder's parameters differ" in note and "vehicle.M" in note for note in run.notes), run.notes
     assert any(note.startswith("controller ran with other parameters") for note in run.notes), run.notes
+
+
+def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path: Path, machine_stall: Any) -> None:
+    """Both CPUs held at SCHED_FIFO 99 for 60 ms, 1 s into a realtime run: the plant misses the ticks
+    due meanwhile, in one episode, and the probes of both CPUs saw the stall that caused it."""
+    out = tmp_path / "rt"
+    proc = subprocess.Popen(
+        [
+            *_run_graph(),
+            "--params", str(CONFIG), "--controller", "composite", "--mode", "realtime", "--duration", "3",
+            "--out", str(out), "--domain-id", "84", "--no-record", "--stall-probe",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    log = out / "plant_simulator.log"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (log.is_file() and "; starting" in log.read_text()):
+        time.sleep(0.02)
+    at = time.perf_counter() + 1.0
+    machine_stall(sorted(os.sched_getaffinity(0)), at, 0.060)
+    stdout, stderr = proc.communicate(timeout=180)
+    assert proc.returncode == 0, stdout + stderr
+    summary = json.loads((out / "summary.json").read_text())
+    stalls = summary["machine_stalls"]
+    windows = summary["nodes"]["plant_simulator"]["deadline_miss_windows"]
+    hit = [w for w in windows if w["perf_from"] <= at + 0.060 and w["perf_to"] >= at]
+    assert len(hit) == 1 and hit[0]["misses"] >= 50, windows
+    assert stalls["misses_in_machine_stalls"] >= hit[0]["misses"]
+    assert len(stalls["probes"]) == len(os.sched_getaffinity(0))
+    assert all(p["gap_max_ms"] >= 50.0 for p in stalls["probes"]), stalls["probes"]
+    assert stalls["misses"] == summary["nodes"]["plant_simulator"]["deadline_misses"]
+    assert "[run_graph] stall probe: " in stdout and "during a machine stall" in stdout
+    assert sorted(p.name for p in out.glob("stall_probe.cpu*.json")) == [
+        f"stall_probe.cpu{c}.json" for c in sorted(os.sched_getaffinity(0))
+    ]
+
+
+def test_stall_probe_is_refused_in_lockstep(tmp_path: Path) -> None:
+    result = subprocess.run(
+        [*_run_graph(), "--params", str(CONFIG), "--mode", "lockstep", "--out", str(tmp_path / "x"), "--stall-probe"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        "run_graph: error: --stall-probe: allowed in realtime runs only (a lockstep run has no deadlines)"
+    )
+    assert not (tmp_path / "x").exists()
