@@ -247,11 +247,13 @@ class RosArgs:
 def parse_ros_args(argv: Sequence[str]) -> RosArgs:
     """Find ``--params-file FILE`` and ``-p|--param [node:]name:=value`` inside ``--ros-args`` sections.
 
-    Values are parsed as YAML, as rcl does (``3`` is an integer, ``3.0`` a double).
+    Values are parsed as YAML, as rcl does (``3`` is an integer, ``3.0`` a double).  The nodes take
+    no arguments of their own but ``-h``/``--help``: any other argument outside ``--ros-args``
+    (``argv[0]`` aside) is a :class:`ParamError`, not silently ignored.
     """
     out = RosArgs()
     in_ros = False
-    i = 0
+    i = 1
     args = list(argv)
     while i < len(args):
         arg = args[i]
@@ -259,6 +261,13 @@ def parse_ros_args(argv: Sequence[str]) -> RosArgs:
             in_ros = True
         elif arg == "--":
             in_ros = False
+        elif not in_ros and arg not in ("-h", "--help"):
+            raise ParamError(
+                "<command line>",
+                "",
+                f"unknown argument '{arg}'; allowed: -h/--help, and after --ros-args: --params-file FILE, "
+                "-p [node:]name:=value",
+            )
         elif in_ros and arg in ("--params-file", "-p", "--param") and i + 1 == len(args):
             raise ParamError("<command line>", arg, "nothing after it; allowed: --params-file FILE, -p name:=value")
         elif in_ros and arg == "--params-file":

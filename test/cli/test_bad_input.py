@@ -285,6 +285,18 @@ CASES: dict[str, Case] = {
         ["<command line>", "'algorithm:='", "a value after :="],
         {"params.yaml": section("sim:\n  rate_hz: 1000.0")},
     ),
+    "plant_simulator_argument_of_its_own": Case(
+        "plant_simulator",
+        ["--rate", "500", *_node()],
+        ["<command line>", "unknown argument '--rate'", "allowed: -h/--help, and after --ros-args"],
+        {"params.yaml": section("sim:\n  rate_hz: 1000.0")},
+    ),
+    "bag_player_argument_after_the_ros_args": Case(
+        "bag_player",
+        [*_node(), "--", "run.mcap"],
+        ["<command line>", "unknown argument 'run.mcap'"],
+        {"params.yaml": "bag_player:\n  ros__parameters:\n    rate: 1.0\n"},
+    ),
     "power_monitor_params_file_without_a_path": Case(
         "power_monitor",
         ["--ros-args", "--params-file"],
