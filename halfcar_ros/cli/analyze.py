@@ -78,16 +78,52 @@ def incomplete_reason(bag: str, run_: Any) -> str | None:
     return "; ".join(reasons) or None
 
 
-def run_graph_verdict(bag: str) -> dict[str, Any]:
-    """The ``run`` part of the ``run_graph`` summary beside a bag ({} if there is none): a bag
-    folder's own ``logs/summary.json``; for a bare ``.mcap`` file, the ``logs/`` beside it."""
+def run_graph_summary(bag: str) -> dict[str, Any]:
+    """The ``run_graph`` summary beside a bag ({} if there is none): a bag folder's own
+    ``logs/summary.json``; for a bare ``.mcap`` file, the ``logs/`` beside it."""
     here = Path(bag)
-    summary = (here if here.is_dir() else here.parent) / "logs" / "summary.json"
+    path = (here if here.is_dir() else here.parent) / "logs" / "summary.json"
     try:
-        verdict = json.loads(summary.read_text(encoding="utf-8")).get("run", {})
-    except (OSError, ValueError, AttributeError):
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
         return {}
+    return summary if isinstance(summary, dict) else {}
+
+
+def run_graph_verdict(bag: str) -> dict[str, Any]:
+    """The ``run`` part of the ``run_graph`` summary beside a bag ({} if there is none)."""
+    verdict = run_graph_summary(bag).get("run", {})
     return verdict if isinstance(verdict, dict) else {}
+
+
+def realtime_timing_note(summary: dict[str, Any]) -> str | None:
+    """A realtime run's timing from its ``run_graph`` summary, as one note: the plant's deadline
+    misses and period error, the passive-fallback steps and, with ``--stall-probe``, how many
+    misses fell in machine stalls.  None for other runs or without the plant's figures."""
+    run = summary.get("run")
+    nodes = summary.get("nodes")
+    if not isinstance(run, dict) or run.get("mode") != "realtime" or not isinstance(nodes, dict):
+        return None
+    plant = nodes.get("plant_simulator")
+    if not isinstance(plant, dict) or not isinstance(plant.get("ticks"), (int, float)) or not plant["ticks"]:
+        return None
+    ticks = int(plant["ticks"])
+    misses = int(plant.get("deadline_misses") or 0)
+    share = f"{100 * misses / ticks:.3f} %"
+    text = f"realtime timing (run_graph): plant deadline misses {misses} of {ticks} ticks ({share})"
+    episodes = plant.get("deadline_miss_episodes")
+    if isinstance(episodes, int) and misses:
+        text += f" in {episodes} episode{'s' if episodes != 1 else ''}"
+    p99 = plant.get("period_error_p99_ms")
+    if isinstance(p99, (int, float)):
+        text += f", period error p99 {p99:.3f} ms"
+    fallback = plant.get("fallback_steps")
+    if isinstance(fallback, int):
+        text += f", passive fallback on {fallback} steps"
+    stalls = summary.get("machine_stalls")
+    if isinstance(stalls, dict) and isinstance(stalls.get("misses_in_machine_stalls"), int):
+        text += f"; {stalls['misses_in_machine_stalls']} of the misses during machine stalls (stall probe)"
+    return text
 
 
 def check_out_dir(out: Path, force: bool) -> None:
@@ -141,6 +177,9 @@ def _load_runs(args: argparse.Namespace, say: Any) -> list[Any]:
         if "/halfcar/state" not in run_.topics:
             raise UsageError(f"bag '{bag}': has no /halfcar/state topic (topics: {', '.join(run_.topics) or 'none'})")
         run_.notes.extend(f"run_graph warned: {w}" for w in run_graph_verdict(bag).get("warnings") or [])
+        timing = realtime_timing_note(run_graph_summary(bag))
+        if timing is not None:
+            run_.notes.append(timing)
         reason = incomplete_reason(bag, run_)
         if reason is not None:
             if not args.partial:

@@ -124,9 +124,20 @@ def test_run_graph_warnings_beside_a_bag_become_notes_of_the_run(tmp_path: Path,
     bag = write_topic_rows(tmp_path / "held", result.topics, custom)
     (bag / "logs").mkdir()
     warning = "plant_simulator: the road row was late on 3 steps, and the road was held over them (road_holds)"
-    (bag / "logs" / "summary.json").write_text(json.dumps({"run": {"ok": True, "warnings": [warning]}}))
+    plant = {"ticks": 4000.0, "deadline_misses": 12, "deadline_miss_episodes": 2, "period_error_p99_ms": 0.0123,
+             "fallback_steps": 3}  # fmt: skip
+    summary = {
+        "run": {"ok": True, "mode": "realtime", "warnings": [warning]},
+        "nodes": {"plant_simulator": plant},
+        "machine_stalls": {"misses_in_machine_stalls": 9},
+    }
+    (bag / "logs" / "summary.json").write_text(json.dumps(summary))
     with pytest.raises(SystemExit) as exit_info:
         main([str(bag), "--out", str(tmp_path / "out"), "--no-figures", "--quiet"])
     assert exit_info.value.code == 0
     notes = json.loads((tmp_path / "out" / "metrics.json").read_text())["runs"]["passive"]["notes"]
     assert f"run_graph warned: {warning}" in notes
+    assert (
+        "realtime timing (run_graph): plant deadline misses 12 of 4000 ticks (0.300 %) in 2 episodes, period error "
+        "p99 0.012 ms, passive fallback on 3 steps; 9 of the misses during machine stalls (stall probe)"
+    ) in notes
