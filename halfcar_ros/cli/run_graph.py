@@ -686,11 +686,15 @@ def stall_text(stalls: Mapping[str, Any]) -> str:
     """One line: the plant's deadline misses and how many of them fell in machine stalls."""
     gaps = sum(int(p["gaps"]) for p in stalls["probes"])
     gap_max = max((float(p["gap_max_ms"]) for p in stalls["probes"]), default=0.0)
+
+    def n(count: int, what: str) -> str:
+        return f"{count} {what}{'' if count == 1 else 's'}"
+
     text = (
-        f"stall probe: {gaps} machine stalls seen on {len(stalls['probes'])} CPUs (longest {gap_max:.1f} ms); "
-        f"plant deadline misses {stalls['misses']} in {stalls['episodes']} episodes, "
-        f"{stalls['misses_in_machine_stalls']} of them ({stalls['episodes_in_machine_stalls']} episodes) during a "
-        "machine stall"
+        f"stall probe: {n(gaps, 'machine stall')} seen on {n(len(stalls['probes']), 'CPU')} (longest "
+        f"{gap_max:.1f} ms); plant deadline misses {stalls['misses']} in {n(stalls['episodes'], 'episode')}, "
+        f"{stalls['misses_in_machine_stalls']} of them ({n(stalls['episodes_in_machine_stalls'], 'episode')}) "
+        "during a machine stall"
     )
     outside = stalls.get("deadline_miss_fraction_outside_machine_stalls")
     if isinstance(outside, float):
