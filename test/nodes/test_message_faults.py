@@ -160,6 +160,7 @@ def test_realtime_plant_rejects_bad_commands_and_road_rows_and_never_integrates_
         h.spin_until(lambda: plant.road_sub.poll() >= 0 and plant.counters.msgs_in >= sent)
 
         good_u: set[tuple[float, float]] = {(0.0, 0.0)}
+        assert not plant.tick() and plant.started and not states  # the start: state 0 comes in the next tick
         for k in range(n + 1):
             assert plant.tick()
             h.spin_until(lambda k=k: len(states) >= k + 1)
