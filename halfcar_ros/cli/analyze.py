@@ -96,6 +96,19 @@ def run_graph_verdict(bag: str) -> dict[str, Any]:
     return verdict if isinstance(verdict, dict) else {}
 
 
+def road_held_note(params: Any) -> str | None:
+    """:func:`~halfcar_ros.core.roads.road_coverage_warning` for a run's parameters; None where the
+    road is not a CSV file or the file cannot be read any more."""
+    if params.road.type != "csv":
+        return None
+    from halfcar_ros.core.roads import make_road, road_coverage_warning
+
+    try:
+        return road_coverage_warning(make_road(params), params)
+    except (ParamError, OSError, ValueError):
+        return None
+
+
 def realtime_timing_note(summary: dict[str, Any]) -> str | None:
     """A realtime run's timing from its ``run_graph`` summary, as one note: the plant's deadline
     misses and period error, the passive-fallback steps and, with ``--stall-probe``, how many
@@ -180,6 +193,9 @@ def _load_runs(args: argparse.Namespace, say: Any) -> list[Any]:
         timing = realtime_timing_note(run_graph_summary(bag))
         if timing is not None:
             run_.notes.append(timing)
+        held = road_held_note(run_.params)
+        if held is not None and not any(held in note for note in run_.notes):
+            run_.notes.append(held)
         reason = incomplete_reason(bag, run_)
         if reason is not None:
             if not args.partial:

@@ -67,7 +67,7 @@ from typing import IO, Any
 from halfcar_ros import stall_probe
 from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ALGORITHMS, MODES, ParamError, Params, dump_params_yaml
-from halfcar_ros.core.roads import make_road
+from halfcar_ros.core.roads import make_road, road_coverage_warning
 from halfcar_ros.nodes.common import (
     FAULTHANDLER_TIMEOUT_LINE,
     SUMMARY_DIR_ENV,
@@ -438,7 +438,7 @@ def main_impl(argv: list[str] | None = None) -> int:
         raise UsageError(f"--extra-subscribers {args.extra_subscribers}: allowed: an integer >= 0")
     try:
         params, overrides = effective_params(args)
-        make_road(params)  # reads and checks a CSV road file, as road_profile will
+        road_warning = road_coverage_warning(make_road(params), params)  # reads and checks a CSV road file
     except ParamError as exc:
         raise ParamError(exc.source.replace(str(params_file), args.params), exc.param, exc.message) from None
     if args.stall_probe and params.sim.mode != "realtime":
@@ -503,6 +503,8 @@ def main_impl(argv: list[str] | None = None) -> int:
             flush=True,
         )
 
+    if road_warning is not None:
+        print(f"run_graph: warning: {road_warning}", file=sys.stderr, flush=True)
     procs: list[Proc] = []
     started = time.monotonic()
     cleanups = [remove_zombie_segments()]  # what earlier killed processes left in /dev/shm
@@ -596,6 +598,8 @@ def main_impl(argv: list[str] | None = None) -> int:
             flush=True,
         )
     notices = [f"--{f.action} {f.node}@{f.at_s:g} did not happen: the run ended first" for f in injector.pending]
+    if road_warning is not None:
+        notices.insert(0, road_warning)
     summary = write_run_summary(
         final_dir,
         params,

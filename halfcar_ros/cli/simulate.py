@@ -67,6 +67,11 @@ def run(argv: list[str] | None = None) -> int:
         check_output_dir(out)
     if args.duration is not None and args.duration <= 0:
         raise UsageError(f"--duration must be positive, got {args.duration}")
+    from halfcar_ros.core.roads import make_road, road_coverage_warning
+
+    road_warning = road_coverage_warning(make_road(params), params)
+    if road_warning is not None:
+        print(f"simulate: warning: {road_warning}", file=sys.stderr, flush=True)
     progress = None if args.quiet else _progress_printer(params.controller.algorithm, params.sim.duration)
     try:
         result = simulate(params, progress=progress)

@@ -236,7 +236,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("road.iso_n_count", 400, "", "number of sinusoids in the ISO synthesis", low=10, high=100000),
     _nonneg("road.iso_fade_length", 5.0, "m", "ISO road fades in over this distance so it starts level (0: off)"),
     ParamSpec(
-        "road.csv_path", "", "", "CSV road file: two columns, abscissa and height [m]; relative to the params file"
+        "road.csv_path",
+        "",
+        "",
+        "CSV road file: two columns, abscissa and height [m]; relative to the params file; "
+        "after its last point the height is held (a run longer than the file gets a warning)",
     ),
     ParamSpec("road.csv_abscissa", "time", "", "first CSV column: time [s] or distance [m]", choices=CSV_ABSCISSAE),
     # controller

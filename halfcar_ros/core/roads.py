@@ -473,6 +473,25 @@ def rear_delay(params: Params) -> float:
     return (params.vehicle.a + params.vehicle.b) / params.road.speed if params.road.rear_delay else 0.0
 
 
+def road_coverage_warning(road: RoadProfile, params: Params) -> str | None:
+    """One line if a CSV road's data ends before the run does (its height is then held), else None.
+
+    The front wheel reads the road at ``t`` up to ``sim.duration``; the rear wheel ``tau`` later
+    on the same data, so the front wheel decides.
+    """
+    if not isinstance(road, CsvRoad):
+        return None
+    end = float(road.t_knots[-1])
+    duration = params.sim.duration
+    if end >= duration - 1e-9:
+        return None
+    where = f"x = {end * road.speed:g} m at V = {road.speed:g} m/s, " if road.abscissa == "distance" else ""
+    return (
+        f"road.csv_path {road.path}: the profile ends at t = {end:g} s ({where}front wheel) and the run lasts "
+        f"{duration:g} s: the height is held at {float(road.z_knots[-1]):g} m over the last {duration - end:g} s"
+    )
+
+
 def make_road(params: Params) -> RoadProfile:
     """The :class:`RoadProfile` described by ``params.road`` (type sine, bump, iso8608, csv or flat)."""
     r: RoadParams = params.road

@@ -37,7 +37,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from halfcar_ros.core.roads import make_road
+from halfcar_ros.core.roads import make_road, road_coverage_warning
 from halfcar_ros.nodes.common import Polled, ReaderOrderGate, make_node_class, run_node
 from halfcar_ros.topics import CLOCK_TOPIC, ROAD, ROAD_PRELOAD_ROWS, STATE, FloatArray
 
@@ -64,6 +64,9 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.road = make_road(self.params)
+        self.coverage_warning = road_coverage_warning(self.road, self.params)
+        if self.coverage_warning is not None:
+            self.log("warning", self.coverage_warning)
         self.pub = self.publisher(ROAD.name)
         self.next_k = 0
         self.latest_state_k = -1

@@ -11,7 +11,15 @@ from scipy.signal import welch
 
 from halfcar_ros.core.params import ParamError, Params, defaults
 from halfcar_ros.core.plant import hermite_road
-from halfcar_ros.core.roads import ISO_GD_N0, BumpRoad, CsvRoad, IsoRoad, make_road, read_profile_csv
+from halfcar_ros.core.roads import (
+    ISO_GD_N0,
+    BumpRoad,
+    CsvRoad,
+    IsoRoad,
+    make_road,
+    read_profile_csv,
+    road_coverage_warning,
+)
 from halfcar_ros.topics import ROAD
 
 TAU = (1.6 + 1.7) / 20.0  # seed wheelbase at the seed speed [s]
@@ -283,3 +291,21 @@ def test_iso_fast_grid_matches_direct_sum_far_down_the_road() -> None:
 def test_flat_road_is_zero() -> None:
     road = make_road(params(**{"road.type": "flat"}))
     assert np.all(road.rows(100, 1e-3)[:, 2:] == 0.0)
+
+
+def test_a_csv_road_that_ends_before_the_run_is_said_to_be_held(tmp_path: Path) -> None:
+    f = tmp_path / "short.csv"
+    f.write_text("time,height\n0.0,0.0\n1.0,0.02\n3.0,0.015\n")
+    p = params(**{"road.type": "csv", "road.csv_path": str(f), "sim.duration": 5.0})
+    warning = road_coverage_warning(make_road(p), p)
+    assert warning == (
+        f"road.csv_path {f}: the profile ends at t = 3 s (front wheel) and the run lasts 5 s: the height is held "
+        "at 0.015 m over the last 2 s"
+    )
+    assert make_road(p).sample(4.0)[0] == pytest.approx(0.015)  # what the warning says
+    assert road_coverage_warning(make_road(p), p.with_values(**{"sim.duration": 3.0})) is None
+    g = tmp_path / "short_m.csv"
+    g.write_text("distance,height\n0.0,0.0\n40.0,0.01\n")  # 40 m at 20 m/s: 2 s
+    q = p.with_values(**{"road.csv_path": str(g), "road.csv_abscissa": "distance", "road.speed": 20.0})
+    assert "ends at t = 2 s (x = 40 m at V = 20 m/s, front wheel)" in str(road_coverage_warning(make_road(q), q))
+    assert road_coverage_warning(make_road(params()), params()) is None  # the seed sine never ends

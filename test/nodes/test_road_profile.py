@@ -81,3 +81,26 @@ def test_the_preload_and_the_lead_fit_in_the_readers_slack() -> None:
     from halfcar_ros.topics import GRAPH_QOS
 
     assert ROAD_PRELOAD_ROWS + LEAD + BATCH <= GRAPH_QOS["lockstep"].depth
+
+
+def test_road_profile_warns_at_start_when_a_csv_road_ends_before_the_run(tmp_path: Path, start_nodes: Any) -> None:
+    road = tmp_path / "road.csv"
+    road.write_text("time,height\n0.0,0.0\n0.5,0.01\n1.0,0.0\n")
+    env = {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(DOMAIN + 1),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "HALFCAR_SUMMARY_DIR": str(tmp_path),
+    }
+    args = ["--ros-args", "--params-file", str(CONFIG), "-p", "road.type:=csv", "-p", f"road.csv_path:={road}",
+            "-p", "sim.duration:=3.0"]  # fmt: skip
+    (proc,) = start_nodes({"road_profile": [str(package_lib_dir() / "road_profile"), *args]}, env).values()
+    log = tmp_path / "road_profile.log"
+    expected = f"road.csv_path {road}: the profile ends at t = 1 s (front wheel) and the run lasts 3 s"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and "road csv" not in log.read_text() and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 0
+    lines = [line for line in log.read_text().splitlines() if expected in line]
+    assert len(lines) == 1 and "WARN" in lines[0], log.read_text()
