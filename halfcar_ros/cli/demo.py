@@ -117,6 +117,8 @@ def run(argv: list[str] | None = None) -> int:
                 args.mode,
                 "--out",
                 str(bag),
+                # realtime: which deadline misses were the machine's (analyze notes them per run)
+                *(["--stall-probe"] if args.mode == "realtime" else []),
                 *extra,
             ]
         else:
