@@ -28,6 +28,7 @@ import argparse
 import contextlib
 import ctypes
 import json
+import math
 import os
 import signal
 import sys
@@ -43,6 +44,8 @@ SLEEP_S = 0.0005
 #: A wake-up this much later than the sleep asked for is a gap [s] (idle machine, 8 s at SCHED_FIFO
 #: 99: 6 of 15 600 wake-ups were more than 0.1 ms late, 4 more than 0.2 ms, none more than 0.3 ms).
 THRESHOLD_S = 0.0002
+#: What the CLI prints once a SIGTERM or SIGINT would end it cleanly (its record written).
+READY_LINE = "stall_probe: ready"
 #: Gaps kept per probe (later ones counted only).
 GAPS_KEPT = 100_000
 
@@ -105,6 +108,25 @@ def probe(
     }
 
 
+def _finite(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def record_problem(record: object) -> str | None:
+    """None if ``record`` is a probe record :func:`attribute` can use, else what is wrong with it."""
+    if not isinstance(record, Mapping):
+        return "not a JSON object"
+    for key in ("perf_from", "perf_to"):
+        if not _finite(record.get(key)):
+            return f"'{key}' is not a finite number"
+    gaps = record.get("gaps")
+    if not isinstance(gaps, list) or not all(
+        isinstance(gap, list) and len(gap) == 2 and all(_finite(x) for x in gap) for gap in gaps
+    ):
+        return "'gaps' is not a list of [from, to] pairs of numbers"
+    return None
+
+
 def gap_stats(record: Mapping[str, Any]) -> dict[str, float]:
     """A probe record's gaps in numbers: count, max and total time held off beyond the sleep [ms]."""
     sleep_s = float(record.get("sleep_s", SLEEP_S))
@@ -116,33 +138,68 @@ def gap_stats(record: Mapping[str, Any]) -> dict[str, float]:
     }
 
 
-def attribute(windows: Sequence[Mapping[str, Any]], probes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+def _union_length(intervals: Sequence[tuple[float, float]]) -> float:
+    total = 0.0
+    current: tuple[float, float] | None = None
+    for a, b in sorted(intervals):
+        if current is None or a > current[1]:
+            if current is not None:
+                total += current[1] - current[0]
+            current = (a, b)
+        else:
+            current = (current[0], max(current[1], b))
+    return total + (current[1] - current[0] if current is not None else 0.0)
+
+
+def at_top_priority(record: Mapping[str, Any]) -> bool:
+    """Whether the probe ran under SCHED_FIFO (else its gaps include the guest's own scheduling)."""
+    return str(record.get("scheduling", "")).startswith("SCHED_FIFO")
+
+
+def attribute(
+    windows: Sequence[Mapping[str, Any]],
+    probes: Sequence[Mapping[str, Any]],
+    within: tuple[float, float] | None = None,
+) -> dict[str, Any]:
     """Which deadline-miss episodes (``LoopStats.miss_windows()``) overlap a probe gap of any CPU.
 
-    Returns the episode and miss counts, how many coincided with a machine stall, the probes'
-    gap statistics and the share of the probed time their gap windows covered (how likely a chance
-    overlap is).
+    ``probes`` are valid records (:func:`record_problem`).  Returns the episode and miss counts, how
+    many coincided with a machine stall, each probe's gap statistics, and ``probe_gap_coverage``:
+    the share of ``within`` (the loop's time; default: the probes' lifetime) inside the union of
+    the gap windows of all CPUs.  An unrelated episode of length L overlaps a gap by chance with
+    probability about ``coverage + gaps * L / span``.  Without probes, or with a probe that did not
+    run under SCHED_FIFO, the attribution figures are None (its gaps would not be the machine's).
     """
-    gaps = sorted((float(a), float(b)) for record in probes for a, b in record.get("gaps", []))
-    explained_episodes = explained_misses = misses = 0
-    for window in windows:
-        lo, hi = float(window["perf_from"]), float(window["perf_to"])
-        n = int(window["misses"])
-        misses += n
-        if any(a <= hi and b >= lo for a, b in gaps):
-            explained_episodes += 1
-            explained_misses += n
-    span = sum(float(r["perf_to"]) - float(r["perf_from"]) for r in probes) or float("nan")
-    covered = sum(b - a for record in probes for a, b in record.get("gaps", []))
-    return {
+    misses = sum(int(window["misses"]) for window in windows)
+    out: dict[str, Any] = {
         "episodes": len(windows),
         "misses": misses,
-        "episodes_in_machine_stalls": explained_episodes,
-        "misses_in_machine_stalls": explained_misses,
-        "misses_outside_machine_stalls": misses - explained_misses,
-        "probe_gap_coverage": covered / span,
+        "episodes_in_machine_stalls": None,
+        "misses_in_machine_stalls": None,
+        "misses_outside_machine_stalls": None,
+        "probe_gap_coverage": None,
         "probes": [{"cpu": r.get("cpu"), "scheduling": r.get("scheduling"), **gap_stats(r)} for r in probes],
     }
+    if not probes or not all(at_top_priority(r) for r in probes):
+        return out
+    if within is None:
+        within = (min(float(r["perf_from"]) for r in probes), max(float(r["perf_to"]) for r in probes))
+    gaps = [(float(a), float(b)) for record in probes for a, b in record["gaps"]]
+    explained_episodes = explained_misses = 0
+    for window in windows:
+        lo, hi = float(window["perf_from"]), float(window["perf_to"])
+        if any(a <= hi and b >= lo for a, b in gaps):
+            explained_episodes += 1
+            explained_misses += int(window["misses"])
+    lo, hi = within
+    clipped = [(max(a, lo), min(b, hi)) for a, b in gaps if b > lo and a < hi]
+    out.update(
+        episodes_in_machine_stalls=explained_episodes,
+        misses_in_machine_stalls=explained_misses,
+        misses_outside_machine_stalls=misses - explained_misses,
+        probe_gap_coverage=_union_length(clipped) / (hi - lo) if hi > lo else None,
+    )
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -165,6 +222,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    print(READY_LINE, flush=True)  # from here on a SIGTERM ends the probe with its record written
     record = probe(args.cpu, args.duration, args.priority, should_stop=lambda: stop["flag"])
     out = Path(args.out)
     partial = out.with_name(f".{out.name}.partial")

@@ -55,10 +55,13 @@ try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
 except OSError:
     sys.exit(3)
-while time.perf_counter() < at:
+while time.perf_counter() < at - 0.002:
     time.sleep(0.001)
+while time.perf_counter() < at:
+    pass
 while time.perf_counter() < at + seconds:
     pass
+os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # the interpreter's exit is not part of it
 """
 
 

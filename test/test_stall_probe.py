@@ -27,7 +27,7 @@ def _window(start: float, end: float, misses: int) -> dict[str, Any]:
 
 
 def test_attribute_counts_the_episodes_that_overlap_a_gap_of_any_cpu() -> None:
-    probes = [_probe_record([[2.0, 2.004]], cpu=0), _probe_record([[5.0, 5.0105], [8.0, 8.001]], cpu=1)]
+    probes = [_probe_record([[2.0, 2.004]], cpu=0), _probe_record([[5.0, 5.0105], [8.0, 8.001], [5.01, 5.02]], cpu=1)]
     windows = [
         _window(2.003, 2.006, 3),  # overlaps cpu0's gap at its end
         _window(4.990, 5.001, 9),  # overlaps cpu1's gap at its start
@@ -38,16 +38,43 @@ def test_attribute_counts_the_episodes_that_overlap_a_gap_of_any_cpu() -> None:
     assert out["episodes"] == 4 and out["misses"] == 15
     assert out["episodes_in_machine_stalls"] == 2 and out["misses_in_machine_stalls"] == 12
     assert out["misses_outside_machine_stalls"] == 3
-    assert out["probe_gap_coverage"] == pytest.approx((0.004 + 0.0105 + 0.001) / 20.0)
+    # the union of the gap windows (5.0-5.0105 and 5.01-5.02 overlap) over the probes' 10 s
+    assert out["probe_gap_coverage"] == pytest.approx((0.004 + 0.020 + 0.001) / 10.0)
     by_cpu = {p["cpu"]: p for p in out["probes"]}
-    assert by_cpu[1]["gaps"] == 2
+    assert by_cpu[1]["gaps"] == 3
     assert by_cpu[1]["gap_max_ms"] == pytest.approx(10.0)  # 10.5 ms window less the 0.5 ms sleep
-    assert by_cpu[1]["held_off_ms"] == pytest.approx(10.0 + 0.5)
+    # only the loop's own time counts for the coverage
+    clipped = stall_probe.attribute(windows, probes, within=(4.0, 6.0))
+    assert clipped["probe_gap_coverage"] == pytest.approx(0.020 / 2.0)
+    assert clipped["misses_in_machine_stalls"] == 12
 
 
-def test_attribute_without_misses_or_gaps() -> None:
+def test_attribute_without_misses_without_probes_and_with_a_probe_not_at_sched_fifo() -> None:
     out = stall_probe.attribute([], [_probe_record([])])
     assert out["episodes"] == 0 and out["misses_outside_machine_stalls"] == 0 and out["probe_gap_coverage"] == 0.0
+    windows = [_window(2.0, 2.001, 1)]
+    none = stall_probe.attribute(windows, [])
+    assert none["misses"] == 1 and none["misses_in_machine_stalls"] is None and none["probe_gap_coverage"] is None
+    normal = {**_probe_record([[1.9, 2.1]]), "scheduling": "normal (SCHED_FIFO 99 not permitted: ...)"}
+    weak = stall_probe.attribute(windows, [_probe_record([]), normal])
+    assert weak["misses_in_machine_stalls"] is None and weak["misses_outside_machine_stalls"] is None
+    assert json.loads(json.dumps(weak, allow_nan=False)) == weak  # valid JSON: no NaN anywhere
+
+
+@pytest.mark.parametrize(
+    ("record", "problem"),
+    [
+        ([], "not a JSON object"),
+        (None, "not a JSON object"),
+        ({"gaps": [[1, 2]]}, "'perf_from' is not a finite number"),
+        ({"perf_from": 0.0, "perf_to": float("inf"), "gaps": []}, "'perf_to' is not a finite number"),
+        ({"perf_from": 0.0, "perf_to": 1.0, "gaps": [[1]]}, "'gaps' is not a list of [from, to] pairs of numbers"),
+        ({"perf_from": 0.0, "perf_to": 1.0, "gaps": [[1, "x"]]}, "'gaps' is not a list of [from, to] pairs of numbers"),
+        ({"perf_from": 0.0, "perf_to": 1.0, "gaps": [[0.1, 0.2]]}, None),
+    ],
+)
+def test_record_problem_names_what_is_wrong(record: object, problem: str | None) -> None:
+    assert stall_probe.record_problem(record) == problem
 
 
 def test_probe_sees_a_cpu_held_at_sched_fifo_99_as_one_gap_covering_the_hold(
@@ -63,20 +90,27 @@ def test_probe_sees_a_cpu_held_at_sched_fifo_99_as_one_gap_covering_the_hold(
     finally:
         os.sched_setaffinity(0, affinity)
     assert record["scheduling"] == "normal" and record["wakeups"] > 500
-    covering = [(a, b) for a, b in record["gaps"] if a <= at + 0.001 and b >= at + 0.039]
+    # the probe's sleep began before the hold (it could not run during it) and it woke after it
+    covering = [(a, b) for a, b in record["gaps"] if a <= at + 0.0005 and b >= at + 0.0395]
     assert len(covering) == 1, record["gaps"]
     a, b = covering[0]
-    assert 0.040 <= b - a < 0.060
+    assert 0.0395 <= b - a < 0.050
 
 
 def test_probe_cli_writes_its_record_when_stopped_and_rejects_a_cpu_it_may_not_use(tmp_path: Path) -> None:
     out = tmp_path / "probe.json"
-    proc = subprocess.Popen([sys.executable, "-m", "halfcar_ros.stall_probe", "--cpu", "0", "--out", str(out)])
+    cpu = min(os.sched_getaffinity(0))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "halfcar_ros.stall_probe", "--cpu", str(cpu), "--out", str(out)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None and proc.stdout.readline().strip() == stall_probe.READY_LINE
     time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=10) == 0
     record = json.loads(out.read_text())
-    assert record["cpu"] == 0 and record["wakeups"] > 200
+    assert record["cpu"] == cpu and record["wakeups"] > 200
     assert record["perf_to"] - record["perf_from"] >= 0.5
     assert [p.name for p in tmp_path.iterdir()] == ["probe.json"]  # no partial file left
     bad = subprocess.run(

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import sys
@@ -109,33 +110,46 @@ def road_held_note(params: Any) -> str | None:
         return None
 
 
+def _count(value: object) -> int | None:
+    """``value`` as a count (a finite, non-negative whole number; not a bool), else None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        return None
+    return int(value) if float(value).is_integer() else None
+
+
 def realtime_timing_note(summary: dict[str, Any]) -> str | None:
     """A realtime run's timing from its ``run_graph`` summary, as one note: the plant's deadline
     misses and period error, the passive-fallback steps and, with ``--stall-probe``, how many
-    misses fell in machine stalls.  None for other runs or without the plant's figures."""
+    misses fell in machine stalls.  None for other runs, or where the plant's figures are missing
+    or not numbers (a summary is read, never trusted to be well formed)."""
     run = summary.get("run")
     nodes = summary.get("nodes")
     if not isinstance(run, dict) or run.get("mode") != "realtime" or not isinstance(nodes, dict):
         return None
     plant = nodes.get("plant_simulator")
-    if not isinstance(plant, dict) or not isinstance(plant.get("ticks"), (int, float)) or not plant["ticks"]:
+    if not isinstance(plant, dict):
         return None
-    ticks = int(plant["ticks"])
-    misses = int(plant.get("deadline_misses") or 0)
-    share = f"{100 * misses / ticks:.3f} %"
-    text = f"realtime timing (run_graph): plant deadline misses {misses} of {ticks} ticks ({share})"
-    episodes = plant.get("deadline_miss_episodes")
-    if isinstance(episodes, int) and misses:
+    ticks, misses = _count(plant.get("ticks")), _count(plant.get("deadline_misses"))
+    if not ticks or misses is None:
+        return None
+    text = (
+        f"realtime timing (run_graph): plant deadline misses {misses} of {ticks} ticks ({100 * misses / ticks:.3f} %)"
+    )
+    episodes = _count(plant.get("deadline_miss_episodes"))
+    if episodes is not None and misses:
         text += f" in {episodes} episode{'s' if episodes != 1 else ''}"
     p99 = plant.get("period_error_p99_ms")
-    if isinstance(p99, (int, float)):
+    if isinstance(p99, (int, float)) and not isinstance(p99, bool) and math.isfinite(p99):
         text += f", period error p99 {p99:.3f} ms"
-    fallback = plant.get("fallback_steps")
-    if isinstance(fallback, int):
+    fallback = _count(plant.get("fallback_steps"))
+    if fallback is not None:
         text += f", passive fallback on {fallback} steps"
     stalls = summary.get("machine_stalls")
-    if isinstance(stalls, dict) and isinstance(stalls.get("misses_in_machine_stalls"), int):
-        text += f"; {stalls['misses_in_machine_stalls']} of the misses during machine stalls (stall probe)"
+    inside = _count(stalls.get("misses_in_machine_stalls")) if isinstance(stalls, dict) else None
+    if misses and inside is not None:
+        text += f"; {inside} of the misses during machine stalls (stall probe)"
+        if isinstance(stalls, dict) and stalls.get("all_episodes_listed") is False:
+            text += " (only the first episodes were listed)"
     return text
 
 

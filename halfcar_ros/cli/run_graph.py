@@ -443,6 +443,11 @@ def main_impl(argv: list[str] | None = None) -> int:
         raise ParamError(exc.source.replace(str(params_file), args.params), exc.param, exc.message) from None
     if args.stall_probe and params.sim.mode != "realtime":
         raise UsageError("--stall-probe: allowed in realtime runs only (a lockstep run has no deadlines)")
+    if args.stall_probe and (args.fifo_priority or 0) >= stall_probe.PROBE_PRIORITY:
+        raise UsageError(
+            f"--fifo-priority {args.fifo_priority} with --stall-probe: allowed: below {stall_probe.PROBE_PRIORITY}, "
+            "the probes' priority (else the graph itself would hold them off)"
+        )
     out = Path(args.out)
     if out.exists():
         raise UsageError(f"--out {out} already exists; choose a new folder")
@@ -550,7 +555,7 @@ def main_impl(argv: list[str] | None = None) -> int:
             recorder = launch(RECORDER, recorder_command(exes[RECORDER], params_file, node_args(RECORDER), out))
             failure = wait_ready(recorder, lambda: interrupted)
         if failure is None and args.stall_probe:
-            probes = start_stall_probes(log_dir, env)
+            start_stall_probes(log_dir, env, probes)
         if failure is None:
             for name in NODES:
                 extra = ["-p", f"{name}:wait_for_subscribers:={wait_for}"] if name == "plant_simulator" else []
@@ -631,12 +636,18 @@ def main_impl(argv: list[str] | None = None) -> int:
     return 0
 
 
-def start_stall_probes(folder: Path, env: Mapping[str, str]) -> list[tuple[subprocess.Popen[bytes], Path]]:
-    """One :mod:`halfcar_ros.stall_probe` per CPU of this process, each writing ``stall_probe.cpu<N>.json``."""
-    probes = []
+#: How long stop_stall_probes waits for a probe to say it is ready before it stops it [s].
+PROBE_READY_TIMEOUT_S = 5.0
+
+
+def start_stall_probes(
+    folder: Path, env: Mapping[str, str], probes: list[tuple[subprocess.Popen[bytes], Path]]
+) -> None:
+    """One :mod:`halfcar_ros.stall_probe` per CPU of this process, each writing ``stall_probe.cpu<N>.json``
+    (its output in ``stall_probe.cpu<N>.log``), appended to ``probes`` as they start."""
     for cpu in sorted(os.sched_getaffinity(0)):
         path = folder / f"stall_probe.cpu{cpu}.json"
-        with (folder / f"stall_probe.cpu{cpu}.log").open("wb") as log:
+        with path.with_suffix(".log").open("wb") as log:
             popen = subprocess.Popen(
                 [sys.executable, "-m", "halfcar_ros.stall_probe", "--cpu", str(cpu), "--out", str(path)],
                 stdout=log,
@@ -646,11 +657,19 @@ def start_stall_probes(folder: Path, env: Mapping[str, str]) -> list[tuple[subpr
                 preexec_fn=_stop_with_parent,
             )
         probes.append((popen, path))
-    return probes
 
 
 def stop_stall_probes(probes: Sequence[tuple[subprocess.Popen[bytes], Path]], grace: float = 5.0) -> None:
-    """SIGTERM every probe (each then writes its file) and wait; SIGKILL one that does not end."""
+    """SIGTERM every probe once it is ready (then it writes its file) and wait; SIGKILL one that
+    does not end.  A run stopped right after the start waits up to PROBE_READY_TIMEOUT_S for them."""
+    deadline = time.monotonic() + PROBE_READY_TIMEOUT_S
+    for popen, path in probes:
+        log = path.with_suffix(".log")
+        while popen.poll() is None and time.monotonic() < deadline:
+            with contextlib.suppress(OSError):
+                if stall_probe.READY_LINE in log.read_text("utf-8", "replace"):
+                    break
+            time.sleep(0.01)
     for popen, _ in probes:
         with contextlib.suppress(ProcessLookupError):
             popen.terminate()
@@ -663,46 +682,74 @@ def stop_stall_probes(probes: Sequence[tuple[subprocess.Popen[bytes], Path]], gr
 
 
 def machine_stalls(plant: Mapping[str, Any], probe_files: Sequence[Path], warnings: list[str]) -> dict[str, Any]:
-    """The plant's deadline-miss episodes against the stall probes' gaps (:func:`stall_probe.attribute`)."""
+    """The plant's deadline-miss episodes against the stall probes' gaps (:func:`stall_probe.attribute`).
+
+    Without the plant's loop figures (it was killed, or the run never started) the miss figures
+    are None (``plant_summary``: false); so are the attribution's without a valid probe record at
+    SCHED_FIFO.
+    """
     records = []
     for path in probe_files:
+        log = path.with_suffix(".log").name
         try:
-            records.append(json.loads(path.read_text("utf-8")))
+            record = json.loads(path.read_text("utf-8"))
         except (OSError, ValueError) as exc:
-            warnings.append(f"stall probe: {path.name} unreadable ({exc.__class__.__name__}); its CPU is not covered")
-    windows = plant.get("deadline_miss_windows") or []
-    out = stall_probe.attribute(windows, records)
-    episodes = plant.get("deadline_miss_episodes")
-    out["all_episodes_listed"] = episodes is None or episodes == len(windows)
-    ticks = plant.get("ticks")
-    if isinstance(ticks, (int, float)) and ticks > 0:
-        out["deadline_miss_fraction"] = plant.get("deadline_miss_fraction")
-        out["deadline_miss_fraction_outside_machine_stalls"] = out["misses_outside_machine_stalls"] / ticks
-    weak = [r.get("scheduling") for r in records if not str(r.get("scheduling", "")).startswith("SCHED_FIFO")]
+            warnings.append(f"stall probe: {path.name} unreadable ({exc.__class__.__name__}); see {log}")
+            continue
+        problem = stall_probe.record_problem(record)
+        if problem is not None:
+            warnings.append(f"stall probe: {path.name} left out: {problem}")
+            continue
+        records.append(record)
+    weak = [r.get("scheduling") for r in records if not stall_probe.at_top_priority(r)]
     if weak:
         warnings.append(
-            f"stall probe: not under SCHED_FIFO ({weak[0]}); its gaps include the guest's own scheduling delays"
+            f"stall probe: not under SCHED_FIFO ({weak[0]}): its gaps include the guest's own scheduling, so no "
+            "miss is attributed"
         )
+    ticks = plant.get("ticks")
+    if not (isinstance(ticks, (int, float)) and not isinstance(ticks, bool) and ticks > 0):
+        out = stall_probe.attribute([], records)
+        out.update(episodes=None, misses=None, plant_summary=False)
+        out.update(episodes_in_machine_stalls=None, misses_in_machine_stalls=None, misses_outside_machine_stalls=None)
+        return out
+    lo, hi = plant.get("loop_perf_from"), plant.get("loop_perf_to")
+    loop = (float(lo), float(hi)) if isinstance(lo, (int, float)) and isinstance(hi, (int, float)) else None
+    windows = plant.get("deadline_miss_windows") or []
+    out = stall_probe.attribute(windows, records, loop)
+    out["plant_summary"] = True
+    episodes = plant.get("deadline_miss_episodes")
+    out["all_episodes_listed"] = episodes is None or episodes == len(windows)
+    out["deadline_miss_fraction"] = plant.get("deadline_miss_fraction")
+    outside = out["misses_outside_machine_stalls"]
+    out["deadline_miss_fraction_outside_machine_stalls"] = outside / ticks if outside is not None else None
     return out
 
 
 def stall_text(stalls: Mapping[str, Any]) -> str:
-    """One line: the plant's deadline misses and how many of them fell in machine stalls."""
-    gaps = sum(int(p["gaps"]) for p in stalls["probes"])
-    gap_max = max((float(p["gap_max_ms"]) for p in stalls["probes"]), default=0.0)
+    """One line: the machine stalls the probes saw, the plant's deadline misses and how many of
+    them fell in machine stalls."""
 
     def n(count: int, what: str) -> str:
         return f"{count} {what}{'' if count == 1 else 's'}"
 
-    text = (
-        f"stall probe: {n(gaps, 'machine stall')} seen on {n(len(stalls['probes']), 'CPU')} (longest "
-        f"{gap_max:.1f} ms); plant deadline misses {stalls['misses']} in {n(stalls['episodes'], 'episode')}, "
-        f"{stalls['misses_in_machine_stalls']} of them ({n(stalls['episodes_in_machine_stalls'], 'episode')}) "
-        "during a machine stall"
-    )
+    probes = stalls["probes"]
+    gaps = sum(int(p["gaps"]) for p in probes)
+    gap_max = max((float(p["gap_max_ms"]) for p in probes), default=0.0)
+    text = f"stall probe: {n(gaps, 'machine stall')} seen on {n(len(probes), 'CPU')} (longest {gap_max:.1f} ms)"
+    if not stalls.get("plant_summary", True):
+        return text + "; no plant summary, so no deadline misses to set against them"
+    text += f"; plant deadline misses {stalls['misses']}"
+    if stalls["misses"]:
+        text += f" in {n(stalls['episodes'], 'episode')}"
+    inside = stalls.get("misses_in_machine_stalls")
+    if inside is None:
+        return text + " (not attributed: no probe ran at SCHED_FIFO)"
+    if stalls["misses"]:
+        text += f", {inside} of them ({n(stalls['episodes_in_machine_stalls'], 'episode')}) during a machine stall"
     outside = stalls.get("deadline_miss_fraction_outside_machine_stalls")
     if isinstance(outside, float):
-        text += f"; outside them {100 * outside:.3f} % of ticks"
+        text += f"; outside machine stalls {100 * outside:.3f} % of ticks"
     if not stalls.get("all_episodes_listed", True):
         text += " (only the first episodes were listed)"
     return text

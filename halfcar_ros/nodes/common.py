@@ -1170,7 +1170,7 @@ class LoopStats:
         self.miss_episodes: list[list[float]] = []
         self.miss_episode_count = 0
         self._last_miss = -2
-        self._first_start: float | None = None
+        self._first_due: float | None = None
         #: garbage collections during the loop, by generation, and their pauses [s]
         self.gc_collections = [0, 0, 0]
         self.gc_pause_max = 0.0
@@ -1188,8 +1188,8 @@ class LoopStats:
         self.gc_pause_max = max(self.gc_pause_max, pause)
 
     def add(self, start: float, late: float) -> None:
-        if self._first_start is None:
-            self._first_start = start
+        if self._first_due is None:
+            self._first_due = start - late
         self.ticks += 1
         if self.n < self.starts.size:
             self.starts[self.n] = start
@@ -1197,7 +1197,8 @@ class LoopStats:
             self.n += 1
 
     def add_miss(self, tick: int, due: float, end: float, late: float) -> None:
-        """Tick ``tick`` (due at ``due``, late by ``late``) ended at ``end``, after its deadline."""
+        """Counted tick ``tick`` (0: the first; due at ``due``, late by ``late``) ended at ``end``,
+        after its deadline."""
         self.deadline_misses += 1
         if tick == self._last_miss + 1 and self.miss_episode_count:
             if self.miss_episode_count > len(self.miss_episodes):  # an episode beyond the kept ones
@@ -1214,9 +1215,10 @@ class LoopStats:
         self._last_miss = tick
 
     def miss_windows(self) -> list[dict[str, float]]:
-        """The kept miss episodes: ``at_s`` from the first counted tick, ``perf_from``/``perf_to`` on
-        CLOCK_MONOTONIC (``time.perf_counter``: the clock a machine-stall probe stamps its gaps with)."""
-        origin = self._first_start or 0.0
+        """The kept miss episodes: ``tick`` counted from the first counted tick (the plant's step),
+        ``at_s`` from that tick's due time, ``perf_from``/``perf_to`` on CLOCK_MONOTONIC
+        (``time.perf_counter``: the clock a machine-stall probe stamps its gaps with)."""
+        origin = self._first_due or 0.0
         return [
             {
                 "tick": int(tick),
@@ -1247,6 +1249,9 @@ class LoopStats:
             "deadline_miss_fraction": float(self.deadline_misses / self.ticks),
             "deadline_miss_episodes": self.miss_episode_count,
             "deadline_miss_windows": self.miss_windows(),
+            # the loop's counted time on CLOCK_MONOTONIC: first due to the last start plus a period
+            "loop_perf_from": self._first_due,
+            "loop_perf_to": float(starts[-1]) + period,
             "gc_collections_by_generation": list(self.gc_collections),
             "gc_pause_max_ms": self.gc_pause_max * 1e3,
             "gc_pause_total_ms": self.gc_pause_total * 1e3,
@@ -1320,7 +1325,11 @@ class RateLoop:
             if counted:
                 self.stats.add(start, start - due)
                 if end > due + period:
-                    self.stats.add_miss(i, due, end, start - due)
+                    self.stats.add_miss(self.stats.ticks - 1, due, end, start - due)
+            elif end > due + period:
+                # an uncounted tick (before the start, or the start itself) has no simulated time to
+                # keep pace with: the schedule moves on to the next period after it, keeping its phase
+                t0 += math.ceil((end - due - period) / period) * period
             i += 1
 
 

@@ -141,3 +141,34 @@ def test_run_graph_warnings_beside_a_bag_become_notes_of_the_run(tmp_path: Path,
         "realtime timing (run_graph): plant deadline misses 12 of 4000 ticks (0.300 %) in 2 episodes, period error "
         "p99 0.012 ms, passive fallback on 3 steps; 9 of the misses during machine stalls (stall probe)"
     ) in notes
+
+
+@pytest.mark.parametrize(
+    "plant",
+    [
+        {"ticks": 4000.0, "deadline_misses": "many"},
+        {"ticks": float("nan"), "deadline_misses": 1},
+        {"ticks": float("inf"), "deadline_misses": 1},
+        {"ticks": -5, "deadline_misses": 0},
+        {"ticks": True, "deadline_misses": 0},
+        {"deadline_misses": 3},
+        "not a dict",
+    ],
+)
+def test_a_malformed_run_graph_summary_gives_no_timing_note_and_no_error(plant: object) -> None:
+    from halfcar_ros.cli.analyze import realtime_timing_note
+
+    summary = {"run": {"mode": "realtime"}, "nodes": {"plant_simulator": plant}, "machine_stalls": None}
+    assert realtime_timing_note(summary) is None
+
+
+def test_the_timing_note_of_a_run_without_misses_says_nothing_of_stalls() -> None:
+    from halfcar_ros.cli.analyze import realtime_timing_note
+
+    plant = {"ticks": 5001.0, "deadline_misses": 0, "deadline_miss_episodes": 0, "fallback_steps": 0}
+    summary = {"run": {"mode": "realtime"}, "nodes": {"plant_simulator": plant},
+               "machine_stalls": {"misses_in_machine_stalls": 0}}  # fmt: skip
+    assert realtime_timing_note(summary) == (
+        "realtime timing (run_graph): plant deadline misses 0 of 5001 ticks (0.000 %), passive fallback on 0 steps"
+    )
+    assert realtime_timing_note({**summary, "run": {"mode": "lockstep"}}) is None

@@ -348,40 +348,82 @@ def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None
 
 
 def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path: Path, machine_stall: Any) -> None:
-    """Both CPUs held at SCHED_FIFO 99 for 60 ms, 1 s into a realtime run: the plant misses the ticks
+    """Both CPUs held at SCHED_FIFO 99 for 40 ms, 1 s into a realtime run: the plant misses the ticks
     due meanwhile, in one episode, and the probes of both CPUs saw the stall that caused it."""
     out = tmp_path / "rt"
     proc = subprocess.Popen(
         [
             *_run_graph(),
             "--params", str(CONFIG), "--controller", "composite", "--mode", "realtime", "--duration", "3",
-            "--out", str(out), "--domain-id", "84", "--no-record", "--stall-probe",
+            "--out", str(out), "--domain-id", "85", "--no-record", "--stall-probe",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )  # fmt: skip
-    log = out / "plant_simulator.log"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (log.is_file() and "; starting" in log.read_text()):
-        time.sleep(0.02)
-    at = time.perf_counter() + 1.0
-    machine_stall(sorted(os.sched_getaffinity(0)), at, 0.060)
-    stdout, stderr = proc.communicate(timeout=180)
+    try:
+        log = out / "plant_simulator.log"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (log.is_file() and "; starting" in log.read_text()):
+            time.sleep(0.02)
+        at = time.perf_counter() + 1.0
+        machine_stall(sorted(os.sched_getaffinity(0)), at, 0.040)
+        stdout, stderr = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:  # run_graph's children get SIGTERM when it dies (PR_SET_PDEATHSIG)
+            proc.kill()
+            proc.communicate()
     assert proc.returncode == 0, stdout + stderr
     summary = json.loads((out / "summary.json").read_text())
     stalls = summary["machine_stalls"]
-    windows = summary["nodes"]["plant_simulator"]["deadline_miss_windows"]
-    hit = [w for w in windows if w["perf_from"] <= at + 0.060 and w["perf_to"] >= at]
-    assert len(hit) == 1 and hit[0]["misses"] >= 50, windows
+    plant = summary["nodes"]["plant_simulator"]
+    hit = [w for w in plant["deadline_miss_windows"] if w["perf_from"] <= at + 0.040 and w["perf_to"] >= at]
+    assert len(hit) == 1 and hit[0]["misses"] >= 30, plant["deadline_miss_windows"]
+    assert hit[0]["at_s"] == pytest.approx(hit[0]["tick"] * 0.001, abs=1e-6)  # steps from the first, on schedule
     assert stalls["misses_in_machine_stalls"] >= hit[0]["misses"]
+    assert stalls["misses"] == plant["deadline_misses"] and stalls["plant_summary"] is True
     assert len(stalls["probes"]) == len(os.sched_getaffinity(0))
-    assert all(p["gap_max_ms"] >= 50.0 for p in stalls["probes"]), stalls["probes"]
-    assert stalls["misses"] == summary["nodes"]["plant_simulator"]["deadline_misses"]
+    assert all(p["gap_max_ms"] >= 35.0 for p in stalls["probes"]), stalls["probes"]
+    assert 0.0 < stalls["probe_gap_coverage"] < 0.2
     assert "[run_graph] stall probe: " in stdout and "during a machine stall" in stdout
     assert sorted(p.name for p in out.glob("stall_probe.cpu*.json")) == [
         f"stall_probe.cpu{c}.json" for c in sorted(os.sched_getaffinity(0))
     ]
+
+
+def test_machine_stalls_without_a_plant_summary_or_with_bad_probe_files(tmp_path: Path) -> None:
+    from halfcar_ros.cli.run_graph import machine_stalls, stall_text
+
+    good = tmp_path / "stall_probe.cpu0.json"
+    good.write_text(json.dumps({"cpu": 0, "scheduling": "SCHED_FIFO 99", "sleep_s": 0.0005, "perf_from": 0.0,
+                                "perf_to": 10.0, "gap_count": 1, "gaps": [[2.0, 2.005]]}))  # fmt: skip
+    bad = tmp_path / "stall_probe.cpu1.json"
+    bad.write_text("[]")
+    missing = tmp_path / "stall_probe.cpu2.json"
+    warnings: list[str] = []
+    killed = machine_stalls({"exit_code": -9, "killed": True}, [good, bad, missing], warnings)
+    assert killed["plant_summary"] is False and killed["misses"] is None
+    assert killed["misses_in_machine_stalls"] is None and len(killed["probes"]) == 1
+    assert stall_text(killed) == (
+        "stall probe: 1 machine stall seen on 1 CPU (longest 4.5 ms); no plant summary, so no deadline misses to "
+        "set against them"
+    )
+    assert warnings == [
+        "stall probe: stall_probe.cpu1.json left out: not a JSON object",
+        "stall probe: stall_probe.cpu2.json unreadable (FileNotFoundError); see stall_probe.cpu2.log",
+    ]
+    plant = {"ticks": 1000.0, "deadline_misses": 4, "deadline_miss_fraction": 0.004, "deadline_miss_episodes": 2,
+             "loop_perf_from": 1.0, "loop_perf_to": 3.0,
+             "deadline_miss_windows": [{"tick": 1000, "misses": 3, "perf_from": 2.001, "perf_to": 2.006},
+                                       {"tick": 1500, "misses": 1, "perf_from": 2.5, "perf_to": 2.501}]}  # fmt: skip
+    ran = machine_stalls(plant, [good], [])
+    assert ran["misses_in_machine_stalls"] == 3 and ran["deadline_miss_fraction_outside_machine_stalls"] == 0.001
+    assert ran["probe_gap_coverage"] == pytest.approx(0.005 / 2.0)
+    assert stall_text(ran) == (
+        "stall probe: 1 machine stall seen on 1 CPU (longest 4.5 ms); plant deadline misses 4 in 2 episodes, 3 of "
+        "them (1 episode) during a machine stall; outside machine stalls 0.100 % of ticks"
+    )
+    json.dumps(ran, allow_nan=False)
 
 
 def test_stall_probe_is_refused_in_lockstep(tmp_path: Path) -> None:
@@ -396,3 +438,13 @@ def test_stall_probe_is_refused_in_lockstep(tmp_path: Path) -> None:
         "run_graph: error: --stall-probe: allowed in realtime runs only (a lockstep run has no deadlines)"
     )
     assert not (tmp_path / "x").exists()
+    top = subprocess.run(
+        [*_run_graph(), "--params", str(CONFIG), "--mode", "realtime", "--out", str(tmp_path / "y"), "--stall-probe",
+         "--fifo-priority", "99"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )  # fmt: skip
+    assert top.returncode == 2
+    assert "--fifo-priority 99 with --stall-probe: allowed: below 99" in top.stderr
+    assert not (tmp_path / "y").exists()
