@@ -184,6 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-growth-mb", type=float, default=0.0, help="alternative absolute memory goal [MB]")
     parser.add_argument("--max-miss-fraction", type=float, default=0.001, help="deadline-miss goal (default 0.001)")
     parser.add_argument("--strict-deadlines", action="store_true", help="fail the soak on the deadline goal too")
+    parser.add_argument(
+        "--stall-probe",
+        action="store_true",
+        help="run_graph --stall-probe: say how many deadline misses fell in machine stalls (the goal stays on all)",
+    )
     parser.add_argument("--run-graph", default=None, help="run_graph executable (default: the installed one)")
     parser.add_argument("-p", "--param", action="append", default=[], help="extra NAME:=VALUE for run_graph")
     parser.add_argument("--quiet", action="store_true")
@@ -232,7 +237,7 @@ def run(argv: list[str] | None = None) -> int:
         *run_graph,
         "--params", str(params), "--controller", args.controller, "--mode", "realtime",
         "--duration", repr(duration), "--out", str(run_dir), "--record", "--domain-id", str(args.domain_id),
-        "--quiet", "--timeout", repr(duration + 180.0),
+        "--quiet", "--timeout", repr(duration + 180.0), *(["--stall-probe"] if args.stall_probe else []),
     ]  # fmt: skip
     for item in args.param:
         command += ["-p", item]
@@ -406,9 +411,19 @@ def evaluate(
         }  # fmt: skip
     miss = timing.get("plant_simulator", {}).get("deadline_miss_fraction")
     miss_ok = miss is not None and miss <= args.max_miss_fraction
+    stalls = summary.get("machine_stalls")
+    attributed = ""
+    if isinstance(stalls, dict) and stalls.get("misses_in_machine_stalls") is not None:
+        outside = stalls.get("deadline_miss_fraction_outside_machine_stalls")
+        attributed = (
+            f"; {stalls['misses_in_machine_stalls']} of its {stalls.get('misses')} misses during machine stalls, "
+            f"{outside:.3g} outside them (stall probe)"
+            if isinstance(outside, float)
+            else ""
+        )
     verdicts.append(
         f"{'ok  ' if miss_ok else ('FAIL' if args.strict_deadlines else 'warn')} deadlines: plant miss fraction "
-        f"{miss if miss is not None else 'n/a'} (goal <= {args.max_miss_fraction:g})"
+        f"{miss if miss is not None else 'n/a'} (goal <= {args.max_miss_fraction:g}){attributed}"
     )
     if args.strict_deadlines and not miss_ok:
         ok = False
@@ -427,6 +442,7 @@ def evaluate(
         "recorder": {k: recorder.get(k) for k in ("messages_recorded", "messages_by_topic", "drained_at_close")},
         "memory": memory,
         "timing": timing,
+        "machine_stalls": stalls,
         "goals": {
             "max_growth_pct": args.max_growth_pct,
             "max_growth_mb": args.max_growth_mb,

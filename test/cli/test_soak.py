@@ -20,7 +20,7 @@ def test_soak_20s_no_message_lost_memory_flat(tmp_path: Path) -> None:
     code = run(
         [
             "--seconds", "20", "--warmup", "5", "--sample-period", "1", "--out", str(out), "--domain-id", "118",
-            "--max-growth-pct", "10", "--max-growth-mb", "20", "--quiet",
+            "--max-growth-pct", "10", "--max-growth-mb", "20", "--quiet", "--stall-probe",
         ]
     )  # fmt: skip
     report = json.loads((out / "soak.json").read_text())
@@ -36,6 +36,16 @@ def test_soak_20s_no_message_lost_memory_flat(tmp_path: Path) -> None:
         entry = report["memory"][name]
         assert entry["samples"] >= 5, (name, entry)
         assert entry["ok"], (name, entry)
+    stalls = report["machine_stalls"]  # --stall-probe: the misses set against the machine's stalls
+    assert (
+        stalls["plant_summary"] is True and stalls["misses"] == report["timing"]["plant_simulator"]["deadline_misses"]
+    )
+    deadlines = next(v for v in report["verdicts"] if "deadlines:" in v)
+    if all(p["scheduling"].startswith("SCHED_FIFO") for p in stalls["probes"]):
+        assert stalls["misses_in_machine_stalls"] is not None
+        assert "during machine stalls" in deadlines and "outside them (stall probe)" in deadlines
+    else:  # no SCHED_FIFO here: the probes' gaps are not the machine's, nothing is attributed
+        assert stalls["misses_in_machine_stalls"] is None and "stall probe" not in deadlines
     assert code == 0, report["verdicts"]
     print("\n" + "\n".join(report["verdicts"]))
 
