@@ -93,7 +93,8 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = super().summary()
-        out["steps_done"] = self.steps_done
+        # the index of the newest state answered = the intervals integrated; 0 (not -1) before any
+        out["steps_done"] = max(self.steps_done, 0)
         if self.last_row is not None:
             out["e_act_J"] = float(self.last_row[POWER.index("e_act")])
             out["e_consumed_J"] = float(self.last_row[POWER.index("e_consumed")])

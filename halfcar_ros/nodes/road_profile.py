@@ -170,7 +170,8 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = super().summary()
         out["rows_published"] = self.next_k
-        out["steps_done"] = self.latest_state_k  # the newest plant step seen (lockstep: from /clock)
+        # the newest plant step seen (lockstep: from /clock); 0, as every node says, before any
+        out["steps_done"] = max(self.latest_state_k, 0)
         return out
 
 

@@ -104,3 +104,6 @@ def test_road_profile_warns_at_start_when_a_csv_road_ends_before_the_run(tmp_pat
     assert proc.wait(timeout=30) == 0
     lines = [line for line in log.read_text().splitlines() if expected in line]
     assert len(lines) == 1 and "WARN" in lines[0], log.read_text()
+    # stopped before any plant step: 0 steps (as every node says), not -1
+    assert json.loads((tmp_path / "road_profile.summary.json").read_text())["steps_done"] == 0
+    assert "summary: steps 0," in log.read_text()
