@@ -413,13 +413,11 @@ def evaluate(
     miss_ok = miss is not None and miss <= args.max_miss_fraction
     stalls = summary.get("machine_stalls")
     attributed = ""
-    if isinstance(stalls, dict) and stalls.get("misses_in_machine_stalls") is not None:
-        outside = stalls.get("deadline_miss_fraction_outside_machine_stalls")
+    outside = stalls.get("deadline_miss_fraction_outside_machine_stalls") if isinstance(stalls, dict) else None
+    if isinstance(stalls, dict) and isinstance(outside, float):
         attributed = (
             f"; {stalls['misses_in_machine_stalls']} of its {stalls.get('misses')} misses during machine stalls, "
             f"{outside:.3g} outside them (stall probe)"
-            if isinstance(outside, float)
-            else ""
         )
     verdicts.append(
         f"{'ok  ' if miss_ok else ('FAIL' if args.strict_deadlines else 'warn')} deadlines: plant miss fraction "

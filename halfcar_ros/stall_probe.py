@@ -108,7 +108,8 @@ def probe(
     }
 
 
-def _finite(value: object) -> bool:
+def is_finite_number(value: object) -> bool:
+    """A finite int or float (not a bool): what a JSON figure must be to be used."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
@@ -117,11 +118,11 @@ def record_problem(record: object) -> str | None:
     if not isinstance(record, Mapping):
         return "not a JSON object"
     for key in ("perf_from", "perf_to"):
-        if not _finite(record.get(key)):
+        if not is_finite_number(record.get(key)):
             return f"'{key}' is not a finite number"
     gaps = record.get("gaps")
     if not isinstance(gaps, list) or not all(
-        isinstance(gap, list) and len(gap) == 2 and all(_finite(x) for x in gap) for gap in gaps
+        isinstance(gap, list) and len(gap) == 2 and all(is_finite_number(x) for x in gap) for gap in gaps
     ):
         return "'gaps' is not a list of [from, to] pairs of numbers"
     return None
@@ -180,6 +181,8 @@ def attribute(
         "probe_gap_coverage": None,
         "probes": [{"cpu": r.get("cpu"), "scheduling": r.get("scheduling"), **gap_stats(r)} for r in probes],
     }
+    out["gaps"] = int(sum(p["gaps"] for p in out["probes"]))
+    out["gap_max_ms"] = max((p["gap_max_ms"] for p in out["probes"]), default=0.0)
     if not probes or not all(at_top_priority(r) for r in probes):
         return out
     if within is None:

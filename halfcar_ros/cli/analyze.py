@@ -50,10 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def incomplete_reason(bag: str, run_: Any) -> str | None:
+def incomplete_reason(run_: Any, verdict: dict[str, Any]) -> str | None:
     """Why a run is not a complete, clean run of its parameters, or None: its states must be k = 0..N,
-    each once and finite, and a ``run_graph`` summary beside the bag (``logs/summary.json``) must
-    say ok."""
+    each once and finite, and the ``run_graph`` verdict beside its bag (:func:`run_graph_verdict`)
+    must not say failed."""
     reasons = []
     k = np.asarray(run_.topics["/halfcar/state"].get("k", ()), dtype=np.float64)
     # without recorded parameters (analysed with the defaults) the number of steps is not known
@@ -73,7 +73,6 @@ def incomplete_reason(bag: str, run_: Any) -> str | None:
     bad = int((~np.isfinite(columns)).any(axis=1).sum()) if columns.size else 0
     if bad:
         reasons.append(f"{bad} states with non-finite values (this package's plant stops instead of publishing one)")
-    verdict = run_graph_verdict(bag)
     if verdict.get("ok") is False:
         reasons.append(f"run_graph reported: {verdict.get('error')}")
     return "; ".join(reasons) or None
@@ -91,9 +90,9 @@ def run_graph_summary(bag: str) -> dict[str, Any]:
     return summary if isinstance(summary, dict) else {}
 
 
-def run_graph_verdict(bag: str) -> dict[str, Any]:
-    """The ``run`` part of the ``run_graph`` summary beside a bag ({} if there is none)."""
-    verdict = run_graph_summary(bag).get("run", {})
+def run_graph_verdict(summary: dict[str, Any]) -> dict[str, Any]:
+    """The ``run`` part of a ``run_graph`` summary (:func:`run_graph_summary`; {} if it has none)."""
+    verdict = summary.get("run", {})
     return verdict if isinstance(verdict, dict) else {}
 
 
@@ -203,14 +202,16 @@ def _load_runs(args: argparse.Namespace, say: Any) -> list[Any]:
             ) from None
         if "/halfcar/state" not in run_.topics:
             raise UsageError(f"bag '{bag}': has no /halfcar/state topic (topics: {', '.join(run_.topics) or 'none'})")
-        run_.notes.extend(f"run_graph warned: {w}" for w in run_graph_verdict(bag).get("warnings") or [])
-        timing = realtime_timing_note(run_graph_summary(bag))
+        summary = run_graph_summary(bag)  # beside the bag, read once
+        verdict = run_graph_verdict(summary)
+        run_.notes.extend(f"run_graph warned: {w}" for w in verdict.get("warnings") or [])
+        timing = realtime_timing_note(summary)
         if timing is not None:
             run_.notes.append(timing)
         held = road_held_note(run_.params)
         if held is not None and not any(held in note for note in run_.notes):
             run_.notes.append(held)
-        reason = incomplete_reason(bag, run_)
+        reason = incomplete_reason(run_, verdict)
         if reason is not None:
             if not args.partial:
                 raise UsageError(f"bag '{bag}': not a complete run: {reason}; analyse it anyway with --partial")

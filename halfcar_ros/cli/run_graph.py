@@ -708,13 +708,15 @@ def machine_stalls(plant: Mapping[str, Any], probe_files: Sequence[Path], warnin
             "miss is attributed"
         )
     ticks = plant.get("ticks")
-    if not (isinstance(ticks, (int, float)) and not isinstance(ticks, bool) and ticks > 0):
+    if not (stall_probe.is_finite_number(ticks) and ticks > 0):
         out = stall_probe.attribute([], records)
-        out.update(episodes=None, misses=None, plant_summary=False)
-        out.update(episodes_in_machine_stalls=None, misses_in_machine_stalls=None, misses_outside_machine_stalls=None)
+        for key in ("episodes", "misses", "episodes_in_machine_stalls", "misses_in_machine_stalls"):
+            out[key] = None
+        out.update(misses_outside_machine_stalls=None, plant_summary=False)
         return out
     lo, hi = plant.get("loop_perf_from"), plant.get("loop_perf_to")
-    loop = (float(lo), float(hi)) if isinstance(lo, (int, float)) and isinstance(hi, (int, float)) else None
+    finite = stall_probe.is_finite_number(lo) and stall_probe.is_finite_number(hi)
+    loop = (float(lo), float(hi)) if finite else None
     windows = plant.get("deadline_miss_windows") or []
     out = stall_probe.attribute(windows, records, loop)
     out["plant_summary"] = True
@@ -733,10 +735,10 @@ def stall_text(stalls: Mapping[str, Any]) -> str:
     def n(count: int, what: str) -> str:
         return f"{count} {what}{'' if count == 1 else 's'}"
 
-    probes = stalls["probes"]
-    gaps = sum(int(p["gaps"]) for p in probes)
-    gap_max = max((float(p["gap_max_ms"]) for p in probes), default=0.0)
-    text = f"stall probe: {n(gaps, 'machine stall')} seen on {n(len(probes), 'CPU')} (longest {gap_max:.1f} ms)"
+    text = (
+        f"stall probe: {n(stalls['gaps'], 'machine stall')} seen on {n(len(stalls['probes']), 'CPU')} "
+        f"(longest {stalls['gap_max_ms']:.1f} ms)"
+    )
     if not stalls.get("plant_summary", True):
         return text + "; no plant summary, so no deadline misses to set against them"
     text += f"; plant deadline misses {stalls['misses']}"

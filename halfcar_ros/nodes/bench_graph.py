@@ -307,8 +307,8 @@ def _realtime_stall_probed(rt_s: float, runs: int) -> dict[str, Any]:
                 "miss_episodes": stalls.get("episodes"),
                 "miss_episodes_in_machine_stalls": stalls.get("episodes_in_machine_stalls"),
                 "period_error_p99_ms": plant.get("period_error_p99_ms"),
-                "machine_stalls_seen": sum(int(p.get("gaps", 0)) for p in probes),
-                "machine_stall_max_ms": max((float(p.get("gap_max_ms", 0.0)) for p in probes), default=0.0),
+                "machine_stalls_seen": stalls.get("gaps"),
+                "machine_stall_max_ms": stalls.get("gap_max_ms"),
                 "probe_gap_coverage": stalls.get("probe_gap_coverage"),
                 "probe_scheduling": sorted({str(p.get("scheduling")) for p in probes}),
             }

@@ -1170,7 +1170,6 @@ class LoopStats:
         self.miss_episodes: list[list[float]] = []
         self.miss_episode_count = 0
         self._last_miss = -2
-        self._first_due: float | None = None
         #: garbage collections during the loop, by generation, and their pauses [s]
         self.gc_collections = [0, 0, 0]
         self.gc_pause_max = 0.0
@@ -1188,8 +1187,6 @@ class LoopStats:
         self.gc_pause_max = max(self.gc_pause_max, pause)
 
     def add(self, start: float, late: float) -> None:
-        if self._first_due is None:
-            self._first_due = start - late
         self.ticks += 1
         if self.n < self.starts.size:
             self.starts[self.n] = start
@@ -1214,11 +1211,15 @@ class LoopStats:
                 self.miss_episodes.append([float(tick), 1.0, due, end, late])
         self._last_miss = tick
 
+    def first_due(self) -> float | None:
+        """When the first counted tick was due (CLOCK_MONOTONIC s); None before it."""
+        return float(self.starts[0] - self.lateness[0]) if self.n else None
+
     def miss_windows(self) -> list[dict[str, float]]:
         """The kept miss episodes: ``tick`` counted from the first counted tick (the plant's step),
         ``at_s`` from that tick's due time, ``perf_from``/``perf_to`` on CLOCK_MONOTONIC
         (``time.perf_counter``: the clock a machine-stall probe stamps its gaps with)."""
-        origin = self._first_due or 0.0
+        origin = self.first_due() or 0.0
         return [
             {
                 "tick": int(tick),
@@ -1250,7 +1251,7 @@ class LoopStats:
             "deadline_miss_episodes": self.miss_episode_count,
             "deadline_miss_windows": self.miss_windows(),
             # the loop's counted time on CLOCK_MONOTONIC: first due to the last start plus a period
-            "loop_perf_from": self._first_due,
+            "loop_perf_from": self.first_due(),
             "loop_perf_to": float(starts[-1]) + period,
             "gc_collections_by_generation": list(self.gc_collections),
             "gc_pause_max_ms": self.gc_pause_max * 1e3,
