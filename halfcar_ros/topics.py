@@ -307,6 +307,9 @@ CLOCK_TOPIC = "/clock"
 #: without this topic (an older bag), from the recorder's own parameters in ``custom_data``.
 PARAMETERS_TOPIC = "/halfcar/parameters"
 STRING_TYPE = "std_msgs/msg/String"
+#: ``std_msgs/msg/String``, one JSON object per event ``{"node": name, "event": kind, ...}``: the
+#: nodes' status events (:mod:`halfcar_ros.nodes.reports` names the kinds).
+STATUS_TOPIC = "/halfcar/status"
 
 
 @dataclass(frozen=True)

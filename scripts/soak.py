@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from halfcar_ros.soak import main
+from halfcar_ros.bench.soak import main
 
 if __name__ == "__main__":
     main()

@@ -255,10 +255,12 @@ def run(argv: list[str] | None = None) -> int:
             print(f"scenario: {scenario['scenario']}")
             for claim in scenario["claims"]:
                 print(f"  {claim['verdict']:>13s}: {claim['statement']}")
+    figures = doc.get("figures")
+    n_figures = len(figures) if isinstance(figures, list) else 0
     print(
         f"wrote {out / 'metrics.json'}, {out / 'metrics.md'}, {out / 'claims.md'}"
-        + ("" if args.no_figures else f" and {len(doc.get('figures', []))} figures")
-    )  # type: ignore[arg-type]
+        + ("" if args.no_figures else f" and {n_figures} figures")
+    )
     say("done")
     return 0
 

@@ -604,12 +604,11 @@ def _check_runnable(p: Params, source: str) -> None:
         )
 
 
-def read_params_file(path: str | Path, node: str | None = None) -> dict[str, object]:
-    """Read a ROS 2 params file into ``{dotted name: value}`` (unvalidated).
+def read_params_sections(path: str | Path) -> dict[str, dict[str, object]]:
+    """The sections of a ROS 2 params file, each flattened to ``{dotted name: value}`` (unvalidated values).
 
-    Sections: ``/**`` applies to every node; a node name (optionally with a leading ``/``) to
-    that node.  With ``node`` given, ``/**`` then that node's section are merged; without, ``/**``
-    then every node section in :data:`NODE_NAMES` order (the offline simulation is all nodes).
+    Keys: ``/**`` and the node names of :data:`NODE_NAMES` that the file has (a leading ``/`` is
+    dropped).  The file's structure is checked: :class:`ParamError` names what is wrong.
     """
     source = str(path)
     file = Path(path)
@@ -646,7 +645,18 @@ def read_params_file(path: str | Path, node: str | None = None) -> dict[str, obj
             body = {}
         if not isinstance(body, dict):
             raise ParamError(source, "", f"'{key}.ros__parameters' must be a mapping of parameter names to values")
-        sections[name] = _flatten(body, "", source)
+        sections.setdefault(name, {}).update(_flatten(body, "", source))
+    return sections
+
+
+def read_params_file(path: str | Path, node: str | None = None) -> dict[str, object]:
+    """Read a ROS 2 params file into ``{dotted name: value}`` (unvalidated).
+
+    Sections: ``/**`` applies to every node; a node name (optionally with a leading ``/``) to
+    that node.  With ``node`` given, ``/**`` then that node's section are merged; without, ``/**``
+    then every node section in :data:`NODE_NAMES` order (the offline simulation is all nodes).
+    """
+    sections = read_params_sections(path)
     order = ["/**"] + ([node] if node is not None else list(NODE_NAMES))
     merged: dict[str, object] = {}
     for name in order:

@@ -26,13 +26,12 @@
   publisher keeps the last :data:`FALLBACK_DEPTH` messages, and the start-up line says so.
   ``durability`` / ``reliability`` / ``qos_depth`` override the recorded policies for every topic
   (e.g. ``durability:=transient_local`` to feed the graph's nodes, whose subscriptions are
-  transient local (``common.qos_for``), from an offline ``simulate`` bag, whose topics are
+  transient local (``halfcar_ros.nodes.qos.qos_for``), from an offline ``simulate`` bag, whose topics are
   recorded volatile; a transient-local offer also serves volatile readers).  With ``rate 0`` a
   reliable topic's KEEP_LAST depth is raised to its message count (:data:`MAX_SPEED_DEPTH`) so
   that samples lost in the burst can be repaired from the writer.  A reader whose own history is
   shorter than the burst and whose callbacks fall behind still loses messages (DDS keep-last
-  semantics; measured: a depth-100 reader in another process got 29252 of 30004 at rate 0, all
-  at rate 1): feed such readers at a finite ``rate``.
+  semantics): feed such readers at a finite ``rate``.
 * **Start and end.** Before the first message the player waits up to ``wait_timeout`` seconds until
   every played topic (not a generated /clock) has at least ``wait_for_subscribers`` matched
   subscriptions (0: do not wait); if they do not appear the run fails (exit code 1).  After the
@@ -43,106 +42,45 @@
 * **Bad input** (a missing or incomplete bag, a negative ``rate``, an unknown topic, an offset
   past the end, ...): one line naming the bag or the parameter, and exit code 2.
 
-Work-around of :mod:`halfcar_ros.nodes.common` (not edited): ``run_node`` spins an executor until
-the node is done, while the player needs its own schedule, and ``prevalidate`` knows only scalar
-parameters, while ``topics`` may be a string array; :func:`main` is therefore this module's own
-(same exit codes, one-line errors, signals, start-up and summary lines as ``run_node``).
+:func:`run` is this module's own ``main`` built from :mod:`halfcar_ros.nodes.runner`'s steps (same
+exit codes, one-line errors, signals, start-up and summary lines): the player follows its own
+schedule instead of a node loop, and its ``topics`` parameter may be a string array.
 """
 
 from __future__ import annotations
 
-import struct
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from halfcar_ros.bag.metadata import CLOCK_QOS, QosProfile, parse_qos, topics_from_metadata
-from halfcar_ros.bag.reader import bag_files, iter_raw_messages, load_bag, verify_bag
+from rclpy.executors import Executor
+
+from halfcar_ros.bag.index import index_bag, sim_time_of
+from halfcar_ros.bag.metadata import CLOCK_QOS
+from halfcar_ros.bag.reader import iter_raw_messages, verify_bag
 from halfcar_ros.bag.writer import BagError
-from halfcar_ros.core.params import (
-    ROS_BUILTIN_PARAMETERS,
-    SPECS,
-    ParamError,
-    ParamSpec,
-    params_from_mapping,
-    read_params_file,
-)
-from halfcar_ros.nodes.common import (
-    EXIT_BAD_INPUT,
-    EXIT_FAILED,
-    EXIT_OK,
-    NODE_LOCAL,
-    Pub,
-    build_node,
-    check_local,
-    format_override,
-    help_requested,
-    init_rclpy,
-    make_executor,
-    make_node_class,
-    one_line,
-    parse_ros_args,
-    shutdown_quietly,
-    write_summary,
-)
-from halfcar_ros.topics import (
-    CLOCK_TOPIC,
-    CLOCK_TYPE,
-    FLOAT64_MULTI_ARRAY,
-    LAYOUTS,
-    decode_float64_multi_array,
-    encode_clock,
-)
+from halfcar_ros.core.params import ParamError
+from halfcar_ros.nodes.base import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, HalfcarNode, Pub
+from halfcar_ros.nodes.local_params import PLAYER_PARAMS
+from halfcar_ros.nodes.message_types import message_class
+from halfcar_ros.nodes.playback_qos import merge_profiles, to_rclpy_qos
+from halfcar_ros.nodes.reports import write_summary
+from halfcar_ros.nodes.ros_args import format_override, help_requested, parse_ros_args, prevalidate
+from halfcar_ros.nodes.runner import build_node, error_line, init_rclpy, make_executor
+from halfcar_ros.nodes.teardown import shutdown_quietly
+from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, encode_clock
 
 NODE_NAME = "bag_player"
-#: KEEP_LAST depth of a topic whose recorded history is unusable (unknown, system default, depth 0).
-FALLBACK_DEPTH = 1000
 #: rate 0 (as fast as possible): a reliable topic's KEEP_LAST depth is raised to its message count,
-#: at most this.  A burst fills the reader's transport buffers and lost samples must be repaired
-#: from the writer's history; measured across processes: a 1001-message burst with the recorded
-#: depth 10 lost messages, with the whole topic in the history none.  (The history depth is not
-#: part of QoS matching, so this changes no compatibility; acknowledgement-based pacing instead
-#: costs a heartbeat period per wait.)
+#: at most this, so that samples a burst loses in a reader's transport buffers are repaired from
+#: the writer's history.  (The history depth is not part of QoS matching: no compatibility changes.)
 MAX_SPEED_DEPTH = 100000
 #: rate 0: serve the executor (other nodes of the process, signals) every this many messages.
 SPIN_EVERY = 64
-_INFINITE_NS = 9223372036854775807
-
-#: The player's own parameters (not physics): its node-local parameters; ``topics`` is :data:`TOPICS_SPEC`.
-PLAYER_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("bag", "", "", "bag to play: a rosbag2 directory (metadata.yaml + .mcap) or one .mcap file (required)"),
-    ParamSpec("rate", 1.0, "", "playback speed factor: 1.0 recorded speed, r: r times faster; 0: as fast as "
-              "possible", low=0.0, high=1.0e6),
-    ParamSpec("start_offset", 0.0, "s", "skip the messages logged before the bag's start plus this", low=0.0,
-              high=1.0e9),
-    ParamSpec("clock", False, "", "publish /clock at the sim time t (element 0) of the played Float64MultiArray "
-              "messages (unless the bag's own /clock is played)"),
-    ParamSpec("loop", False, "", "play the bag again and again until SIGINT"),
-    ParamSpec("wait_for_subscribers", 0, "", "before playing, wait until every played topic has this many "
-              "matched subscriptions (0: do not wait)", low=0, high=1000),
-    ParamSpec("wait_timeout", 30.0, "s", "how long to wait for wait_for_subscribers (then the run fails)",
-              low=0.0, high=3600.0, low_open=True),
-    ParamSpec("ack_timeout", 5.0, "s", "at the end, how long to wait for reliable readers to acknowledge",
-              low=0.0, high=600.0),
-    ParamSpec("durability", "recorded", "", "durability offered on every topic", choices=("recorded", "volatile",
-              "transient_local")),
-    ParamSpec("reliability", "recorded", "", "reliability offered on every topic", choices=("recorded", "reliable",
-              "best_effort")),
-    ParamSpec("qos_depth", 0, "", "KEEP_LAST depth of every publisher (0: as recorded, "
-              f"{FALLBACK_DEPTH} where the recording has no usable depth)", low=0, high=1000000),
-)  # fmt: skip
-NODE_LOCAL.setdefault(NODE_NAME, PLAYER_PARAMS)
 TOPICS_DESCRIPTION = "topics to play: a string array [/a,/b] or a comma-separated string; empty: every topic of the bag"
 
-HalfcarNode = make_node_class()
 
-
-# ---------------------------------------------------------------------------------------------
-# Parameters
-# ---------------------------------------------------------------------------------------------
 def check_topics(value: object, source: str) -> list[str]:
     """The ``topics`` filter as a list (``[]``: every topic); :class:`ParamError` if it is not topic names."""
     if value is None:  # rclpy's value of an empty array (-p topics:=[])
@@ -159,239 +97,10 @@ def check_topics(value: object, source: str) -> list[str]:
     return list(dict.fromkeys(items))
 
 
-def prevalidate_player(args: Sequence[str]) -> None:
-    """Check ``--params-file`` and ``-p`` values before ``rclpy.init`` (:class:`ParamError`, one line).
-
-    As :func:`halfcar_ros.nodes.common.prevalidate`, plus the ``topics`` array.
-    """
-    ros_args = parse_ros_args(args)
-    cli = "<command line -p>"
-    merged: dict[str, tuple[object, str]] = {}
-    for path in ros_args.params_files:
-        for name, value in read_params_file(path, node=NODE_NAME).items():
-            merged[name] = (value, path)
-    for name, value in ros_args.overrides.items():
-        merged[name] = (value, cli)
-    local = {spec.name: spec for spec in PLAYER_PARAMS}
-    flat: dict[str, object] = {}
-    for name, (value, src) in merged.items():
-        if name in ROS_BUILTIN_PARAMETERS:
-            continue
-        if name == "topics":
-            check_topics(value, src)
-        elif name in local:
-            check_local(local[name], value, src)
-        elif name in SPECS:
-            flat[name] = SPECS[name].check(value, src)
-        else:
-            params_from_mapping({name: value}, src)  # raises: unknown parameter, with the closest name
-    params_from_mapping(flat, ros_args.params_files[-1] if ros_args.params_files else cli)
-
-
-# ---------------------------------------------------------------------------------------------
-# QoS
-# ---------------------------------------------------------------------------------------------
-def merge_profiles(profiles: Sequence[QosProfile]) -> QosProfile | None:
-    """One offer from several recorded ones (rosbag2's rule): reliable / transient local only if all were."""
-    if not profiles:
-        return None
-    first = profiles[0]
-    reliability = first.reliability
-    durability = first.durability
-    if any(p.reliability != reliability for p in profiles):
-        reliability = "best_effort"
-    if any(p.durability != durability for p in profiles):
-        durability = "volatile"
-    depth = max(p.depth for p in profiles)
-    history = first.history if all(p.history == first.history for p in profiles) else "keep_last"
-    return QosProfile(
-        history=history,
-        depth=depth,
-        reliability=reliability,
-        durability=durability,
-        deadline=first.deadline,
-        lifespan=first.lifespan,
-        liveliness=first.liveliness,
-        liveliness_lease_duration=first.liveliness_lease_duration,
-        avoid_ros_namespace_conventions=first.avoid_ros_namespace_conventions,
-    )
-
-
-@dataclass(frozen=True)
-class OfferedQos:
-    """The rclpy ``QoSProfile`` a topic is played with, and how it was derived (for the start-up line)."""
-
-    profile: Any
-    text: str  # e.g. "reliable volatile keep_last 10"
-    note: str  # "" or what was substituted ("no recorded history: keep_last 1000")
-    raised_depth: bool = False  # the depth was raised to ``min_depth``
-
-
-def _duration(d: Any) -> Any:
-    """A recorded {sec, nsec} as an rclpy Duration; None for infinite or zero (rmw default: infinite)."""
-    from rclpy.duration import Duration
-
-    ns = int(d.sec) * 1_000_000_000 + int(d.nsec)
-    if ns <= 0 or ns >= _INFINITE_NS or d.sec >= 9223372036:
-        return None
-    return Duration(nanoseconds=ns)
-
-
-def to_rclpy_qos(
-    recorded: QosProfile | None,
-    reliability: str = "recorded",
-    durability: str = "recorded",
-    depth: int = 0,
-    default: QosProfile | None = None,
-    min_depth: int = 0,
-) -> OfferedQos:
-    """Map a stored profile (version-9 policy names) to an rclpy ``QoSProfile``, with the overrides.
-
-    ``recorded`` None (the bag has no profile for the topic): ``default`` (rclpy's default
-    publisher profile, or /clock's).  History ``unknown`` / ``system_default`` or depth 0 become
-    KEEP_LAST :data:`FALLBACK_DEPTH`; ``best_available`` (a subscription-only request) becomes the
-    stronger policy (reliable, transient local); ``unknown`` / ``system_default`` reliability and
-    durability become reliable and volatile (rclpy's defaults).  ``min_depth`` raises a smaller
-    KEEP_LAST depth (not an override of ``depth``) for a reliable offer: see :data:`MAX_SPEED_DEPTH`.
-    """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
-
-    notes: list[str] = []
-    raised = False
-    p = recorded if recorded is not None else (default or QosProfile())
-    if recorded is None:
-        notes.append("no recorded QoS: rclpy default")
-    rel = p.reliability if reliability == "recorded" else reliability
-    dur = p.durability if durability == "recorded" else durability
-    rel_policy = {
-        "reliable": ReliabilityPolicy.RELIABLE,
-        "best_effort": ReliabilityPolicy.BEST_EFFORT,
-        "best_available": ReliabilityPolicy.RELIABLE,
-    }.get(rel, ReliabilityPolicy.RELIABLE)
-    dur_policy = {
-        "volatile": DurabilityPolicy.VOLATILE,
-        "transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
-        "best_available": DurabilityPolicy.TRANSIENT_LOCAL,
-    }.get(dur, DurabilityPolicy.VOLATILE)
-    if rel not in ("reliable", "best_effort"):
-        notes.append(f"recorded reliability {rel}: {rel_policy.name.lower()}")
-    if dur not in ("volatile", "transient_local"):
-        notes.append(f"recorded durability {dur}: {dur_policy.name.lower()}")
-    if depth > 0:
-        history, keep = HistoryPolicy.KEEP_LAST, depth
-    elif p.history == "keep_all":
-        history, keep = HistoryPolicy.KEEP_ALL, max(p.depth, 1)
-    elif p.history == "keep_last" and p.depth > 0:
-        history, keep = HistoryPolicy.KEEP_LAST, p.depth
-    else:
-        history, keep = HistoryPolicy.KEEP_LAST, FALLBACK_DEPTH
-        notes.append(f"recorded history {p.history} depth {p.depth}: keep_last {FALLBACK_DEPTH}")
-    if (
-        depth == 0
-        and history == HistoryPolicy.KEEP_LAST
-        and keep < min_depth
-        and rel_policy == ReliabilityPolicy.RELIABLE
-    ):
-        keep = min_depth
-        raised = True
-    kwargs: dict[str, Any] = {
-        "history": history,
-        "depth": keep,
-        "reliability": rel_policy,
-        "durability": dur_policy,
-        "avoid_ros_namespace_conventions": p.avoid_ros_namespace_conventions,
-    }
-    for name in ("deadline", "lifespan", "liveliness_lease_duration"):
-        value = _duration(getattr(p, name))
-        if value is not None:
-            kwargs[name] = value
-    if p.liveliness == "manual_by_topic":
-        kwargs["liveliness"] = LivelinessPolicy.MANUAL_BY_TOPIC
-    elif p.liveliness == "automatic":
-        kwargs["liveliness"] = LivelinessPolicy.AUTOMATIC
-    profile = QoSProfile(**kwargs)
-    hist_text = "keep_all" if history == HistoryPolicy.KEEP_ALL else f"keep_last {keep}"
-    text = f"{rel_policy.name.lower()} {dur_policy.name.lower()} {hist_text}"
-    return OfferedQos(profile, text, "; ".join(notes), raised)
-
-
-# ---------------------------------------------------------------------------------------------
-# The bag
-# ---------------------------------------------------------------------------------------------
-@dataclass
-class BagTopic:
-    name: str
-    msgtype: str
-    qos: list[QosProfile]
-    count: int
-
-
-@dataclass
-class BagIndex:
-    """What the player needs to know of a bag before playing it: topics, types, QoS, time span [ns]."""
-
-    path: Path
-    topics: dict[str, BagTopic]
-    start_ns: int
-    end_ns: int
-
-    @property
-    def duration_s(self) -> float:
-        return max(0, self.end_ns - self.start_ns) * 1e-9
-
-
-def index_bag(path: str) -> BagIndex:
-    """Topics, types, QoS and time span from ``metadata.yaml`` (or from the MCAP file of a bare ``.mcap``)."""
-    bag_dir, info, _files = bag_files(path)
-    if info:
-        topics = {
-            t.name: BagTopic(t.name, t.msgtype, list(t.offered_qos_profiles), t.message_count)
-            for t in topics_from_metadata(info)
-        }
-        start = int((info.get("starting_time") or {}).get("nanoseconds_since_epoch", 0))
-        duration = int((info.get("duration") or {}).get("nanoseconds", 0))
-        return BagIndex(bag_dir, topics, start, start + duration)
-    bag = load_bag(path)  # a bare .mcap file: the channels tell types and QoS
-    topics = {}
-    for name, msgtype in bag.msgtypes.items():
-        try:
-            qos = parse_qos(bag.qos_text.get(name, ""))
-        except ValueError:
-            qos = []
-        stamps = bag.timestamps.get(name)
-        topics[name] = BagTopic(name, msgtype, qos, 0 if stamps is None else len(stamps))
-    stamps_all = [int(s[0]) for s in bag.timestamps.values() if len(s)] + [
-        int(s[-1]) for s in bag.timestamps.values() if len(s)
-    ]
-    start = min(stamps_all) if stamps_all else 0
-    end = max(stamps_all) if stamps_all else 0
-    return BagIndex(Path(path), topics, start, end)
-
-
-def message_class(msgtype: str) -> Any:
-    """The rclpy message class of ``pkg/msg/Type`` (ImportError / AttributeError if not installed)."""
-    import importlib
-
-    pkg, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-
-
-def sim_time_of(topic: str, blob: bytes) -> float | None:
-    """Element 0 (``t``) of a serialized Float64MultiArray message, None if it has no data."""
-    layout = LAYOUTS.get(topic)
-    if layout is not None and len(blob) == len(layout.cdr_prefix) + 8 * layout.size:
-        return float(struct.unpack_from("<d", blob, len(layout.cdr_prefix))[0])
-    try:
-        _label, data = decode_float64_multi_array(bytes(blob))
-    except (ValueError, IndexError, struct.error, UnicodeDecodeError):
-        return None
-    return float(data[0]) if data.size else None
-
-
 # ---------------------------------------------------------------------------------------------
 # The node
 # ---------------------------------------------------------------------------------------------
-class BagPlayerNode(HalfcarNode):  # type: ignore[misc, valid-type]
+class BagPlayerNode(HalfcarNode):
     """Plays a bag: :meth:`play` publishes its messages on schedule while serving an executor."""
 
     NODE_NAME = NODE_NAME
@@ -682,42 +391,43 @@ def player_usage() -> str:
 
 
 def run(argv: Sequence[str] | None = None) -> int:
-    """``main()`` of the player (as :func:`halfcar_ros.nodes.common.run_node`): returns the exit code."""
+    """``main()`` of the player (the steps of :func:`halfcar_ros.nodes.runner.run_node`): returns the exit code."""
     args = list(sys.argv if argv is None else argv)
     if help_requested(args):
         print(player_usage())
         return EXIT_OK
     try:
-        prevalidate_player(args)
         ros_args = parse_ros_args(args)
+        prevalidate(NODE_NAME, ros_args, special={"topics": check_topics})
     except ParamError as exc:
-        print(f"{NODE_NAME}: error: {one_line(exc)}", file=sys.stderr, flush=True)
+        error_line(NODE_NAME, exc)
         return EXIT_BAD_INPUT
-
     context, stop = init_rclpy(args)
-    node: Any = None
-    executor: Any = None
+    node: BagPlayerNode | None = None
+    executor: Executor | None = None
     code = EXIT_OK
     try:
-        node = build_node(NODE_NAME, BagPlayerNode, ros_args, context)
-        if node is None:
+        built = build_node(NODE_NAME, BagPlayerNode, ros_args, context)
+        if not isinstance(built, BagPlayerNode):
             return EXIT_BAD_INPUT
+        node = built
         executor = make_executor(context)
         executor.add_node(node)
-        node.get_logger().info(node.startup_text())
-        node.play(executor, lambda: stop["flag"])
-        if stop["flag"]:
+        node.log("info", node.startup_text())
+        node.play(executor, lambda: stop.set)
+        if stop.set:
             node.extra["stopped_by_signal"] = True
         acked = time.monotonic()
         node.flush(node.ack_timeout)
         node.extra["ack_wait_s"] = round(time.monotonic() - acked, 3)
         code = node.exit_code
-        node.get_logger().info(node.summary_text())
-        write_summary(node.summary())
+        text = node.summary_text()
+        node.log("info", text)
+        write_summary({**node.summary(), "summary_line": text.removeprefix("summary: ")})
     except KeyboardInterrupt:  # a second Ctrl-C during shutdown
         code = EXIT_OK
     except BagError as exc:  # the bag changed or broke while playing
-        print(f"{NODE_NAME}: error: {one_line(exc)}", file=sys.stderr, flush=True)
+        error_line(NODE_NAME, exc)
         code = EXIT_FAILED
     finally:
         final_code = EXIT_FAILED if sys.exc_info()[0] is not None else code  # an exception on its way out: 1
@@ -732,15 +442,3 @@ def main(argv: Sequence[str] | None = None) -> None:
 if __name__ == "__main__":
     main()
 
-
-__all__ = [
-    "FALLBACK_DEPTH",
-    "PLAYER_PARAMS",
-    "BagPlayerNode",
-    "check_topics",
-    "index_bag",
-    "main",
-    "merge_profiles",
-    "run",
-    "to_rclpy_qos",
-]

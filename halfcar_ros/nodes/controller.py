@@ -27,13 +27,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from halfcar_ros.core.controllers import make_controller
-from halfcar_ros.nodes.common import latest_only_qos, make_node_class, run_node
+from halfcar_ros.nodes.base import HalfcarNode
+from halfcar_ros.nodes.qos import latest_only_qos
+from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE
 
-HalfcarNode = make_node_class()
 
-
-class ControllerNode(HalfcarNode):  # type: ignore[misc, valid-type]
+class ControllerNode(HalfcarNode):
     """Answers ``/halfcar/state`` k with ``/halfcar/command`` k and ``/halfcar/controller_state`` k."""
 
     NODE_NAME = "controller"

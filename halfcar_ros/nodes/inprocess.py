@@ -20,8 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from halfcar_ros.nodes.common import format_override, make_executor, msg_to_row, qos_for
+from halfcar_ros.nodes.codec import msg_to_row
 from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+from halfcar_ros.nodes.qos import qos_for
+from halfcar_ros.nodes.ros_args import format_override
+from halfcar_ros.nodes.runner import make_executor
 from halfcar_ros.topics import LAYOUTS, FloatArray
 
 
@@ -77,6 +80,7 @@ def run_inprocess(
     5 s at 1 kHz would lose preloaded road rows and stop with a lockstep timeout at step 5000.
     """
     import rclpy
+    from rclpy.context import Context
 
     from halfcar_ros.nodes.controller import ControllerNode
     from halfcar_ros.nodes.plant_simulator import PlantSimulatorNode
@@ -87,7 +91,7 @@ def run_inprocess(
     for name, value in (overrides or {}).items():
         args += ["-p", f"{name}:={format_override(value)}"]
     use_halfcar_dds_profile()  # effective if this is the process's first rclpy.init
-    context = rclpy.Context()
+    context = Context()
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # one process: no DDS traffic leaves it
     try:

@@ -12,7 +12,7 @@ lockstep protocol (the plant owns time)
    (default -1: the controller and the power monitor, in realtime road_profile too; ``run_graph``
    adds the recorder), ``/halfcar/command`` has a publisher and the road's preload has arrived:
    rows 0 .. min(N, :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` - 1) (realtime: row 0), at most
-   :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`.  A road source that sends no preload
+   :data:`STARTUP_TIMEOUT_S`.  A road source that sends no preload
    (bag_player at the recorded speed, a node of one's own) gets :data:`ROAD_PRELOAD_WAIT_S` after
    its row 0; then the plant starts with the rows it has (one log line).
 2. Step k: when road row k is there, publish state k; when command k (matched by its ``k``
@@ -42,13 +42,13 @@ it fails the run loudly if it ever loses one (it never did: it polls every 2 ms)
 
 Commands and road rows are validated (layout label, length, finite values, step index): rejected
 ones are counted and never integrated.  Both are taken as tuples of floats
-(:meth:`~halfcar_ros.nodes.common.Codec.decode_values`) and the state goes out from the core's
+(:meth:`~halfcar_ros.nodes.codec.Codec.decode_values`) and the state goes out from the core's
 ``state_values``: no numpy on the path from a command to the next state.
 
 realtime
 --------
 A wall-clock loop at ``sim.rate_hz`` (``RateLoop``: absolute schedule on ``perf_counter``, sleep
-and a short busy-wait, see :mod:`halfcar_ros.nodes.common`).  Tick k: take the road rows that
+and a short busy-wait, see :mod:`halfcar_ros.nodes.rate_loop`).  Tick k: take the road rows that
 have arrived (polled, as in lockstep), publish state k (road row k,
 or -- if it has not arrived -- the road held at the end of the newest row, counted as
 ``road_holds``), then advance with the newest command (zero-order hold).  The command's *age* at
@@ -59,7 +59,7 @@ State k's ``command_age`` and ``passive_fallback`` describe the command applied 
 that ended at t_k, like its ``u_f, u_r``.  Fallback windows, age percentiles and deadline misses are
 in the shutdown summary.  By default (``sched_fifo_priority`` -1) the plant runs under SCHED_FIFO
 50 in realtime where permitted: most deadline misses were scheduling latency on a busy machine
-(see :class:`~halfcar_ros.nodes.common.RateLoop`; the controller takes 49);
+(see :class:`~halfcar_ros.nodes.rate_loop.RateLoop`; the controller takes 49);
 ``sched_fifo_priority:=0`` turns it off.
 """
 
@@ -73,14 +73,18 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.core.plant import PlantDivergedError, PlantRunner
-from halfcar_ros.nodes.common import LOCKSTEP_DEPTH, STARTUP_TIMEOUT_S, make_node_class, run_node
+from halfcar_ros.nodes.base import HalfcarNode
+from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH
+from halfcar_ros.nodes.reports import FALLBACK_END, FALLBACK_START, PROGRESS, STARTED
+from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, ROAD_PRELOAD_ROWS, STATE, encode_clock
-
-HalfcarNode = make_node_class()
 
 #: A validated ROAD or COMMAND row as Python floats (``Codec.decode_values``).
 Row = tuple[float, ...]
 
+#: lockstep and realtime: how long the plant waits for its peers (subscribers, the road's first rows,
+#: a command publisher) before step 0 [s]; process start-up and discovery on a loaded machine take seconds.
+STARTUP_TIMEOUT_S = 60.0
 #: Before the start, the plant says what it is still waiting for every this many seconds.
 WAITING_REPORT_S = 5.0
 #: lockstep: period of the steady timer that polls the road while the plant waits for a row [s].
@@ -94,7 +98,7 @@ ROAD_TAKE_PER_STEP = 3
 ROAD_AHEAD = 20
 
 
-class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
+class PlantSimulatorNode(HalfcarNode):
     """The plant: owns time in lockstep, a precise wall-clock loop in realtime."""
 
     NODE_NAME = "plant_simulator"
@@ -205,7 +209,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
 
     def report_waiting(self, now: float, mode: str) -> None:
         """Before the start: every :data:`WAITING_REPORT_S` one line saying what is missing; the
-        error after :data:`~halfcar_ros.nodes.common.STARTUP_TIMEOUT_S`."""
+        error after :data:`STARTUP_TIMEOUT_S`."""
         waited = now - self.wall_start_wait
         if waited > STARTUP_TIMEOUT_S:
             self.fail(f"{mode} start-up: waited {STARTUP_TIMEOUT_S:g} s for {self.waiting_for()}")
@@ -275,11 +279,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
     def wait_for_road(self) -> None:
         """lockstep: poll the road every :data:`ROAD_WAIT_POLL_S` until the row of the current step is there."""
         if self.road_wait_timer is None:
-            from rclpy.clock import Clock, ClockType
-
-            self.road_wait_timer = self.create_timer(
-                ROAD_WAIT_POLL_S, self.on_road_wait, clock=Clock(clock_type=ClockType.STEADY_TIME)
-            )
+            self.road_wait_timer = self.steady_timer(ROAD_WAIT_POLL_S, self.on_road_wait)
         elif self.road_wait_timer.is_canceled():
             self.road_wait_timer.reset()
 
@@ -298,7 +298,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             f"peers present after {waited:.2f} s ({self.state_pub.publisher.get_subscription_count()} "
             f"subscribers of {STATE.name}); starting",
         )
-        self.status("started", waited_s=waited)
+        self.status(STARTED, waited_s=waited)
         self._next_progress = 1.0
 
     def publish_state(self, road: Row, age: float, fallback: float) -> None:
@@ -312,6 +312,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.state_published = True
         if t + 1e-12 >= self._next_progress:
             self.log("info", f"progress t = {t:.3f} / {self.params.sim.duration:g} s")
+            self.status(PROGRESS, t=t)
             self._next_progress += 1.0
 
     def publish_clock(self) -> None:
@@ -388,12 +389,12 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 if len(self.fallback_windows) < 1000:
                     self.fallback_windows.append([t, t + self.h])
                 self.log("warning", f"passive fallback at t = {t:.3f} s: command age {age * 1e3:.1f} ms")
-                self.status("fallback_start", t=t, age=age)
+                self.status(FALLBACK_START, t=t, age=age)
             elif self.fallback_windows and len(self.fallback_windows) == self.fallback_episodes:
                 self.fallback_windows[-1][1] = t + self.h
         elif self.applied_fallback:
             self.log("info", f"command back at t = {t:.3f} s (age {age * 1e3:.2f} ms)")
-            self.status("fallback_end", t=t, age=age)
+            self.status(FALLBACK_END, t=t, age=age)
         self.applied_age = age
         self.applied_fallback = 1.0 if fallback else 0.0
         self.steps_done += 1
@@ -422,7 +423,7 @@ class PlantSimulatorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         out["steps_done"] = self.steps_done
         out["t_end"] = self.runner.t
         if self.wall_first_state is not None and self.steps_done:
-            end = self.wall_finished if self.wall_finished is not None else time.monotonic()
+            end = self.usage.wall_finished if self.usage.wall_finished is not None else time.monotonic()
             out["step_time_us"] = 1e6 * (end - self.wall_first_state) / self.steps_done
             out["advance_us_mean"] = 1e6 * self.step_wall_s / self.steps_done if self.lockstep else None
             if self.wall_preload_end is not None and self.steps_done > self.road_preload_last + 1:

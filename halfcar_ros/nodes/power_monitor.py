@@ -23,16 +23,17 @@ from collections.abc import Sequence
 from typing import Any
 
 from halfcar_ros.core.power import PowerMonitor
-from halfcar_ros.nodes.common import Polled, ReaderOrderGate, make_node_class, run_node
+from halfcar_ros.nodes.base import HalfcarNode
+from halfcar_ros.nodes.polling import Polled
+from halfcar_ros.nodes.reader_order import ReaderOrderGate
+from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import POWER, STATE
-
-HalfcarNode = make_node_class()
 
 #: Period of the steady-clock timer that polls the states [s].
 POLL_S = 0.002
 
 
-class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
+class PowerMonitorNode(HalfcarNode):
     """Answers each ``/halfcar/state`` row with a ``/halfcar/power`` row."""
 
     NODE_NAME = "power_monitor"
@@ -47,10 +48,7 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
         self.last_row: list[float] | None = None
         self.sub: Polled | None = None  # created once the controller's reader is there (ReaderOrderGate)
         self.reader_gate = ReaderOrderGate(self, STATE.name)
-        from rclpy.clock import Clock, ClockType
-
-        # steady clock: in lockstep the node's own clock is sim time, which only moves with the states
-        self.poll_timer = self.create_timer(POLL_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.poll_timer = self.steady_timer(POLL_S, self.poll)
 
     def poll(self) -> None:
         """Answer the states received since the last poll."""
@@ -71,7 +69,7 @@ class PowerMonitorNode(HalfcarNode):  # type: ignore[misc, valid-type]
             # a jump ahead: one stray message (rejected as out of order below) or lost states, if the
             # states go on from there (or it is the final one)
             if k_value == self.n_steps or (self.jumped_to is not None and k_value == self.jumped_to + 1):
-                last = (k_value if k_value == self.n_steps else self.jumped_to) - 1
+                last = (k_value if k_value == self.n_steps or self.jumped_to is None else self.jumped_to) - 1
                 self.fail(
                     f"{STATE.name}: states {self.steps_done + 1}..{last:g} were lost (this node fell more than "
                     "the QoS history behind the plant); the energy integrals would skip them"

@@ -18,7 +18,7 @@
   the plant's readers of them have been discovered, ``/halfcar/state`` once the controller's and
   the power monitor's have (5 s at most each, then with a warning): a DDS writer hands each sample
   to its readers in the order it matched them, and a recorder matched first delays every hop of
-  the graph (:data:`~halfcar_ros.nodes.common.FIRST_READERS`).
+  the graph (:data:`~halfcar_ros.nodes.reader_order.FIRST_READERS`).
 * Each message is written as received (the CDR bytes, untouched) with its receive time (the
   middleware's ``received_timestamp``, wall clock, as ``ros2 bag record`` stamps without sim
   time) by :class:`~halfcar_ros.bag.writer.BagWriter`.  The readers are *taken*, not called back:
@@ -39,7 +39,6 @@
 
 from __future__ import annotations
 
-import importlib
 import os
 import sys
 import time
@@ -50,17 +49,14 @@ from typing import Any
 from halfcar_ros.bag.metadata import Duration as QosDuration
 from halfcar_ros.bag.metadata import QosProfile, run_custom_data
 from halfcar_ros.bag.writer import BagError, BagWriter
-from halfcar_ros.core.params import ParamError, ParamSpec, dump_params_yaml
-from halfcar_ros.nodes.common import (
-    FIRST_READERS,
-    NODE_LOCAL,
-    READER_ORDER_TIMEOUT_S,
-    ReaderOrderGate,
-    make_node_class,
-    qos_for,
-    run_node,
-    take_messages,
-)
+from halfcar_ros.core.params import ParamError, dump_params_yaml
+from halfcar_ros.nodes.base import HalfcarNode
+from halfcar_ros.nodes.message_types import message_class
+from halfcar_ros.nodes.polling import take_messages
+from halfcar_ros.nodes.qos import latched_qos, qos_for
+from halfcar_ros.nodes.reader_order import FIRST_READERS, ReaderOrderGate
+from halfcar_ros.nodes.reports import RECORDING
+from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import (
     CLOCK_TOPIC,
     CLOCK_TYPE,
@@ -71,39 +67,11 @@ from halfcar_ros.topics import (
     STRING_TYPE,
 )
 
-#: The recorder's own parameters (not physics): registered as its node-local parameters.
-RECORDER_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("output", "", "", "bag directory to create (must not exist); empty: rosbag2_<date>-<time> here"),
-    ParamSpec("topics", "", "", "comma-separated topics to record; empty: every /halfcar/* topic and /clock"),
-    ParamSpec("flush_interval", 1.0, "s", "write the open chunk to disk at least this often", low=0.0,
-              high=60.0, low_open=True),
-    ParamSpec("compression", "none", "", "MCAP chunk compression", choices=("none", "zstd", "lz4")),
-    ParamSpec("discovery_period", 0.5, "s", "how often the graph is polled for new topics", low=0.01, high=60.0),
-    ParamSpec("take_period", 0.005, "s", "how often the received messages are taken and written (in order of "
-              "reception)", low=0.0005, high=1.0),
-    ParamSpec("state_last", True, "", "subscribe /halfcar/state only once every other graph topic has a publisher "
-              "(the plant starts when it sees the recorder's state subscription, so no topic is missed)"),
-    ParamSpec("match_timeout", 10.0, "s", "state_last: subscribe /halfcar/state anyway after this long (warning "
-              "naming the topics without a publisher)", low=0.0, high=600.0),
-    ParamSpec("reader_order", True, "", "subscribe /halfcar/state, /halfcar/command and /halfcar/road only after "
-              "the graph's own readers of them (controller and power_monitor; plant_simulator) are discovered, "
-              f"{READER_ORDER_TIMEOUT_S:g} s at most: a writer delivers to its readers in the order it matched them"),
-)  # fmt: skip
-NODE_LOCAL.setdefault("recorder", RECORDER_PARAMS)
-
 DEFAULT_PREFIX = "/halfcar/"
 #: Types of the graph's own topics, known before any publisher appears.
 KNOWN_TYPES: dict[str, str] = {**dict.fromkeys(LAYOUTS, FLOAT64_MULTI_ARRAY), CLOCK_TOPIC: CLOCK_TYPE}
 #: reader_order: the readers the recorder's /halfcar/state reader comes after (the other observer too).
 STATE_FIRST_READERS = (*FIRST_READERS[STATE.name], "power_monitor")
-
-HalfcarNode = make_node_class()
-
-
-def message_class(msgtype: str) -> Any:
-    """The rclpy message class of ``pkg/msg/Type``."""
-    pkg, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def _duration(value: Any) -> QosDuration:
@@ -134,7 +102,7 @@ def qos_from_rclpy(profile: Any) -> QosProfile:
         return QosProfile()
 
 
-class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
+class RecorderNode(HalfcarNode):
     """Raw subscriptions -> :class:`BagWriter`."""
 
     NODE_NAME = "recorder"
@@ -185,19 +153,17 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
                 self._subscribe(topic, msgtype, qos_for(self.mode))
         if self.wants(PARAMETERS_TOPIC):
             # at start, transient local: each node's one message, however late this recorder matches it
-            self._subscribe(PARAMETERS_TOPIC, STRING_TYPE, self._latched_qos())
+            # one sample per writer; the reader keeps many: several nodes' samples can arrive between two takes
+            self._subscribe(PARAMETERS_TOPIC, STRING_TYPE, latched_qos(depth=100))
         self.discover()
         self._gate_timer: Any = None
         self._gate_started = time.monotonic()
         if self._pending:
             self._gate_timer = self.create_timer(0.02, self.open_gates)
         self._poll_timer = self.create_timer(min(0.25, self.flush_interval / 2), self.poll)
-        from rclpy.clock import Clock, ClockType
-
-        self._take_timer = self.create_timer(
-            float(local.get("take_period", 0.005)), self.take_all, clock=Clock(clock_type=ClockType.STEADY_TIME)
-        )
+        self._take_timer = self.steady_timer(float(local.get("take_period", 0.005)), self.take_all)
         self._discovery_timer = self.create_timer(float(local.get("discovery_period", 0.5)), self.discover)
+        self.status(RECORDING, bag=str(self.output))
 
     # -- topics ------------------------------------------------------------------------------
     def unmatched_topics(self) -> list[str]:
@@ -218,7 +184,7 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
         """Subscribe the pending graph topics whose time has come; /halfcar/state last.
 
         * reader_order: /halfcar/command and /halfcar/road once the plant's readers of them are
-          discovered (:class:`~halfcar_ros.nodes.common.ReaderOrderGate`), the states once the
+          discovered (:class:`~halfcar_ros.nodes.reader_order.ReaderOrderGate`), the states once the
           controller's and the power monitor's are.  A writer hands each sample to its readers
           in the order it matched them: a recorder matched first delays the graph's own hops.
         * state_last: /halfcar/state once every other topic has matched (or match_timeout
@@ -277,18 +243,6 @@ class RecorderNode(HalfcarNode):  # type: ignore[misc, valid-type]
             if topic in self._subs or topic in self._pending or not self.wants(topic) or not types:
                 continue  # (open_gates subscribes the pending ones)
             self._subscribe(topic, types[0], self._adapted_qos(topic))
-
-    @staticmethod
-    def _latched_qos() -> Any:
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-        # one sample per writer; the reader keeps many: several nodes' samples can arrive between two takes
-        return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=100,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
 
     def _adapted_qos(self, topic: str) -> Any:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

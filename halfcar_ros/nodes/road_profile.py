@@ -38,10 +38,11 @@ from collections.abc import Sequence
 from typing import Any
 
 from halfcar_ros.core.roads import make_road, road_coverage_warning
-from halfcar_ros.nodes.common import Polled, ReaderOrderGate, make_node_class, run_node
+from halfcar_ros.nodes.base import HalfcarNode
+from halfcar_ros.nodes.polling import Polled
+from halfcar_ros.nodes.reader_order import ReaderOrderGate
+from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import CLOCK_TOPIC, ROAD, ROAD_PRELOAD_ROWS, STATE, FloatArray
-
-HalfcarNode = make_node_class()
 
 #: Rows published ahead of the plant's step (well below the QoS depth).
 LEAD = 100
@@ -53,7 +54,7 @@ POLL_S = 0.002
 POLL_DONE_S = 0.05
 
 
-class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
+class RoadProfileNode(HalfcarNode):
     """Publishes the ROAD rows of the run, :data:`LEAD` steps ahead of the plant."""
 
     NODE_NAME = "road_profile"
@@ -76,21 +77,16 @@ class RoadProfileNode(HalfcarNode):  # type: ignore[misc, valid-type]
         if self.lockstep:
             self.preload = min(self.n_steps + 1, ROAD_PRELOAD_ROWS)
             self.plant_seen = False
-            self.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
+            self.usage.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
             self.poll_timer: Any = None
             self.poll_every(POLL_S)
 
     def poll_every(self, period_s: float) -> None:
-        """lockstep: run :meth:`poll` every ``period_s`` on a steady clock (replacing the timer before).
-
-        Steady: the node's own clock is sim time, which only moves with the plant.
-        """
-        from rclpy.clock import Clock, ClockType
-
+        """lockstep: run :meth:`poll` every ``period_s`` on a steady clock (replacing the timer before)."""
         if self.poll_timer is not None:
             self.poll_timer.cancel()
         self.poll_period = period_s
-        self.poll_timer = self.create_timer(period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.poll_timer = self.steady_timer(period_s, self.poll)
 
     def poll(self) -> None:
         """lockstep: publish the next burst when fewer than LEAD rows are left ahead of the plant's step."""

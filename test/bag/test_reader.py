@@ -236,7 +236,7 @@ def test_a_corrupt_chunk_is_an_error_for_the_loader_the_player_and_bag_repair(tm
 
 
 def test_benchmark_runs_and_reports_rates():
-    from halfcar_ros.bag.bench import run_benchmark
+    from halfcar_ros.bench.bag import run_benchmark
 
     result = run_benchmark(steps=60, repeat=1)
     assert result["messages"] == 61 * 6

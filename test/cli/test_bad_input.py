@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.graph.processes import package_lib_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "halfcar.yaml"

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.graph.processes import package_lib_dir
 from halfcar_ros.nodes.middleware import SHM_DIR
 from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, STATE
 

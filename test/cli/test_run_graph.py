@@ -13,10 +13,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from halfcar_ros.cli.run_graph import Proc, Progress, package_lib_dir, supervise, write_run_summary
 from halfcar_ros.core.params import load_params
 from halfcar_ros.core.simulation import simulate
-from halfcar_ros.nodes.common import NODE_LOCAL
+from halfcar_ros.graph.processes import Proc, package_lib_dir
+from halfcar_ros.graph.summary import RunRecord, write_run_summary
+from halfcar_ros.graph.supervise import Progress, supervise
+from halfcar_ros.nodes.local_params import NODE_LOCAL
 from halfcar_ros.topics import STATE
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,8 +33,8 @@ def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None
     """A subscriber in this process (same domain) sees exactly the offline run's states."""
     import rclpy
 
-    from halfcar_ros.nodes.common import make_executor
     from halfcar_ros.nodes.inprocess import Collector
+    from halfcar_ros.nodes.runner import make_executor
 
     domain = 81
     context = rclpy.Context()
@@ -183,14 +185,14 @@ def test_a_node_whose_teardown_hung_after_reporting_success_does_not_fail_the_ru
     plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
     node = _fake_node(tmp_path, "controller", reported, lines, code)
     graph = [plant, node]
-    got = supervise(graph, Progress(0.05, quiet=True), 60.0, time.monotonic(), lambda: False)
+    got = supervise(graph, tmp_path, Progress(0.05, quiet=True), time.monotonic(), 60.0, lambda: False)
     for p in graph:
         p.log.close()
     if failure is None:
         assert got is None
     else:
         assert got is not None and got.startswith(failure), got
-    summary = write_run_summary(tmp_path, params, graph, 1, False, 1.0, got)
+    summary = write_run_summary(tmp_path, RunRecord(params, 1, False, 1.0, got), graph)
     hung = any(line.startswith(("Timeout (", "controller: teardown did not finish")) for line in lines)
     assert summary["nodes"]["controller"].get("teardown_hung", False) is hung
     assert summary["nodes"]["controller"]["process_exit_code"] == code
@@ -238,7 +240,9 @@ def test_a_recorder_that_fails_fails_the_run(tmp_path: Path) -> None:
     plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
     recorder = _fake_node(tmp_path, "recorder", None, ["recorder: error: cannot write bag: No space left on device"], 1)
     recorder.popen.wait()
-    got = supervise([plant], Progress(0.05, quiet=True), 60.0, time.monotonic(), lambda: False, observers=[recorder])
+    got = supervise(
+        [plant], tmp_path, Progress(0.05, quiet=True), time.monotonic(), 60.0, lambda: False, observers=[recorder]
+    )
     for p in (plant, recorder):
         p.log.close()
     assert got == "recorder exited with code 1: recorder: error: cannot write bag: No space left on device"
@@ -392,7 +396,7 @@ def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path
 
 
 def test_machine_stalls_without_a_plant_summary_or_with_bad_probe_files(tmp_path: Path) -> None:
-    from halfcar_ros.cli.run_graph import machine_stalls, stall_text
+    from halfcar_ros.graph.machine_stalls import machine_stalls, stall_text
 
     good = tmp_path / "stall_probe.cpu0.json"
     good.write_text(json.dumps({"cpu": 0, "scheduling": "SCHED_FIFO 99", "sleep_s": 0.0005, "perf_from": 0.0,

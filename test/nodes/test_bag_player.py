@@ -28,7 +28,8 @@ from halfcar_ros.bag.reader import iter_raw_messages, load_bag  # noqa: E402
 from halfcar_ros.bag.record import write_run  # noqa: E402
 from halfcar_ros.core.params import load_params, read_params_file  # noqa: E402
 from halfcar_ros.core.simulation import simulate  # noqa: E402
-from halfcar_ros.nodes.common import flat_overrides, make_executor, spin_until  # noqa: E402
+from halfcar_ros.nodes.parameters import flat_overrides  # noqa: E402
+from halfcar_ros.nodes.runner import make_executor, spin_until  # noqa: E402
 from halfcar_ros.topics import CLOCK_TOPIC, POWER, STATE, decode_clock, decode_rows  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -269,7 +270,7 @@ def test_recorded_qos_mapping() -> None:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
     from halfcar_ros.bag.metadata import Duration, QosProfile
-    from halfcar_ros.nodes.bag_player import FALLBACK_DEPTH, merge_profiles, to_rclpy_qos
+    from halfcar_ros.nodes.playback_qos import FALLBACK_DEPTH, merge_profiles, to_rclpy_qos
 
     lockstep = QosProfile(depth=10000, durability="transient_local", lifespan=Duration(2, 500))
     got = to_rclpy_qos(lockstep)
@@ -302,7 +303,7 @@ def test_recorded_qos_mapping() -> None:
 def test_fallback_depth_in_startup_line_and_subscriber_timeout(tmp_path: Path, ros_context: Any) -> None:
     from halfcar_ros.bag.metadata import QosProfile
     from halfcar_ros.bag.writer import BagWriter
-    from halfcar_ros.nodes.bag_player import FALLBACK_DEPTH
+    from halfcar_ros.nodes.playback_qos import FALLBACK_DEPTH
 
     context, nodes = ros_context
     out = tmp_path / "fastdds"

@@ -14,19 +14,10 @@ import numpy as np
 import pytest
 
 from halfcar_ros.core.params import SCHEMA, SPECS, ParamError
-from halfcar_ros.nodes.common import (
-    FAULTHANDLER_TIMEOUT_LINE,
-    MessageRejectedError,
-    RosArgs,
-    codec,
-    descriptor_for,
-    encode_row,
-    encode_values,
-    format_override,
-    parse_ros_args,
-    parse_value,
-    prevalidate,
-)
+from halfcar_ros.nodes.codec import MessageRejectedError, codec, encode_row, encode_values
+from halfcar_ros.nodes.parameters import descriptor_for
+from halfcar_ros.nodes.ros_args import RosArgs, format_override, parse_ros_args, parse_value, prevalidate
+from halfcar_ros.nodes.teardown import FAULTHANDLER_TIMEOUT_LINE
 from halfcar_ros.topics import COMMAND, STATE, TopicLayout
 
 CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml")
@@ -188,7 +179,7 @@ def test_fast_logger_writes_through_rcutils_and_honours_the_level() -> None:
     script = (
         "import os, rclpy\n"
         "from rclpy.logging import LoggingSeverity\n"
-        "from halfcar_ros.nodes.common import fast_logger\n"
+        "from halfcar_ros.nodes.fast_log import fast_logger\n"
         "ctx = rclpy.Context(); rclpy.init(context=ctx, domain_id=115)\n"
         "node = rclpy.create_node('fastlog_test', context=ctx)\n"
         "emit = fast_logger(node.get_logger())\n"
@@ -226,7 +217,7 @@ def test_teardown_watchdog_ends_a_hung_teardown_with_the_runs_code(cancelled: bo
     a cancelled watchdog (the teardown finished) does nothing, its backstop included."""
     script = (
         "import time\n"
-        "from halfcar_ros.nodes.common import TeardownWatchdog\n"
+        "from halfcar_ros.nodes.teardown import TeardownWatchdog\n"
         "watchdog = TeardownWatchdog(0.3, lambda: 3, 'probe', backstop_s=0.3)\n"
         + ("watchdog.cancel()\ntime.sleep(1.2)\nprint('finished')\n" if cancelled else "time.sleep(30)\n")
     )
@@ -242,11 +233,11 @@ def test_teardown_watchdog_ends_a_hung_teardown_with_the_runs_code(cancelled: bo
 def test_teardown_watchdog_backstop_ends_a_hang_that_holds_the_gil() -> None:
     """A C call that hangs holding the GIL (here: libc sleep through ctypes.PyDLL) stops the Python
     watchdog thread too; faulthandler's backstop still ends the process (code 1) with the stack."""
-    from halfcar_ros.cli.run_graph import hung_in_teardown
+    from halfcar_ros.graph.processes import hung_in_teardown
 
     script = (
         "import ctypes\n"
-        "from halfcar_ros.nodes.common import TeardownWatchdog\n"
+        "from halfcar_ros.nodes.teardown import TeardownWatchdog\n"
         "print('[INFO] [0.0] [probe]: summary: steps 1', flush=True)\n"
         "watchdog = TeardownWatchdog(0.3, lambda: 0, 'probe', backstop_s=0.5)\n"
         "ctypes.PyDLL(None).sleep(30)  # holds the GIL for 30 s\n"
@@ -265,7 +256,7 @@ def test_drop_realtime_priority_puts_every_thread_back_to_normal_scheduling() ->
     """The threads created under SCHED_FIFO (as the DDS threads are) all return to SCHED_OTHER."""
     script = (
         "import os, threading\n"
-        "from halfcar_ros.nodes.common import drop_realtime_priority\n"
+        "from halfcar_ros.nodes.scheduling import drop_realtime_priority\n"
         "try:\n"
         "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))\n"
         "except OSError:\n"
@@ -290,10 +281,10 @@ def test_drop_realtime_priority_puts_every_thread_back_to_normal_scheduling() ->
 def test_loop_stats_groups_consecutive_misses_into_episodes_and_keeps_the_first(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from halfcar_ros.nodes import common
+    from halfcar_ros.nodes import rate_loop
 
-    monkeypatch.setattr(common, "MISS_EPISODES_KEPT", 2)
-    stats = common.LoopStats(capacity=100)
+    monkeypatch.setattr(rate_loop, "MISS_EPISODES_KEPT", 2)
+    stats = rate_loop.LoopStats(capacity=100)
     for i in range(20):
         stats.add(10.0 + 0.001 * i, 0.0)
     # ticks 3, 4, 5 (one episode), 9 (another), 12-13 (a third: counted, not kept)
@@ -316,7 +307,8 @@ def test_rate_loop_runs_late_ticks_back_to_back_and_reports_them_as_one_episode(
     """A tick that takes 30 ms at 200 Hz: it and the five ticks due during it miss, in one episode."""
     import rclpy
 
-    from halfcar_ros.nodes.common import RateLoop, make_executor
+    from halfcar_ros.nodes.rate_loop import RateLoop
+    from halfcar_ros.nodes.runner import make_executor
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=86)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from halfcar_ros.nodes.common import FAULTHANDLER_TIMEOUT_LINE
+from halfcar_ros.nodes.teardown import FAULTHANDLER_TIMEOUT_LINE
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "halfcar.yaml"

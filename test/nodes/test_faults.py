@@ -21,7 +21,8 @@ import pytest
 from halfcar_ros.core.controllers import make_controller
 from halfcar_ros.core.params import load_params
 from halfcar_ros.core.simulation import simulate
-from halfcar_ros.nodes.common import decode_checked, make_executor
+from halfcar_ros.nodes.codec import decode_checked
+from halfcar_ros.nodes.runner import make_executor
 from halfcar_ros.topics import COMMAND, STATE, TopicLayout, _cdr_prefix
 
 CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml")
@@ -39,7 +40,7 @@ class ScriptedController:
         import rclpy
         from std_msgs.msg import Float64MultiArray
 
-        from halfcar_ros.nodes.common import qos_for
+        from halfcar_ros.nodes.qos import qos_for
 
         self.node = rclpy.create_node("controller", context=context)
         self.law = make_controller(params)
@@ -146,7 +147,7 @@ def test_silent_controller_ends_the_lockstep_run_after_the_timeout() -> None:
     ],
 )
 def test_decode_checked_names_the_reason(blob: bytes, reason: str) -> None:
-    from halfcar_ros.nodes.common import MessageRejectedError
+    from halfcar_ros.nodes.codec import MessageRejectedError
 
     with pytest.raises(MessageRejectedError) as info:
         decode_checked(COMMAND, blob)

@@ -33,8 +33,17 @@ rclpy = pytest.importorskip("rclpy")
 from halfcar_ros.core.params import load_params  # noqa: E402
 from halfcar_ros.core.roads import make_road  # noqa: E402
 from halfcar_ros.core.simulation import simulate  # noqa: E402
-from halfcar_ros.nodes.common import STATUS_TOPIC, flat_overrides, make_executor, qos_for  # noqa: E402
-from halfcar_ros.topics import COMMAND, ROAD, STATE, TopicLayout, _cdr_prefix  # noqa: E402
+from halfcar_ros.nodes.parameters import flat_overrides  # noqa: E402
+from halfcar_ros.nodes.qos import qos_for  # noqa: E402
+from halfcar_ros.nodes.runner import make_executor  # noqa: E402
+from halfcar_ros.topics import (  # noqa: E402
+    COMMAND,
+    ROAD,
+    STATE,
+    STATUS_TOPIC,
+    TopicLayout,
+    _cdr_prefix,
+)
 
 CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml")
 BAD_FORCE = 2999.0

@@ -63,7 +63,7 @@ def test_a_reader_that_falls_behind_keeps_the_newest_depth_samples() -> None:
 import struct
 import rclpy
 from std_msgs.msg import Float64MultiArray
-from halfcar_ros.nodes.common import qos_for
+from halfcar_ros.nodes.qos import qos_for
 from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
 use_halfcar_dds_profile()
 context = rclpy.Context()
@@ -154,7 +154,7 @@ def test_a_users_profiles_file_that_keeps_the_5000_sample_cap_is_named_in_one_li
 def test_a_node_started_with_such_a_file_says_so_at_start(tmp_path: Path) -> None:
     import signal
 
-    from halfcar_ros.cli.run_graph import package_lib_dir
+    from halfcar_ros.graph.processes import package_lib_dir
 
     config = Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml"
     env = {k: v for k, v in os.environ.items() if k not in PROFILES_ENV}

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.bag.reader import load_bag
-from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.graph.processes import package_lib_dir
 from halfcar_ros.topics import ROAD, STATE
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,9 +31,9 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
 ) -> None:
     import rclpy
 
-    from halfcar_ros.nodes.common import make_executor
     from halfcar_ros.nodes.inprocess import Collector
     from halfcar_ros.nodes.plant_simulator import ROAD_PRELOAD_WAIT_S
+    from halfcar_ros.nodes.runner import make_executor
 
     lib = package_lib_dir()
     bag = tmp_path / "offline"

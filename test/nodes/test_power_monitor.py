@@ -8,14 +8,10 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from halfcar_ros.nodes.common import (  # noqa: E402
-    READER_ORDER_MARGIN_S,
-    ReaderOrderGate,
-    flat_overrides,
-    make_executor,
-    qos_for,
-    spin_until,
-)
+from halfcar_ros.nodes.parameters import flat_overrides  # noqa: E402
+from halfcar_ros.nodes.qos import qos_for  # noqa: E402
+from halfcar_ros.nodes.reader_order import READER_ORDER_MARGIN_S, ReaderOrderGate  # noqa: E402
+from halfcar_ros.nodes.runner import make_executor, spin_until  # noqa: E402
 from halfcar_ros.topics import STATE  # noqa: E402
 
 

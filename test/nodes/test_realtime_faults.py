@@ -14,7 +14,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.graph.processes import package_lib_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "halfcar.yaml"

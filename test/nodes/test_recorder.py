@@ -20,8 +20,10 @@ rclpy = pytest.importorskip("rclpy")
 
 from halfcar_ros.bag.reader import load_bag  # noqa: E402
 from halfcar_ros.bag.repair import repair_bag  # noqa: E402
-from halfcar_ros.nodes.common import flat_overrides, make_executor, qos_for, spin_until  # noqa: E402
-from halfcar_ros.topics import CLOCK_TOPIC, STATE, encode_clock  # noqa: E402
+from halfcar_ros.nodes.parameters import flat_overrides  # noqa: E402
+from halfcar_ros.nodes.qos import qos_for  # noqa: E402
+from halfcar_ros.nodes.runner import make_executor, spin_until  # noqa: E402
+from halfcar_ros.topics import CLOCK_TOPIC, STATE, STATUS_TOPIC, encode_clock  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -249,7 +251,8 @@ def test_finish_records_what_is_still_queued(tmp_path, monkeypatch):
             pub.publish(blob)
         assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
         recorder.finish()  # never spun: everything comes from the drain
-        assert recorder.extra.get("drained_at_close") == 50
+        # the 50 states, and the recorder's own status event ("recording"), which it records too
+        assert recorder.extra.get("drained_at_close") == 50 + recorder.counts.get(STATUS_TOPIC, 0)
     finally:
         for node in (recorder, source):
             if node is not None:
@@ -396,7 +399,8 @@ def test_taken_messages_are_written_in_order_of_reception_with_the_receive_time(
             pubs[1].publish(command)
             time.sleep(0.001)
         assert all(p.wait_for_all_acked(rclpy.duration.Duration(seconds=10)) for p in pubs)
-        assert recorder.take_all() == 40  # never spun: one batch
+        # never spun: one batch (and the recorder's own "recording" status event)
+        assert recorder.take_all() == 40 + recorder.counts.get(STATUS_TOPIC, 0)
         ended = time.time_ns()
         recorder.finish()
     finally:
@@ -405,7 +409,11 @@ def test_taken_messages_are_written_in_order_of_reception_with_the_receive_time(
                 node.destroy_node()
         rclpy.shutdown(context=context)
     with open(next(out.glob("*.mcap")), "rb") as f:
-        in_file = [(ch.topic, m.log_time) for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+        in_file = [
+            (ch.topic, m.log_time)
+            for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)
+            if ch.topic != STATUS_TOPIC
+        ]
     assert [topic for topic, _t in in_file] == [STATE.name, COMMAND.name] * 20  # interleaved as received
     stamps = [t for _topic, t in in_file]
     assert stamps == sorted(stamps) and started <= stamps[0] and stamps[-1] <= ended

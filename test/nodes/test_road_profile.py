@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from halfcar_ros.cli.run_graph import package_lib_dir
+from halfcar_ros.graph.processes import package_lib_dir
 from halfcar_ros.topics import ROAD, ROAD_PRELOAD_ROWS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -28,7 +28,8 @@ def test_road_profile_preloads_stays_for_a_late_reader_and_leaves_with_the_plant
     import rclpy
     from std_msgs.msg import Float64MultiArray
 
-    from halfcar_ros.nodes.common import make_executor, qos_for
+    from halfcar_ros.nodes.qos import qos_for
+    from halfcar_ros.nodes.runner import make_executor
 
     env = {
         **os.environ,

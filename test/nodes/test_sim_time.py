@@ -21,7 +21,9 @@ rclpy = pytest.importorskip("rclpy")
 
 from halfcar_ros.core.params import load_params  # noqa: E402
 from halfcar_ros.core.simulation import simulate  # noqa: E402
-from halfcar_ros.nodes.common import flat_overrides, make_executor, qos_for  # noqa: E402
+from halfcar_ros.nodes.parameters import flat_overrides  # noqa: E402
+from halfcar_ros.nodes.qos import qos_for  # noqa: E402
+from halfcar_ros.nodes.runner import make_executor  # noqa: E402
 from halfcar_ros.topics import STATE  # noqa: E402
 
 CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml")

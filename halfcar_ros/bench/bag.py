@@ -1,6 +1,6 @@
 """Benchmark of the bag code: writing, loading against rosbags' AnyReader + deserialize, repairing.
 
-    python -m halfcar_ros.bag.bench [--steps 5000] [--repeat 3] [--json out.json]
+    python -m halfcar_ros.bench.bag [--steps 5000] [--repeat 3] [--json out.json]
 
 The bag imitates a 5 s offline run at 1 kHz: the five ``/halfcar/*`` topics and ``/clock``,
 ``steps + 1`` messages each (30 006 messages for 5000 steps).  Every rate is messages per second

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from halfcar_ros import stall_probe
+from halfcar_ros.graph import stall_probe
 
 
 def _probe_record(gaps: list[list[float]], cpu: int = 0, start: float = 0.0, end: float = 10.0) -> dict[str, Any]:
@@ -101,7 +101,7 @@ def test_probe_cli_writes_its_record_when_stopped_and_rejects_a_cpu_it_may_not_u
     out = tmp_path / "probe.json"
     cpu = min(os.sched_getaffinity(0))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "halfcar_ros.stall_probe", "--cpu", str(cpu), "--out", str(out)],
+        [sys.executable, "-m", "halfcar_ros.graph.stall_probe", "--cpu", str(cpu), "--out", str(out)],
         stdout=subprocess.PIPE,
         text=True,
     )
@@ -114,7 +114,7 @@ def test_probe_cli_writes_its_record_when_stopped_and_rejects_a_cpu_it_may_not_u
     assert record["perf_to"] - record["perf_from"] >= 0.5
     assert [p.name for p in tmp_path.iterdir()] == ["probe.json"]  # no partial file left
     bad = subprocess.run(
-        [sys.executable, "-m", "halfcar_ros.stall_probe", "--cpu", "999", "--out", str(tmp_path / "x.json")],
+        [sys.executable, "-m", "halfcar_ros.graph.stall_probe", "--cpu", "999", "--out", str(tmp_path / "x.json")],
         capture_output=True,
         text=True,
     )

@@ -64,8 +64,11 @@ def bench_offline(params: Params, repeat: int = 3) -> dict[str, Any]:
         "controllers": {},
     }
     for algorithm in ("passive", "conventional", "composite"):
-        p = params.with_values(**{"controller.algorithm": algorithm})
-        loop_s = best_of(repeat, lambda p=p: simulate(p).wall_time_s)
+        p = params.with_values(runnable=True, **{"controller.algorithm": algorithm})
+        def closed_loop(p: Params = p) -> float:
+            return float(simulate(p).wall_time_s)
+
+        loop_s = best_of(repeat, closed_loop)
         out["controllers"][algorithm] = {
             "closed_loop_step_us": 1e6 * loop_s / n,
             "realtime_factor": params.sim.duration / loop_s,
@@ -77,19 +80,19 @@ def bench_offline(params: Params, repeat: int = 3) -> dict[str, Any]:
 
 
 def bench_bag(quick: bool) -> dict[str, Any]:
-    from halfcar_ros.bag.bench import run_benchmark
+    from halfcar_ros.bench.bag import run_benchmark
 
     return run_benchmark(steps=2000 if quick else 5000, repeat=2 if quick else 3)
 
 
 def bench_graph(quick: bool) -> dict[str, Any]:
-    from halfcar_ros.nodes.bench_graph import run_benchmark
+    from halfcar_ros.bench.graph import run_benchmark
 
     return run_benchmark(quick=quick)
 
 
 def bench_recorder(quick: bool) -> dict[str, Any]:
-    from halfcar_ros.nodes.bench_recorder import run_benchmark
+    from halfcar_ros.bench.recorder import run_benchmark
 
     return run_benchmark(quick=quick)
 
@@ -118,7 +121,9 @@ def run(argv: list[str] | None = None) -> int:
         "sections": {},
     }
     runners: dict[str, Callable[[], dict[str, Any]]] = {
-        "offline": lambda: bench_offline(defaults().with_values(**{"sim.duration": 2.0 if args.quick else 5.0})),
+        "offline": lambda: bench_offline(
+            defaults().with_values(runnable=True, **{"sim.duration": 2.0 if args.quick else 5.0})
+        ),
         "bag": lambda: bench_bag(args.quick),
         "graph": lambda: bench_graph(args.quick),
         "recorder": lambda: bench_recorder(args.quick),

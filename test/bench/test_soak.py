@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from halfcar_ros.soak import NODE_NAMES, run
+from halfcar_ros.bench.soak import NODE_NAMES, run
 
 
 def test_soak_20s_no_message_lost_memory_flat(tmp_path: Path) -> None:
@@ -52,7 +52,7 @@ def test_soak_20s_no_message_lost_memory_flat(tmp_path: Path) -> None:
 
 def test_soak_arithmetic_on_a_known_series() -> None:
     """The report's numbers on hand-made data: growth window, published counts, losses."""
-    from halfcar_ros.soak import ProcTrack, Sample, compare, growth, published_per_topic
+    from halfcar_ros.bench.soak import ProcTrack, Sample, compare, growth, published_per_topic
 
     track = ProcTrack(1, "plant_simulator", [Sample(t, kb) for t, kb in ((1, 1000), (6, 2000), (10, 2100), (20, 9000))])
     g = growth(track, warmup_s=5.0, end_s=15.0)  # the sample at 20 s (shutdown) is outside the window

@@ -1,6 +1,6 @@
 """Benchmark of the recorder (a script, not a test): the message rate it sustains with no message lost.
 
-    python -m halfcar_ros.nodes.bench_recorder [--quick] [--json out.json]
+    python -m halfcar_ros.bench.recorder [--quick] [--json out.json]
 
 (after ``colcon build`` and ``source install/setup.bash``; ``make bench`` calls :func:`run_benchmark`).
 
@@ -8,7 +8,7 @@
   ``run_graph`` starts it: ``--ros-args --params-file config/halfcar.yaml -p recorder:...``,
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, ``ROS_DOMAIN_ID`` :data:`DOMAIN_ID`) records
   ``/halfcar/state`` with the realtime QoS of the graph (reliable, transient local, keep last
-  :data:`~halfcar_ros.nodes.common.REALTIME_DEPTH`; a reliable keep-last reader drops its oldest
+  :data:`~halfcar_ros.nodes.qos.REALTIME_DEPTH`; a reliable keep-last reader drops its oldest
   unread samples when it falls that far behind, so a recorder that cannot keep up *loses*
   messages rather than slowing the graph).  This process publishes STATE-sized raw
   ``Float64MultiArray`` messages (the bytes the plant sends, step index ``k`` numbering every
@@ -65,7 +65,7 @@ MESSAGES_PER_STEP = 6
 
 
 def _params_file() -> str:
-    from halfcar_ros.nodes.bench_graph import _params_file as graph_params
+    from halfcar_ros.bench.graph import _params_file as graph_params
 
     return graph_params()
 
@@ -102,7 +102,7 @@ def offline_writer_rate(n: int, workdir: Path, repeat: int = 3) -> dict[str, flo
 
 
 def _start_recorder(bag: Path, log: Path, domain: int) -> subprocess.Popen[bytes]:
-    from halfcar_ros.cli.run_graph import executable
+    from halfcar_ros.graph.processes import executable
 
     env = {
         **os.environ,
@@ -155,11 +155,12 @@ def _publish_level(pub: Any, first_k: int, rate: float, seconds: float) -> tuple
 def live_levels(rates: tuple[int, ...], level_s: float, workdir: Path, domain: int) -> dict[str, Any]:
     """Publish each level to the real recorder, stop it, and count what the bag holds."""
     import rclpy
+    from rclpy.context import Context
     from rclpy.duration import Duration
     from std_msgs.msg import Float64MultiArray
 
     from halfcar_ros.bag.reader import load_bag
-    from halfcar_ros.nodes.common import qos_for
+    from halfcar_ros.nodes.qos import qos_for
 
     bag_dir = workdir / "live"
     log = workdir / "recorder.log"
@@ -167,7 +168,7 @@ def live_levels(rates: tuple[int, ...], level_s: float, workdir: Path, domain: i
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     use_halfcar_dds_profile()
-    context = rclpy.Context()
+    context = Context()
     try:
         rclpy.init(context=context, domain_id=domain)
     finally:

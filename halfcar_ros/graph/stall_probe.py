@@ -1,6 +1,6 @@
 """Machine-stall probe: was a realtime deadline miss ours, or the machine's?
 
-``python -m halfcar_ros.stall_probe --cpu N --out FILE [--duration S]`` (``run_graph
+``python -m halfcar_ros.graph.stall_probe --cpu N --out FILE [--duration S]`` (``run_graph
 --stall-probe`` starts one per CPU).  The probe pins itself to one CPU, takes SCHED_FIFO
 :data:`PROBE_PRIORITY` (above every node of the graph) where permitted, and sleeps
 :data:`SLEEP_S` at a time.  A wake-up later than ``SLEEP_S + THRESHOLD_S`` is a *gap*: for that
@@ -11,7 +11,7 @@ is the host descheduling the virtual CPU (measured here: gaps of 2-13 ms, a few 
 
 A gap is stored as ``[from, to]``: the probe's sleep started at ``from`` and it woke at ``to``
 (CLOCK_MONOTONIC seconds, ``time.perf_counter``), so the stall lies inside that window.  A
-:class:`~halfcar_ros.nodes.common.LoopStats` miss episode ``[due of the first missed tick, end of
+:class:`~halfcar_ros.nodes.rate_loop.LoopStats` miss episode ``[due of the first missed tick, end of
 the last]`` that overlaps a gap of any CPU coincided with a machine stall (:func:`attribute`).
 A stall longer than ``SLEEP_S + THRESHOLD_S`` (0.7 ms) always contains a wake-up of the probe and
 is seen; a plant tick misses its deadline after ~0.9 ms of delay (1 kHz).  Gaps cover well under

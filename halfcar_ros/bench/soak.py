@@ -225,7 +225,7 @@ def run(argv: list[str] | None = None) -> int:
     if args.run_graph:
         run_graph = [args.run_graph]
     else:
-        from halfcar_ros.cli.run_graph import executable
+        from halfcar_ros.graph.processes import executable
 
         run_graph = [str(executable("run_graph"))]
     try:

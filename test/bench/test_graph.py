@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from halfcar_ros.nodes import bench_graph
+from halfcar_ros.bench import graph as bench_graph
 
 DOMAIN = 212
 

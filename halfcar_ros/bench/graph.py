@@ -1,6 +1,6 @@
 """Benchmark of the node graph (a script, not a test): ping-pong, lockstep step time, realtime timing.
 
-    python -m halfcar_ros.nodes.bench_graph [--out DIR] [--realtime-seconds 30] [--quick]
+    python -m halfcar_ros.bench.graph [--out DIR] [--realtime-seconds 30] [--quick]
 
 (after ``colcon build`` and ``source install/setup.bash``; ``make bench`` calls :func:`run_benchmark`).
 Side by side, in one run:
@@ -64,10 +64,11 @@ _ROOT = Path(__file__).resolve().parent
 
 def _init(domain: int, discovery: str) -> Any:
     import rclpy
+    from rclpy.context import Context
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
     use_halfcar_dds_profile()  # the baselines run on the same DDS profile as the graph
-    context = rclpy.Context()
+    context = Context()
     rclpy.init(context=context, domain_id=domain)
     return context
 
@@ -75,7 +76,7 @@ def _init(domain: int, discovery: str) -> Any:
 def _executor(kind: str, context: Any) -> Any:
     from rclpy.executors import SingleThreadedExecutor
 
-    from halfcar_ros.nodes.common import make_executor
+    from halfcar_ros.nodes.runner import make_executor
 
     return make_executor(context) if kind == "events" else SingleThreadedExecutor(context=context)
 
@@ -137,7 +138,7 @@ def ping_pong(
     if two_processes:
         env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         proc = subprocess.Popen(
-            [sys.executable, "-m", "halfcar_ros.nodes.bench_graph", "pong", kind, str(domain)],
+            [sys.executable, "-m", "halfcar_ros.bench.graph", "pong", kind, str(domain)],
             env=env,
             cwd=str(_ROOT.parent.parent),
         )
@@ -196,7 +197,7 @@ def ping_pong_fifo_main(priority: int, domain: int, pings: int) -> int:
     """``bench_graph ping-fifo P DOMAIN PINGS``: a two-process EventsExecutor ping-pong with both
     processes under SCHED_FIFO ``P`` (the ponger inherits it); prints the result as JSON, exit 3
     if SCHED_FIFO is not permitted."""
-    from halfcar_ros.nodes.common import drop_realtime_priority
+    from halfcar_ros.nodes.scheduling import drop_realtime_priority
 
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -211,7 +212,7 @@ def ping_pong_fifo_main(priority: int, domain: int, pings: int) -> int:
 def ping_pong_fifo(priority: int, domain: int, pings: int) -> dict[str, float] | None:
     """:func:`ping_pong_fifo_main` in a fresh process; None where SCHED_FIFO is not permitted."""
     result = subprocess.run(
-        [sys.executable, "-m", "halfcar_ros.nodes.bench_graph", "ping-fifo", str(priority), str(domain), str(pings)],
+        [sys.executable, "-m", "halfcar_ros.bench.graph", "ping-fifo", str(priority), str(domain), str(pings)],
         capture_output=True,
         text=True,
         timeout=300,
@@ -252,7 +253,7 @@ def run_graph(
 ) -> dict[str, Any]:
     """One ``run_graph`` run; the plant's summary (``fifo_priority`` None: the nodes' default
     scheduling; ``stall_probe``: with ``--stall-probe``, its ``machine_stalls`` under that key)."""
-    from halfcar_ros.cli.run_graph import package_lib_dir
+    from halfcar_ros.graph.processes import package_lib_dir
 
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
         out = Path(tmp) / "run"

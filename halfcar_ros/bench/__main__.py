@@ -1,0 +1,5 @@
+"""``python -m halfcar_ros.bench``: :func:`halfcar_ros.bench.suite.main`."""
+
+from halfcar_ros.bench.suite import main
+
+main()

@@ -1,0 +1,1 @@
+"""Running the node graph as processes (``run_graph``): plan, launch, supervise, report."""

@@ -1,0 +1,234 @@
+"""Carrying out a :class:`~halfcar_ros.graph.plan.RunPlan`: launch, supervise, stop, report.
+
+Order: [recorder, until it records], [stall probes], power_monitor, controller, road_profile,
+plant_simulator (the plant waits for its subscribers, so the order does not matter for the data).
+The run ends when the plant has finished and the others have stopped by themselves; whatever is
+left is stopped with SIGINT (SIGTERM, SIGKILL after grace periods), the recorder last.  A node
+that fails ends the run (exit 1, its error line).  SIGINT, SIGTERM and SIGHUP of ``run_graph``
+end the run as cleanly (every node stopped, the bag closed, ``summary.json`` written).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from halfcar_ros.cli.common import UsageError
+from halfcar_ros.core.params import dump_params_yaml
+from halfcar_ros.graph.faults import FaultInjector
+from halfcar_ros.graph.machine_stalls import stall_text, start_stall_probes, stop_stall_probes
+from halfcar_ros.graph.plan import NODES, RECORDER, RunPlan
+from halfcar_ros.graph.processes import Proc, launch, stop
+from halfcar_ros.graph.summary import RunRecord, write_run_summary
+from halfcar_ros.graph.supervise import Progress, supervise, wait_ready
+from halfcar_ros.nodes.middleware import ShmCleanup, remove_zombie_segments
+from halfcar_ros.nodes.reports import SUMMARY_DIR_ENV
+
+#: Signals that end a run cleanly.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class StopSignals:
+    """While active, SIGINT / SIGTERM / SIGHUP set :attr:`interrupted` instead of ending run_graph.
+
+    On SIGHUP (the terminal is gone) the terminal's file descriptors are pointed at /dev/null, so
+    that the clean-up's output does not fail with EIO.
+    """
+
+    def __init__(self) -> None:
+        self.interrupted = False
+        self._previous: dict[int, Any] = {}
+        self._on_terminal = [fd for fd in (1, 2) if os.isatty(fd)]  # decided now: a hung-up tty is no tty
+
+    def __call__(self) -> bool:
+        return self.interrupted
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self.interrupted = True
+        if signum == signal.SIGHUP:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            for fd in self._on_terminal:
+                with contextlib.suppress(OSError):
+                    os.dup2(devnull, fd)
+            os.close(devnull)
+
+    def __enter__(self) -> StopSignals:
+        for sig in STOP_SIGNALS:
+            self._previous[sig] = signal.getsignal(sig)
+            signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *_exc: type[BaseException] | BaseException | TracebackType | None) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def environment(plan: RunPlan, log_dir: Path) -> dict[str, str]:
+    """Every process's environment: the run's own domain, discovery on this machine, the summary folder."""
+    env = dict(os.environ)
+    env.update(
+        ROS_DOMAIN_ID=str(plan.domain_id),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        PYTHONUNBUFFERED="1",
+        RCUTILS_COLORIZED_OUTPUT="0",
+        **{SUMMARY_DIR_ENV: str(log_dir)},
+    )
+    # rcl's own log files go with the run (DIR/logs/ros) instead of piling up in ~/.ros/log
+    env.setdefault("ROS_LOG_DIR", str(log_dir / "ros"))
+    return env
+
+
+class Run:
+    """One run of the graph from its plan; :meth:`execute` returns run_graph's exit code."""
+
+    def __init__(self, plan: RunPlan) -> None:
+        self.plan = plan
+        self.procs: list[Proc] = []
+        self.recorder: Proc | None = None
+        self.probes: list[tuple[subprocess.Popen[bytes], Path]] = []
+        self.failure: str | None = None
+        self.cleanups: list[ShmCleanup] = []
+        self.started = time.monotonic()
+        self.log_dir = self._make_log_dir()
+        self.env = environment(plan, self.log_dir)
+        self.injector = FaultInjector(plan.faults, self.procs, self.relaunch)
+
+    def _make_log_dir(self) -> Path:
+        """DIR itself, or (recording: the recorder creates DIR) a temporary folder moved to DIR/logs at the end."""
+        out = self.plan.out
+        try:
+            log_dir = Path(tempfile.mkdtemp(prefix="run_graph_", dir=out.parent)) if self.plan.record else out
+            if not self.plan.record:
+                out.mkdir()
+        except OSError as exc:  # e.g. root under /proc, a read-only file system
+            raise UsageError(f"--out {out}: cannot create a folder in {out.parent} ({exc.strerror})") from None
+        (log_dir / "params.yaml").write_text(dump_params_yaml(self.plan.params), encoding="utf-8")
+        return log_dir
+
+    def start(self, name: str, command: list[str] | None = None, log_name: str | None = None) -> Proc:
+        path = self.log_dir / f"{log_name or name}.log"
+        return launch(name, command or self.plan.command(name), path, self.env, self.procs)
+
+    def relaunch(self, name: str, command: list[str], log_name: str) -> Proc:
+        return self.start(name, command, log_name)
+
+    def execute(self) -> int:
+        self.say_start()
+        self.cleanups.append(remove_zombie_segments())  # what earlier killed processes left in /dev/shm
+        progress = Progress(self.plan.params.sim.duration, self.plan.quiet)
+        with StopSignals() as interrupted:
+            try:
+                self.failure = self.launch_and_supervise(progress, interrupted)
+            finally:
+                progress.end()
+                self.stop_all()
+            if interrupted() and self.failure is None:
+                self.failure = "interrupted"
+        final_dir = self.move_logs()
+        self.cleanups.append(remove_zombie_segments())  # this run's killed processes (every process has ended)
+        return self.report(final_dir)
+
+    def launch_and_supervise(self, progress: Progress, interrupted: StopSignals) -> str | None:
+        if self.plan.record:
+            self.recorder = self.start(RECORDER)
+            failure = wait_ready(self.recorder, self.log_dir, interrupted)
+            if failure is not None:
+                return failure
+        if self.plan.stall_probe:
+            start_stall_probes(self.log_dir, self.env, self.probes)
+        for name in NODES:
+            self.start(name)
+        graph = [p for p in self.procs if p is not self.recorder]
+        observers = [self.recorder] if self.recorder is not None else []
+        return supervise(
+            graph, self.log_dir, progress, self.started, self.plan.timeout_s, interrupted, self.injector, observers
+        )
+
+    def stop_all(self) -> None:
+        """The graph, then the probes, then the recorder (which then closes its bag)."""
+        stop([p for p in self.procs if p is not self.recorder])
+        stop_stall_probes(self.probes)
+        recorder = self.recorder
+        if recorder is not None:
+            stop([recorder])
+            if self.failure is None and recorder.succeeded() is False and not recorder.killed:
+                self.failure = f"recorder {recorder.ended()}: {recorder.error_line()}"
+        for p in self.procs:
+            p.log.close()
+
+    def move_logs(self) -> Path:
+        """Recording: the temporary log folder becomes DIR/logs (DIR itself if the bag folder is missing)."""
+        if not self.plan.record:
+            return self.log_dir
+        out = self.plan.out
+        final_dir = out / "logs" if out.is_dir() else out
+        final_dir.mkdir(parents=True, exist_ok=True)
+        for item in self.log_dir.iterdir():
+            shutil.move(str(item), final_dir / item.name)
+        with contextlib.suppress(OSError):
+            self.log_dir.rmdir()
+        for p in self.procs:
+            p.log_path = final_dir / p.log_path.name
+        return final_dir
+
+    def report(self, final_dir: Path) -> int:
+        """``summary.json``, its warnings, every node's summary line, the exit code."""
+        plan = self.plan
+        shm = {
+            "segments": sum(c.removed for c in self.cleanups),
+            "freed_bytes": sum(c.freed_bytes for c in self.cleanups),
+        }
+        if shm["segments"] and not plan.quiet:
+            print(
+                f"[run_graph] removed {shm['segments']} shared-memory segments of dead processes from /dev/shm "
+                f"({shm['freed_bytes'] / 1e6:.1f} MB)",
+                flush=True,
+            )
+        record = RunRecord(
+            params=plan.params,
+            domain_id=plan.domain_id,
+            record=plan.record,
+            wall_s=time.monotonic() - self.started,
+            failure=self.failure,
+            faults=self.injector.done,
+            shm_removed=shm,
+            notices=[*plan.warnings, *self.injector.not_done()],
+            stall_probes=[final_dir / path.name for _, path in self.probes] if plan.stall_probe else None,
+        )
+        summary = write_run_summary(final_dir, record, self.procs)
+        for warning in summary["run"]["warnings"]:
+            print(f"run_graph: warning: {warning}", file=sys.stderr, flush=True)
+        if not plan.quiet:
+            for name in (*NODES, RECORDER):
+                node = summary["nodes"].get(name)
+                if node is not None and "summary_line" in node:
+                    print(f"[run_graph] {name}: {node['summary_line']}", flush=True)
+            if summary.get("machine_stalls") is not None:
+                print(f"[run_graph] {stall_text(summary['machine_stalls'])}", flush=True)
+        if self.failure is not None:
+            print(f"run_graph: error: {self.failure}", file=sys.stderr, flush=True)
+            return 130 if self.failure == "interrupted" else 1
+        if not plan.quiet:
+            print(f"[run_graph] done in {time.monotonic() - self.started:.1f} s; results in {plan.out}", flush=True)
+        return 0
+
+    def say_start(self) -> None:
+        plan, p = self.plan, self.plan.params
+        if not plan.quiet:
+            print(
+                f"[run_graph] {p.sim.mode}, controller {p.controller.algorithm}, {p.sim.duration:g} s at "
+                f"{p.sim.rate_hz:g} Hz, ROS_DOMAIN_ID={plan.domain_id}, record {'on' if plan.record else 'off'}, "
+                f"out {plan.out}",
+                flush=True,
+            )
+        for warning in plan.warnings:
+            print(f"run_graph: warning: {warning}", file=sys.stderr, flush=True)

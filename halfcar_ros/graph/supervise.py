@@ -1,0 +1,104 @@
+"""Watching a running graph: the recorder's readiness, the plant's progress, a node's failure, the end.
+
+Everything comes from what the nodes write for their supervisor (:mod:`halfcar_ros.nodes.reports`):
+the plant's ``started`` and ``progress`` events, the recorder's ``recording`` event, and the
+processes' exits.  No log text is parsed.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from halfcar_ros.graph.faults import FaultInjector
+from halfcar_ros.graph.processes import Proc
+from halfcar_ros.nodes.reports import PROGRESS, RECORDING, STARTED, EventReader, events_path
+
+RECORDER_READY_TIMEOUT_S = 30.0
+#: After the plant has finished, how long the other nodes get to finish by themselves [s].
+FINISH_GRACE_S = 15.0
+#: How often the supervisor looks [s].
+POLL_S = 0.05
+
+
+class Progress:
+    """Prints simulated time against the duration (a rewritten line on a terminal, else every second)."""
+
+    def __init__(self, duration: float, quiet: bool) -> None:
+        self.duration = duration
+        self.quiet = quiet
+        self.tty = sys.stdout.isatty()
+        self.last = -1.0
+
+    def update(self, t: float) -> None:
+        if self.quiet or t <= self.last:
+            return
+        self.last = t
+        text = f"[run_graph] t = {t:.1f} / {self.duration:g} s"
+        if self.tty:
+            print("\r" + text, end="", flush=True)
+        else:
+            print(text, flush=True)
+
+    def end(self) -> None:
+        if self.tty and not self.quiet and self.last >= 0:
+            print(flush=True)
+
+
+def wait_ready(recorder: Proc, folder: Path, interrupted: Callable[[], bool]) -> str | None:
+    """Wait until the recorder says it records (its ``recording`` event); an error text if it fails or times out."""
+    events = EventReader(events_path(folder, recorder.name))
+    deadline = time.monotonic() + RECORDER_READY_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if any(e.get("event") == RECORDING for e in events.new_events()):
+            return None
+        if recorder.poll() is not None:
+            return f"recorder {recorder.ended()} before recording: {recorder.error_line()}"
+        if interrupted():
+            return "interrupted"
+        time.sleep(POLL_S)
+    return f"recorder did not report 'recording' within {RECORDER_READY_TIMEOUT_S:g} s"
+
+
+def supervise(
+    graph: list[Proc],
+    folder: Path,
+    progress: Progress,
+    started: float,
+    timeout_s: float,
+    interrupted: Callable[[], bool],
+    injector: FaultInjector | None = None,
+    observers: Sequence[Proc] = (),
+) -> str | None:
+    """Watch the graph until it has finished; the failure text, or None for a complete run.
+
+    ``observers`` (the recorder) are not waited for, but one that fails fails the run.
+    """
+    plant = next(p for p in graph if p.name == "plant_simulator")
+    plant_events = EventReader(events_path(folder, plant.name))
+    plant_done_at: float | None = None
+    while True:
+        if interrupted():
+            return "interrupted"
+        for event in plant_events.new_events():
+            if event.get("event") == STARTED and injector is not None:
+                injector.plant_started()
+            elif event.get("event") == PROGRESS and isinstance(event.get("t"), (int, float)):
+                progress.update(float(event["t"]))
+        if injector is not None:
+            injector.poll(graph)
+        for p in (*graph, *observers):
+            if p.succeeded() is False and not p.killed:
+                return f"{p.name} {p.ended()}: {p.error_line()}"
+        if plant.succeeded() and plant_done_at is None:
+            plant_done_at = time.monotonic()
+        if all(p.poll() is not None for p in graph):
+            return None
+        if plant_done_at is not None and time.monotonic() - plant_done_at > FINISH_GRACE_S:
+            waiting = [p.name for p in graph if p.poll() is None]
+            return f"the plant finished but {', '.join(waiting)} did not stop within {FINISH_GRACE_S:g} s"
+        if time.monotonic() - started > timeout_s:
+            return f"the run did not finish within {timeout_s:g} s (--timeout)"
+        time.sleep(POLL_S)

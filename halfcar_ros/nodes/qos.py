@@ -1,0 +1,57 @@
+"""The QoS profiles of the graph's topics, as rclpy objects (the policies themselves: ``topics.GRAPH_QOS``).
+
+RELIABLE, TRANSIENT_LOCAL, KEEP_LAST: nothing is dropped while a reader keeps up, and a reader that
+matches late (discovery on a loaded machine takes seconds) still receives what was published
+before it.  A subscriber requesting VOLATILE is compatible too.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from halfcar_ros.topics import GRAPH_QOS
+
+#: lockstep QoS history depth (messages kept by each writer for late or slow readers).
+LOCKSTEP_DEPTH = GRAPH_QOS["lockstep"].depth
+#: realtime QoS history depth.
+REALTIME_DEPTH = GRAPH_QOS["realtime"].depth
+#: realtime: history depth of a reader that only ever uses the newest message (:func:`latest_only_qos`).
+LATEST_ONLY_DEPTH = 10
+
+
+def qos_for(mode: str) -> QoSProfile:
+    """The QoS of every /halfcar/* topic and /clock in ``mode``: :data:`halfcar_ros.topics.GRAPH_QOS`."""
+    spec = GRAPH_QOS["lockstep" if mode == "lockstep" else "realtime"]
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST if spec.history == "keep_last" else HistoryPolicy.KEEP_ALL,
+        depth=spec.depth,
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL
+        if spec.durability == "transient_local"
+        else DurabilityPolicy.VOLATILE,
+    )
+
+
+def latest_only_qos() -> QoSProfile:
+    """RELIABLE, TRANSIENT_LOCAL, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: a realtime reader that uses the newest message.
+
+    The realtime controller's states: a controller (re)started mid-run is not made to work through
+    the writer's whole history first.  TRANSIENT_LOCAL still, so that a controller matching the
+    plant late receives the final state and ends.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=LATEST_ONLY_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def latched_qos(depth: int = 1) -> QoSProfile:
+    """RELIABLE, TRANSIENT_LOCAL, KEEP_LAST ``depth``: one message per writer that every later reader gets."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )

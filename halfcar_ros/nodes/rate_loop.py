@@ -1,0 +1,193 @@
+"""The realtime nodes' wall-clock loop and its timing statistics (period error, lateness, deadline misses)."""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import gc
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+
+def set_timer_slack(ns: int = 1) -> None:
+    """Make sleeps wake up on time (Linux default timer slack is 50 us)."""
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(29, ns, 0, 0, 0)  # PR_SET_TIMERSLACK
+
+
+#: Deadline-miss episodes a :class:`LoopStats` keeps with their times (later ones are counted only).
+MISS_EPISODES_KEPT = 1000
+
+
+class LoopStats:
+    """Timing of a :class:`RateLoop`: per-tick start and lateness [s], in preallocated arrays.
+
+    ``capacity`` ticks are kept (no memory growth during a run); later ticks are counted only.
+    """
+
+    def __init__(self, capacity: int = 1_000_000) -> None:
+        # np.full, not np.zeros: zeros come from calloc, whose pages the kernel maps only when first
+        # written, so RSS would grow tick by tick (16 B per tick: ~10 MB in a 10-minute soak)
+        self.starts = np.full(max(capacity, 2), 0.0)
+        self.lateness = np.full(max(capacity, 2), 0.0)
+        self.n = 0
+        self.ticks = 0
+        self.deadline_misses = 0
+        #: runs of consecutive missed ticks: [first tick, misses, due of the first, end of the last
+        #: (CLOCK_MONOTONIC s, ``time.perf_counter``), max lateness [s]], the first MISS_EPISODES_KEPT
+        self.miss_episodes: list[list[float]] = []
+        self.miss_episode_count = 0
+        self._last_miss = -2
+        #: garbage collections during the loop, by generation, and their pauses [s]
+        self.gc_collections = [0, 0, 0]
+        self.gc_pause_max = 0.0
+        self.gc_pause_total = 0.0
+        self._gc_started = 0.0
+
+    def on_gc(self, phase: str, info: dict[str, int]) -> None:
+        """``gc.callbacks`` hook: count collections and time their pauses."""
+        if phase == "start":
+            self._gc_started = time.perf_counter()
+            return
+        pause = time.perf_counter() - self._gc_started
+        self.gc_collections[min(int(info.get("generation", 0)), 2)] += 1
+        self.gc_pause_total += pause
+        self.gc_pause_max = max(self.gc_pause_max, pause)
+
+    def add(self, start: float, late: float) -> None:
+        self.ticks += 1
+        if self.n < self.starts.size:
+            self.starts[self.n] = start
+            self.lateness[self.n] = late
+            self.n += 1
+
+    def add_miss(self, tick: int, due: float, end: float, late: float) -> None:
+        """Counted tick ``tick`` (0: the first; due at ``due``, late by ``late``) ended at ``end``,
+        after its deadline."""
+        self.deadline_misses += 1
+        if tick == self._last_miss + 1 and self.miss_episode_count:
+            if self.miss_episode_count > len(self.miss_episodes):  # an episode beyond the kept ones
+                self._last_miss = tick
+                return
+            episode = self.miss_episodes[-1]
+            episode[1] += 1
+            episode[3] = end
+            episode[4] = max(episode[4], late)
+        else:
+            self.miss_episode_count += 1
+            if len(self.miss_episodes) < MISS_EPISODES_KEPT:
+                self.miss_episodes.append([float(tick), 1.0, due, end, late])
+        self._last_miss = tick
+
+    def first_due(self) -> float | None:
+        """When the first counted tick was due (CLOCK_MONOTONIC s); None before it."""
+        return float(self.starts[0] - self.lateness[0]) if self.n else None
+
+    def miss_windows(self) -> list[dict[str, float]]:
+        """The kept miss episodes: ``tick`` counted from the first counted tick (the plant's step),
+        ``at_s`` from that tick's due time, ``perf_from``/``perf_to`` on CLOCK_MONOTONIC
+        (``time.perf_counter``: the clock a machine-stall probe stamps its gaps with)."""
+        origin = self.first_due() or 0.0
+        return [
+            {
+                "tick": int(tick),
+                "misses": int(misses),
+                "at_s": round(due - origin, 6),
+                "duration_ms": round((end - due) * 1e3, 4),
+                "late_max_ms": round(late * 1e3, 4),
+                "perf_from": due,
+                "perf_to": end,
+            }
+            for tick, misses, due, end, late in self.miss_episodes
+        ]
+
+    def report(self, period: float) -> dict[str, Any]:
+        if self.n < 2:
+            return {"ticks": float(self.ticks)}
+        starts = self.starts[: self.n]
+        err = np.abs(np.diff(starts) - period)
+        late = self.lateness[: self.n]
+        return {
+            "ticks": float(self.ticks),
+            "period_error_p50_ms": float(np.percentile(err, 50) * 1e3),
+            "period_error_p99_ms": float(np.percentile(err, 99) * 1e3),
+            "period_error_max_ms": float(err.max() * 1e3),
+            "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
+            "lateness_max_ms": float(late.max() * 1e3),
+            "deadline_misses": float(self.deadline_misses),
+            "deadline_miss_fraction": float(self.deadline_misses / self.ticks),
+            "deadline_miss_episodes": self.miss_episode_count,
+            "deadline_miss_windows": self.miss_windows(),
+            # the loop's counted time on CLOCK_MONOTONIC: first due to the last start plus a period
+            "loop_perf_from": self.first_due(),
+            "loop_perf_to": float(starts[-1]) + period,
+            "gc_collections_by_generation": list(self.gc_collections),
+            "gc_pause_max_ms": self.gc_pause_max * 1e3,
+            "gc_pause_total_ms": self.gc_pause_total * 1e3,
+        }
+
+
+class RateLoop:
+    """A precise wall-clock loop at ``rate_hz`` that services an executor while it waits.
+
+    rclpy timers at 1 kHz jitter by several hundred microseconds (the executor's wait, Python
+    callback dispatch, timer slack).  This loop keeps an absolute schedule ``t0 + i h`` on
+    ``time.perf_counter``: until ``busy_s`` before each tick it handles incoming messages with
+    ``executor.spin_once(timeout)``; the last ``busy_s`` it busy-waits; then it calls ``tick()``.
+    Timer slack is set to 1 ns and the garbage collector is frozen at the start (its collections
+    and pauses are counted in the summary).
+
+    Tick i is *late* by ``start_i - (t0 + i h)``; its deadline is the start of the next period, so a
+    tick whose work ends after ``t0 + (i + 1) h`` is a deadline miss.  A late loop does not skip
+    ticks (simulated time must keep pace with wall time): it runs them back to back, each a miss.
+    """
+
+    def __init__(self, rate_hz: float, busy_s: float = 0.0003, capacity: int = 1_000_000) -> None:
+        self.period = 1.0 / rate_hz
+        self.busy_s = min(busy_s, self.period / 2)
+        self.stats = LoopStats(capacity)
+
+    def run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
+        set_timer_slack()
+        gc.collect()
+        gc.freeze()
+        gc.callbacks.append(self.stats.on_gc)
+        try:
+            self._run(executor, tick, should_stop)
+        finally:
+            with contextlib.suppress(ValueError):
+                gc.callbacks.remove(self.stats.on_gc)
+
+    def _run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
+        period = self.period
+        t0 = time.perf_counter() + period
+        i = 0
+        perf = time.perf_counter
+        while not should_stop():
+            due = t0 + i * period
+            while True:
+                remaining = due - perf() - self.busy_s
+                if remaining <= 0.0:
+                    break
+                executor.spin_once(timeout_sec=remaining)
+                if should_stop():
+                    return
+            while perf() < due:
+                pass
+            start = perf()
+            counted = tick()
+            end = perf()
+            if counted:
+                self.stats.add(start, start - due)
+                if end > due + period:
+                    self.stats.add_miss(self.stats.ticks - 1, due, end, start - due)
+            elif end > due + period:
+                # an uncounted tick (before the start, or the start itself) has no simulated time to
+                # keep pace with: the schedule moves on to the next period after it, keeping its phase
+                t0 += math.ceil((end - due - period) / period) * period
+            i += 1

@@ -1,0 +1,203 @@
+"""``main()`` of a node: validate the command line, start rclpy, run the node's loop, stop cleanly.
+
+:func:`run_node` in steps: pre-validate ``--params-file`` and ``-p name:=value`` with the core
+loader *before* ``rclpy.init`` (a bad value is one line and exit code 2, never rclpy's traceback);
+take SCHED_FIFO where the node runs realtime; start rclpy with SIGINT/SIGTERM turned into a clean
+stop; build the node; run it (an ``EventsExecutor`` spun in our own loop, or in realtime the
+node's :class:`~halfcar_ros.nodes.rate_loop.RateLoop`); wait for the last acknowledgements; log
+and write the summary; tear down under a watchdog.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from rclpy.exceptions import ParameterException
+from rclpy.executors import Executor
+from rclpy.experimental.events_executor import EventsExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from halfcar_ros.core.params import ParamError
+from halfcar_ros.nodes.base import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, HalfcarNode
+from halfcar_ros.nodes.local_params import local_specs
+from halfcar_ros.nodes.middleware import profile_limit_warning, use_halfcar_dds_profile
+from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, REALTIME_DEPTH
+from halfcar_ros.nodes.rate_loop import RateLoop
+from halfcar_ros.nodes.reports import write_summary
+from halfcar_ros.nodes.ros_args import RosArgs, help_requested, parse_ros_args, prevalidate
+from halfcar_ros.nodes.scheduling import drop_realtime_priority, fifo_priority, take_fifo
+from halfcar_ros.nodes.teardown import shutdown_quietly
+
+
+class StopFlag:
+    """Set by SIGINT / SIGTERM: the node's loop ends and the node stops cleanly."""
+
+    def __init__(self) -> None:
+        self.set = False
+
+    def __call__(self, _signum: int = 0, _frame: object = None) -> None:
+        self.set = True
+
+
+def one_line(text: object) -> str:
+    """``text`` with every run of whitespace (newlines too) as one space."""
+    return " ".join(str(text).split())
+
+
+def usage(node_name: str, doc: str) -> str:
+    first = (doc or "").strip().splitlines()[0] if doc else node_name
+    return (
+        f"usage: ros2 run halfcar_ros {node_name} [--ros-args --params-file FILE] [-p name:=value ...]\n"
+        f"  {first}\n"
+        f"  Parameters: every name of doc/parameters.md (dotted, e.g. sim.mode); see config/halfcar.yaml."
+    )
+
+
+def error_line(prog: str, text: object) -> None:
+    """``prog: error: text`` on stderr, one line."""
+    print(f"{prog}: error: {one_line(text)}", file=sys.stderr, flush=True)
+
+
+def init_rclpy(args: Sequence[str]) -> tuple[Context, StopFlag]:
+    """``rclpy.init`` on a new Context without rclpy's signal handlers; SIGINT/SIGTERM set the flag.
+
+    The process's DDS profile is set first (:func:`halfcar_ros.nodes.middleware.use_halfcar_dds_profile`).
+    """
+    use_halfcar_dds_profile()
+    stop = StopFlag()
+    context = Context()
+    rclpy.init(args=list(args), context=context, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    return context, stop
+
+
+def make_executor(context: Context) -> Executor:
+    """The executor of every node here: rclpy's EventsExecutor (several times faster than SingleThreaded)."""
+    return EventsExecutor(context=context)
+
+
+def build_node(
+    prog: str, factory: Callable[..., HalfcarNode], ros_args: RosArgs, context: Context
+) -> HalfcarNode | None:
+    """The node from ``factory`` with the last params file as its source, or None after a one-line error."""
+    try:
+        source = ros_args.params_files[-1] if ros_args.params_files else None
+        base_dir = Path(source).resolve().parent if source else None
+        return factory(context=context, params_source=source, base_dir=base_dir)
+    except (ParamError, ParameterException) as exc:
+        error_line(prog, exc)
+        return None
+
+
+def spin_events(executor: Executor, should_stop: Callable[[], bool], timeout_s: float = 0.05) -> None:
+    """Handle events until ``should_stop()``; ``spin_once`` in our own loop."""
+    while not should_stop():
+        executor.spin_once(timeout_sec=timeout_s)
+
+
+def spin_until(executor: Executor, condition: Callable[[], bool], timeout_s: float) -> bool:
+    """Handle events (``spin_once``, 10 ms at most each) until ``condition()`` or ``timeout_s`` [s] have passed.
+
+    Returns ``condition()``'s last value: for waits in tests and tools that must neither hang nor
+    sleep longer than needed.
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=0.01)
+    return bool(condition())
+
+
+def requested_priority(node_name: str, local: dict[str, object], mode: str) -> int:
+    """The node's SCHED_FIFO priority from its ``sched_fifo_priority`` parameter (0 where it has none)."""
+    spec = local_specs(node_name).get("sched_fifo_priority")
+    value = local.get("sched_fifo_priority", spec.default if spec is not None else 0)
+    return fifo_priority(node_name, int(value) if isinstance(value, (int, float)) else 0, mode)
+
+
+def run_loop(node: HalfcarNode, executor: Executor, stop: StopFlag) -> None:
+    """The node's run: its realtime rate loop, or events until it is done; a signal finishes it."""
+    rate = node.tick_rate_hz()
+    if node.mode == "realtime" and rate is not None:
+        loop = RateLoop(rate, busy_s=node.BUSY_WAIT_S, capacity=int(node.params.sim.duration * rate) + 10)
+        node.rate_loop = loop
+        loop.run(executor, node.tick, lambda: stop.set or node.done)
+        node.counters.deadline_misses = loop.stats.deadline_misses
+    else:
+        spin_events(executor, lambda: stop.set or node.done)
+    if stop.set and not node.done:
+        node.extra["stopped_by_signal"] = True
+        node.finish()
+
+
+def report_end(node: HalfcarNode) -> None:
+    """Wait for the last acknowledgements, then log and write the summary."""
+    acked = time.monotonic()
+    node.flush()
+    node.extra["ack_wait_s"] = round(time.monotonic() - acked, 3)
+    text = node.summary_text()
+    node.log("info", text)
+    write_summary({**node.summary(), "summary_line": text.removeprefix("summary: ")})
+
+
+def run_node(
+    node_name: str, factory: Callable[..., HalfcarNode], argv: Sequence[str] | None = None, doc: str = ""
+) -> int:
+    """``main()`` of a node: validate parameters, spin, stop cleanly; return the exit code."""
+    args = list(sys.argv if argv is None else argv)
+    if help_requested(args):
+        print(usage(node_name, doc))
+        return EXIT_OK
+    try:
+        ros_args = parse_ros_args(args)
+        params, local = prevalidate(node_name, ros_args)
+    except ParamError as exc:
+        error_line(node_name, exc)
+        return EXIT_BAD_INPUT
+    priority = requested_priority(node_name, local, params.sim.mode)
+    sched_note = take_fifo(priority)  # before rclpy.init: the DDS threads created there inherit it
+    try:
+        context, stop = init_rclpy(args)
+    except Exception as exc:  # RCLError: rcl's own parse of --ros-args, or of ROS_* variables
+        if priority:
+            drop_realtime_priority()
+        error_line(
+            node_name,
+            f"rclpy.init failed ({one_line(exc).split(', at ')[0]}); check the --ros-args ([--params-file FILE] "
+            "[-p name:=value] ...) and the ROS_* environment variables (ROS_DOMAIN_ID: an integer)",
+        )
+        return EXIT_BAD_INPUT
+    node: HalfcarNode | None = None
+    executor: Executor | None = None
+    code = EXIT_OK
+    try:
+        node = build_node(node_name, factory, ros_args, context)
+        if node is None:
+            return EXIT_BAD_INPUT
+        executor = make_executor(context)
+        executor.add_node(node)
+        if sched_note:
+            node.extra["scheduling"] = sched_note
+        node.log("info", node.startup_text() + (f"; {sched_note}" if sched_note else ""))
+        dds_warning = profile_limit_warning(use_halfcar_dds_profile(), max(LOCKSTEP_DEPTH, REALTIME_DEPTH))
+        if dds_warning:
+            node.log("warning", dds_warning)
+        run_loop(node, executor, stop)
+        if priority:
+            drop_realtime_priority()  # the run is over: the end and the teardown need no SCHED_FIFO
+        report_end(node)
+        code = node.exit_code
+    except KeyboardInterrupt:  # a second Ctrl-C during shutdown
+        code = EXIT_OK
+    finally:
+        failing = sys.exc_info()[0] is not None  # an exception on its way out: Python would exit 1
+        shutdown_quietly(executor, node, context, lambda: EXIT_FAILED if failing else code, node_name)
+    return code

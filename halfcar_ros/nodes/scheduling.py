@@ -1,0 +1,48 @@
+"""SCHED_FIFO for a node's process: taken before ``rclpy.init`` (the DDS threads inherit it), dropped at the end."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+
+from halfcar_ros.nodes.local_params import AUTO_FIFO_BY_NODE
+
+
+def fifo_priority(node_name: str, requested: int, mode: str) -> int:
+    """The SCHED_FIFO priority a node runs at: ``requested`` (0: none), or for -1 (auto) its
+    :data:`~halfcar_ros.nodes.local_params.AUTO_FIFO_BY_NODE` priority in realtime, none in lockstep."""
+    if requested < 0:
+        return AUTO_FIFO_BY_NODE.get(node_name, 0) if mode == "realtime" else 0
+    return requested
+
+
+def take_fifo(priority: int) -> str:
+    """Put this process under SCHED_FIFO ``priority``; the start-up line's note of what happened ("" for 0)."""
+    if not priority:
+        return ""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"SCHED_FIFO {priority} not permitted ({exc}); normal scheduling"
+    return f"SCHED_FIFO priority {priority}"
+
+
+def drop_realtime_priority() -> int:
+    """Put every thread of this process (the DDS threads too) back to normal scheduling.
+
+    SCHED_FIFO is set before ``rclpy.init`` so that the middleware's threads inherit it; once the
+    loop is over, the acknowledgement wait and the teardown run under normal scheduling, where
+    no thread of the process can starve another on its core (a realtime plant's teardown was the
+    one that hung in CI).  Returns how many threads were changed.
+    """
+    changed = 0
+    try:
+        tids = [int(tid) for tid in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        with contextlib.suppress(OSError):
+            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                changed += 1
+    return changed
