@@ -6,7 +6,7 @@ VENV     := .venv
 PY       := $(VENV)/bin/python
 STAMP    := $(VENV)/.installed
 BUILT    := install/.built
-# Keep DDS on this machine and away from other runs (see README, "Networking").
+# Keep DDS on this machine and away from other runs (doc/development.md, "Networking").
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export PYTHONDONTWRITEBYTECODE := 1

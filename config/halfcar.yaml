@@ -2,7 +2,7 @@
 # ROS 2 params-file format: '/**' applies to every node; a node's own section (road_profile,
 # plant_simulator, controller, power_monitor, recorder, bag_player, simulate) overrides it.
 # Doubles must be written with a decimal point (ROS 2 does not convert 3 to 3.0).
-# Every parameter, its unit and its range: README.md, "Parameters".
+# Every parameter, its unit and its range: doc/parameters.md.
 /**:
   ros__parameters:
     vehicle:
