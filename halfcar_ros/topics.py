@@ -304,7 +304,7 @@ CLOCK_TOPIC = "/clock"
 #: with (its params file and every override it was given).  Reliable and transient local (depth 1 per
 #: writer), so a recorder that matches late still gets each one.  Analysis takes the truth
 #: (vehicle, road, sim) from the plant's and the ``controller.*`` values from the controller's;
-#: without this topic (an older bag), from the recorder's own parameters in ``custom_data``.
+#: without this topic, from the recorder's own parameters in ``custom_data``.
 PARAMETERS_TOPIC = "/halfcar/parameters"
 STRING_TYPE = "std_msgs/msg/String"
 
@@ -325,16 +325,12 @@ class GraphQos:
 
 #: QoS per timing mode.  Reliable and transient-local in both: lockstep must never drop, and a
 #: reader that matches late (discovery on a loaded machine takes seconds) still receives the first
-#: road rows and states.  The depth is the slack a slow reader has before it loses messages.
-#: realtime 5000 (5 s at 1 kHz), not 1000: in 20 s soaks the recorder matched the power monitor's
-#: or the controller's writer 2-2.5 s after they started publishing and lost the first 1000-1500
-#: messages with 1000; 0 lost in 10 min with what was in effect 5000 (the depth said 10000, but
-#: Fast DDS's default max_samples capped every history at 5000 until session 4's DDS profile).
-#: More costs a restarted controller: a late reader is first sent the writer's whole history
-#: (measured, restarted at 3 s, 2 runs each: the loop closed 3.0-4.2 s later with depth 10000,
-#: 2.6-2.9 s with depth 5000, 1.2-2.2 s under the old 5000 cap; this VM is noisy).
-#: lockstep 10000: the road's preload (ROAD_PRELOAD_ROWS) plus the slack.  A depth above 5000
-#: needs halfcar_ros's DDS profile (nodes/fastdds_profiles.xml).
+#: road rows and states.  The depth is the slack a slow reader has before it loses messages:
+#: lockstep 10000, the road's preload (ROAD_PRELOAD_ROWS) plus the slack; realtime 5000 (5 s at
+#: 1 kHz), enough for a recorder that matches a writer seconds late, and no deeper because a late
+#: reader (a restarted controller) is first sent the writer's whole history.  A depth above 5000
+#: needs halfcar_ros's DDS profile (nodes/fastdds_profiles.xml).  doc/topics.md has the reasons
+#: with their measurements.
 GRAPH_QOS: dict[str, GraphQos] = {
     "lockstep": GraphQos("keep_last", 10000, "reliable", "transient_local"),
     "realtime": GraphQos("keep_last", 5000, "reliable", "transient_local"),
@@ -343,9 +339,8 @@ GRAPH_QOS: dict[str, GraphQos] = {
 #: lockstep: the road rows road_profile publishes before the plant starts, and the plant waits to
 #: hold before it publishes state 0 (all of them for a run of up to 8 s at 1 kHz; longer runs get
 #: the rest in bursts, ``road_profile.BATCH`` rows every BATCH steps).  A burst costs the plant's
-#: process a DDS delivery per row and road_profile a publish per row while the plant steps:
-#: alternating 5 s runs took ~300-310 us per step preloaded against ~350-360 us with bursts of 100
-#: all along.  Must leave the readers' slack: PRELOAD + LEAD + BATCH <= the lockstep depth.
+#: process a DDS delivery per row while it steps (doc/performance.md).  Must leave the readers'
+#: slack: PRELOAD + LEAD + BATCH <= the lockstep depth.
 ROAD_PRELOAD_ROWS = 8000
 
 #: Every Float64MultiArray topic of the graph, by name.

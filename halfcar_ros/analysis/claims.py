@@ -1,24 +1,11 @@
 """The seed paper's abstract, claim by claim, checked against the metrics of the runs.
 
-Each claim has a decision rule stated in ``claims.md`` next to the numbers that decide it.  Common
-rule: "A lower than B" means lower by at least :data:`MARGIN` (1 %) of B, so that two runs that agree
-to round-off do not count as one being better.  Runs are grouped into scenarios (same vehicle,
-initial state, road and timing; the controller settings may differ) and each scenario is judged
-on its own; a claim whose runs are missing is "not decided".
-
-Claims (from the abstract of Su, Lin & Liu 2021):
-
-1. *ride*: both adaptive laws improve ride comfort and pitch over the passive suspension:
-   each adaptive run has a lower ISO 2631-1 weighted heave acceleration ``a_w``, a lower RMS pitch
-   acceleration and a lower RMS pitch angle than the passive run.
-2. *smooth*: the composite law is smoother and has lower peaks than the conventional one: lower
-   peak heave and pitch accelerations and lower RMS heave and pitch jerk (the "jitter").
-3. *road holding*: both adaptive laws keep the tyres on the road: peak dynamic tyre-load ratio
-   ``|F_t| / F_0`` below 1 at both axles.
-4. *power*: the composite law consumes less power than the conventional one: lower consumed
-   actuator energy ``int max(P_act, 0) dt``.
-5. *estimates*: the composite estimates converge: final ``|M_hat - M|/M`` and ``|I_hat - I|/I`` within
-   2 % (MODEL.md section 6's target).
+Five claims (ride, smooth, road holding, power, estimates), each with a decision rule that
+``claims.md`` states next to the numbers that decide it; the list and the rules are in
+doc/recording-and-analysis.md.  "A lower than B" means lower by at least :data:`MARGIN` (1 %) of B,
+so that two runs that agree to round-off do not count as one being better.  Runs are grouped into
+scenarios (same vehicle, initial state, road and timing) and each scenario is judged on its own; a
+claim whose runs are missing is "not decided".
 """
 
 from __future__ import annotations

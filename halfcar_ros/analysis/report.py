@@ -1,18 +1,8 @@
 """The analysis of a set of runs: ``metrics.json``, ``metrics.md``, ``claims.md`` and the figures.
 
-:func:`analyze_runs` is the whole job of the ``analyze`` executable once the runs are loaded.
-
-``metrics.json``::
-
-    {"halfcar_ros_version": ..., "runs": {name: {"source", "controller", "mode", "version",
-      "scenario", "road": {road.* parameters}, "params": {every dotted parameter}, "notes": [...],
-      "metrics": {metric: {"value", "unit", "description"}}}},
-     "claims": [{"scenario", "claims": [{"key", "statement", "rule", "verdict", "checks", "notes"}]}],
-     "figures": [file names]}
-
-Figures: one set per scenario; with several scenarios the file names are prefixed ``scenario<i>_``
-in the order of ``claims``.
-
+:func:`analyze_runs` is the whole job of the ``analyze`` executable once the runs are loaded.  The
+``metrics.json`` format is in doc/recording-and-analysis.md.  Figures come in one set per scenario;
+with several scenarios the file names are prefixed ``scenario<i>_`` in the order of ``claims``.
 Undefined values (``nan``) are written as ``null`` (JSON has no NaN).
 """
 

@@ -1,21 +1,14 @@
 """Minimal MCAP (v0) writing and tolerant scanning, written for speed and crash safety.
 
-The format is the MCAP specification (https://mcap.dev/spec): ``magic, Header, data section
-(Schema, Channel, Metadata, Chunk + MessageIndex records), DataEnd, summary section (Schema,
-Channel, Statistics, ChunkIndex, MetadataIndex records), SummaryOffset records, Footer, magic``.
-All integers are little endian; strings are ``uint32 length + UTF-8``; maps are ``uint32 byte
-length + entries``.
-
-Why not ``mcap.writer.Writer``: it builds a dataclass per message and reaches about 100k
-messages/s here; :class:`McapWriter` packs each Message record with one ``struct`` call into the
-open chunk (several 100k messages/s) and lets the caller decide when a chunk is closed, which is
-what bounds the data a SIGKILL can lose.  Every chunk is written complete (Chunk record followed by
-its MessageIndex records) with one ``write`` and flushed, so a killed writer leaves a file whose
-every chunk but possibly the last is intact; :func:`scan` reads such a file up to the first
-incomplete record.
-
-Chunks are stored uncompressed by default (as rosbag2's MCAP plugin does); ``compression="zstd"``
-or ``"lz4"`` compresses each chunk.  Chunk CRCs and the summary CRC are computed.
+The format is the MCAP specification (https://mcap.dev/spec); all integers are little endian,
+strings ``uint32 length + UTF-8``, maps ``uint32 byte length + entries``.  :class:`McapWriter`
+packs each Message record with one ``struct`` call into the open chunk instead of building an
+object per message as ``mcap.writer.Writer`` does (several times faster: doc/performance.md), and
+lets the caller decide when a chunk is closed, which bounds what a SIGKILL can lose.  Every chunk
+is written complete (Chunk record and its MessageIndex records) with one ``write`` and flushed, so
+a killed writer leaves a file whose every chunk but possibly the last is intact; :func:`scan`
+reads such a file up to the first incomplete record.  Chunks are uncompressed unless
+``compression`` is ``"zstd"`` or ``"lz4"``; chunk CRCs and the summary CRC are computed.
 """
 
 from __future__ import annotations

@@ -1,19 +1,10 @@
 """rosbag2 ``metadata.yaml`` (version 9), offered QoS profiles, message types and their hashes.
 
-Format decisions (checked against rosbag2's jazzy branch, ``rosbag2_storage/yaml.hpp`` and
-``qos.cpp``, and against ``rosbags.rosbag2.metadata``):
-
-* ``metadata.yaml``: ``rosbag2_bagfile_information`` with ``version: 9``, ``storage_identifier:
-  mcap``, ``relative_file_paths``, ``files`` (per file start, duration, count), ``custom_data``
-  (string -> string) and ``ros_distro: jazzy``.
-* Version 9 writes ``offered_qos_profiles`` as a YAML *list of maps* (not the string of
-  versions 4-8), with the policies as rmw's lower-case names (``keep_last``, ``reliable``,
-  ``volatile``, ``automatic``) and durations as ``{sec, nsec}``; an infinite duration is
-  ``{sec: 9223372036, nsec: 854775807}`` (``RMW_DURATION_INFINITE``).
-* In the MCAP file each Channel carries ``offered_qos_profiles`` (the same list serialized as a
-  YAML string, as rosbag2's MCAP plugin writes it) and ``topic_type_hash``.
-* ``type_description_hash`` (since version 7): the RIHS01 hash of the type, as in the Jazzy
-  interface packages' ``share/<pkg>/msg/<Type>.json`` (``type_hashes[0]``).
+Written as rosbag2's Jazzy branch writes it (``rosbag2_storage/yaml.hpp``, ``qos.cpp``) and as
+``rosbags.rosbag2.metadata`` reads it: version 9 has ``offered_qos_profiles`` as a list of maps
+with rmw's lower-case policy names, durations as ``{sec, nsec}`` and the RIHS01
+``type_description_hash`` of each type.  The format, field by field, is in
+doc/recording-and-analysis.md.
 """
 
 from __future__ import annotations

@@ -2,18 +2,16 @@
 
 ``load_bag(path)`` returns a :class:`Bag` with, per topic, ``{field: 1-D float64 array}`` keyed by
 the field names of the layout label the messages carry (``layout.dim[0].label``), so a bag is read
-without knowing the layouts in advance.  ``/clock`` (``rosgraph_msgs/msg/Clock``) becomes
-``{"t": seconds, "sec": int32, "nanosec": uint32}``, and ``std_msgs/msg/String`` topics (such as
-``/halfcar/status``) ``{"data": object array of str}``.
+without knowing the layouts in advance.  ``/clock`` becomes ``{"t", "sec", "nanosec"}`` and
+``std_msgs/msg/String`` topics ``{"data": object array of str}``.
 
-How it is fast: the MCAP file is memory-mapped; for each chunk the MessageIndex records give the
-offset of every message of a channel, and numpy gathers the records' lengths, log times and data
-bytes of all of them in one fancy-indexing operation over a sliding-window view of the chunk.  All
-messages of a ``Float64MultiArray`` topic share one CDR prefix (header, layout, data length); it is
-compared once for all rows (skipping the alignment padding, which rclpy's serializer does not
-zero), and the float64 payload is one ``view``.  Messages whose layout differs fall back to the
-general one-message decoder :func:`halfcar_ros.topics.decode_float64_multi_array`; chunks without
-message indexes (other writers) are parsed record by record.
+It is fast because it never decodes one message at a time: the MCAP file is memory-mapped, each
+chunk's MessageIndex records give every message's offset, and numpy gathers the lengths, log times
+and payloads of a channel in one indexing operation.  All messages of a ``Float64MultiArray`` topic
+share one CDR prefix, compared once for all rows (skipping the alignment padding, which rclpy's
+serializer does not zero), and the float64 payload is one ``view``.  Messages whose layout differs
+fall back to :func:`halfcar_ros.topics.decode_float64_multi_array`; chunks without message indexes
+(other writers) are parsed record by record.
 """
 
 from __future__ import annotations

@@ -1,24 +1,12 @@
 """``bag_repair``: turn a recording cut short (SIGKILL, power loss) into a complete rosbag2 bag.
 
-What a killed :class:`~halfcar_ros.bag.writer.BagWriter` leaves: an MCAP file without DataEnd,
-summary and footer, whose chunks are complete except possibly the last one (cut in the middle of
-its write), and a provisional ``metadata.yaml`` (topics, QoS and ``custom_data`` but no counts), or
-none at all if the process died at once.
-
-Repair reads the MCAP file from the start up to the first incomplete record, keeps every complete
-message (of complete chunks whose CRC matches, of an uncompressed chunk cut off at the end — its
-complete Message records — and of Message records outside chunks), and writes
-
-* a new MCAP file with the same schemas, channels (QoS metadata included), messages (same log
-  and publish times and sequence numbers, same order) and Metadata records, chunked, with the
-  summary and footer; it is written under a temporary name, fsync'd, and only then replaces the
-  original, which is kept as ``<name>.mcap.incomplete`` (unless ``keep_original=False``);
-* a new ``metadata.yaml`` (version 9): counts, start time and duration from the recovered
-  messages, topics with types, QoS and type hashes from the channels, ``custom_data`` from the
-  provisional ``metadata.yaml`` or else from the MCAP's ``halfcar_ros.custom_data`` record.
-
-A bag whose MCAP file is already complete only gets its ``metadata.yaml`` rebuilt if that is
-missing, provisional or wrong; otherwise nothing is changed.
+A killed :class:`~halfcar_ros.bag.writer.BagWriter` leaves an MCAP file without DataEnd, summary
+and footer, whose chunks are complete except possibly the last one, and a provisional (or no)
+``metadata.yaml``.  Repair keeps every complete message up to the first incomplete record and
+writes a complete MCAP file (under a temporary name, fsync'd, then put in place; the original is
+kept as ``<name>.mcap.incomplete``) and a new ``metadata.yaml``.  A complete bag only gets its
+``metadata.yaml`` rebuilt if that is missing, provisional or wrong.  What is kept and from where:
+doc/recording-and-analysis.md, "Repair".
 """
 
 from __future__ import annotations

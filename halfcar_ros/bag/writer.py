@@ -1,23 +1,13 @@
 """``BagWriter``: a rosbag2 directory (metadata.yaml version 9 + one MCAP file), fast and crash safe.
 
-Layout of a bag ``runs/x``::
-
-    runs/x/metadata.yaml    rosbag2_bagfile_information, version 9, storage mcap
-    runs/x/x_0.mcap         profile ros2, schemas ros2msg, messages cdr, chunked, with summary
-
-Durability: messages go into an in-memory chunk that is written (complete, with its message
-indexes) and flushed when it reaches ``chunk_size`` bytes or when its oldest message is
-``flush_interval`` seconds old (checked on every :meth:`BagWriter.write`, and by
-:meth:`BagWriter.poll`, which a recorder calls from a timer while no messages arrive).  A SIGKILL
-therefore loses at most the messages of the last ``flush_interval``.  Each topic's Channel record
-(with its QoS) is in the file as soon as :meth:`add_topic` returns, and ``custom_data`` goes into the
-MCAP file at open as a Metadata record, so the MCAP file alone is enough to repair a killed
-recording.  ``metadata.yaml`` is written at open (provisional: first line ``# PROVISIONAL``, zero
-messages), rewritten with the topics added so far at the next flush or :meth:`poll`, and written
-complete at :meth:`close`.  ``bag_repair`` turns a
-killed recording into a complete bag (see :mod:`halfcar_ros.bag.repair`).
-
-Timestamps are integer nanoseconds (``log_time`` = receive time; ``publish_time`` defaults to it).
+A bag ``runs/x`` is ``runs/x/metadata.yaml`` and ``runs/x/x_0.mcap`` (doc/recording-and-analysis.md
+has the format).  Messages go into an in-memory chunk that is written complete and flushed when it
+reaches ``chunk_size`` bytes or when its oldest message is ``flush_interval`` seconds old (checked on
+every :meth:`BagWriter.write` and by :meth:`BagWriter.poll`, which a recorder calls while no
+messages arrive), so a SIGKILL loses at most the last ``flush_interval``.  Channel records and
+``custom_data`` are in the MCAP file as soon as they are added, so the MCAP file alone is enough
+for ``bag_repair``; ``metadata.yaml`` is provisional until :meth:`close`.  Timestamps are integer
+nanoseconds (``log_time`` = receive time; ``publish_time`` defaults to it).
 """
 
 from __future__ import annotations

@@ -1,141 +1,19 @@
 """Controllers of the half-car: passive, conventional and composite adaptive backstepping.
 
-MODEL.md sections 5 and 6 (seed eqs. 14-28, 41-51, 90), discretised for the sampled-data loop.
+MODEL.md sections 5 and 6 (seed eqs. 14-28, 41-51, 90), in the sampled-data form of MODEL.md
+section 11; the gains and the regression default are chosen in MODEL.md section 12.
 
 Use ``make_controller(params)`` and call ``Controller.step(state_row)`` once per step with the
 ``/halfcar/state`` row of step k (layout ``topics.STATE``).  It returns the command for step k,
 ``u_cmd = [u_f, u_r]`` [N] (held by the plant over [t_k, t_(k+1)], positive pushes the body up
 and the wheel down), and the ``/halfcar/controller_state`` row (layout ``topics.CONTROLLER_STATE``).
 
-What the controller knows
--------------------------
-Springs, dampers and geometry (``params.vehicle``: k, k_n, c, c_comp, asymmetric flag, a, b,
-u_max) -- its "known model" -- and the measured state row: z_c, z_c_dot, phi, phi_dot, the travel
-d_f, d_r and its rate, the accelerations (accelerometer regression only) and the command the plant
-actually applied over the previous step (the row's u_f, u_r).  It does not know M and I, only
-their bounds and initial estimates (``controller.*``).  It estimates ``theta_1 = 1/M`` and
-``theta_2 = 1/I``.
-
-Control-oriented model (constant arms a, b, as in the seed)::
-
-    F_f = k_f d_f + k_nf d_f^3 + c_f d_f_dot      (c_f_comp for d_f_dot <= 0 if asymmetric), F_r alike
-    F_z = F_f + F_r                  F_phi = a F_f - b F_r
-    z_c_ddot = theta_1 (u_1 - F_z)   phi_ddot = theta_2 (u_2 - F_phi)
-    u_1 = u_f + u_r                  u_2 = a u_f - b u_r
-
-The heave equation is exact for the plant of MODEL section 3.  The pitch equation of the plant
-has ``cos(phi)`` moment arms: ``phi_ddot = theta_2 cos(phi) (u_2 - F_phi)``.  The controller
-treats ``cos(phi)`` as model error: in the regression it makes the data fit
-``theta_2 * <cos(phi)>`` (the average of cos(phi) over the excitation, weighted by ``p^2``)
-instead of ``theta_2``, a relative bias of about ``<phi^2>/2`` (5e-5 at 0.01 rad; a 2 % bias
-would need |phi| of about 0.2 rad all the time), negligible in every scenario here.
-
-Backstepping per channel (MODEL section 6; ``2 sigmoid(2e) - 1 = tanh(e)``)::
-
-    e_1 = q - q_d
-    alpha = q_d_dot - k_1 tanh(e_1)
-    e_2 = q_dot - alpha
-    alpha_dot = q_d_ddot - k_1 (1 - tanh(e_1)^2) (q_dot - q_d_dot)
-    u = F + (alpha_dot - e_1 - k_2 tanh(e_2)) / theta_hat                    (eq. 22)
-
-(heave: q = z_c, gains k_1, k_2; pitch: q = phi, gains k_3, k_4).  The channel inputs are
-allocated to the corners (``allocation.allocate``) and each corner is clipped to ``+-u_max``.  The
-published ``u_1, u_2`` are those of the clipped command; ``saturated = 1`` when a corner was clipped.
-With ``theta_hat = theta`` and no clipping the closed loop has ``e_1_dot = e_2 - k_1 tanh(e_1)``,
-``e_2_dot = -e_1 - k_2 tanh(e_2)``; linearised, the poles are the roots of
-``s^2 + (k_1 + k_2) s + 1 + k_1 k_2``.
-
-The reference (``trajectory``) is the quartic of eq. 90 from the state measured at the first call
-of ``step`` to rest at ``controller.T_r``, for heave and pitch.
-
-Adaptive laws, in discrete time (period h = ``sim.dt``)
-------------------------------------------------------
-At step k, with the errors of step k, the estimate is updated first and the command of step k is
-computed with the new estimate.  The gradient term uses ``p_k = u_applied[k-1] - F[k]`` (the
-applied input of the row minus the force at t_k, i.e. p just before t_k; 0 - F[0] at k = 0).
-
-* conventional (eqs. 23-25): ``theta_new = Proj(theta + h gamma p e_2)``;
-* composite (eq. 28): ``theta_hat_dot = Proj(gamma (p e_2 - kappa W))``, ``W = P theta_hat - Q``,
-  stepped semi-implicitly in ``W`` (backward Euler on the stiff regression term, explicit on the
-  gradient term): ``theta_new = Proj((theta + h gamma (p e_2 + kappa Q)) / (1 + h gamma kappa P))``.
-  This is unconditionally stable in ``h gamma kappa P`` (explicit Euler would overshoot once
-  ``h gamma kappa P > 2``) and equals the continuous law to O(h).
-
-``Proj`` is the discrete form of eq. 25: the stepped value is clipped to
-``[1/M_max, 1/M_min]`` (resp. ``[1/I_max, 1/I_min]``).  An estimate at a bound with an update that
-points outward stays there (eq. 25's "0"); inside, an update that would cross the bound stops at
-it.  A non-finite update (NaN from non-finite measurements) leaves the estimate unchanged, so the
-estimate is inside its bounds after every step for any input whatsoever.
-
-Regression data ``(p_r, y)`` of ``y = theta p_r``, accumulated as ``P = e^(-l h) P + h p_r^2``,
-``Q = e^(-l h) Q + h p_r y`` (``l`` = ``controller.forgetting``; rectangle rule on the samples).
-Three forms (``controller.regression``), each consistent with the sampled-data loop to O(h^2):
-
-* ``increment`` (default): ``y_k = (q_dot[k] - q_dot[k-1]) / h`` and
-  ``p_r,k = u_applied[k-1] - (F[k-1] + F[k]) / 2``.  The velocity increment over a step is exactly
-  ``theta * integral (u - F) dt / h`` with the command held, and the trapezoid gives the
-  integral of the fast-changing damper force to O(h^2) relative error (from k = 1 on).  The
-  pair needs consecutive rows: after a missed or repeated step (``k`` not the previous ``k`` + 1,
-  possible in realtime mode) that sample is skipped.
-* ``filtered`` (the seed's filtered form, needs no accelerometer): the same first-order filter
-  ``1/(k_f s + 1)`` (``controller.filter_tau``), discretised exactly for step-constant input
-  (``lambda = exp(-h/k_f)``), applied to both increment data: ``y_f = lambda y_f + (1 - lambda) y_k``,
-  ``p_f = lambda p_f + (1 - lambda) p_r,k``; ``y_f = theta p_f`` holds because the filter is linear.
-  This equals the continuous ``k_f x_f' = q_dot - x_f``, ``y = (q_dot - x_f)/k_f`` driven by the
-  per-step mean acceleration.  (A naive Euler of the continuous filters fed with ``u[k] - F[k]``
-  pairs the command with the force at the start of the step: its error, about ``h F_dot / 2``, is
-  of the size of ``p`` itself once the body is held still, and the fit is swamped.)
-* ``accelerometer`` (the seed's literal ``P = int sigma sigma^T``): ``y = z_c_ddot`` (resp.
-  ``phi_ddot``) of the state row, which the plant evaluates at t_k with the command held over the
-  previous step, against ``p_r = u_applied[k-1] - F[k]``: the model at the sample instant, exact
-  for heave (from k = 0 on).
-
-Then ``W = P theta_hat - Q = P theta_tilde`` (plus the data's model error) and the composite term
-pulls the estimate to the truth at the rate ``gamma kappa P``.
-
-Gains (defaults in ``params.SCHEMA``, the ``controller.*`` group) and why
-----------------------------------------------------------------------
-Tuned on the seed scenario (MODEL section 10) with the physics plant; each sweep below changed
-one group and kept the others at the defaults.
-
-* ``k_1 = k_3 = 10`` [1/s], ``k_2 = k_4 = 10`` [1/s for small errors]: the linearised error
-  dynamics ``s^2 + 20 s + 101`` have poles ``-10 +- 1j`` (damping ratio 0.995, time constant
-  0.1 s): ten times faster than the reference (``T_r = 1.5 s``), so the tracking errors stay
-  near 1e-4 m and 3e-4 rad, yet well below wheel hop (about 49 rad/s) and the 1 kHz sampling.
-  With the estimates right the error dynamics depend on ``k_1 + k_2`` and ``k_1 k_2`` only; all
-  20 combinations of {1, 3, 10, 30} x {1, 3, 10, 30, 100} met the 2 % target.  Larger gains
-  correct more of the residual left by the held command (RMS body acceleration 0.079 m/s^2 at
-  10/10, 0.050 at 10/100) but bias the increment regression more (M_hat(5 s) = 1099.9 kg at
-  10/10, 1103.9 at 10/100); 10/10 gives the most accurate estimates with a ride 25 times better
-  than passive.
-* ``gamma_1 = gamma_2 = 1e-5``: the gradient term ``p e_2`` is small because the tracking error is
-  small (``e_2`` about 2e-3 m/s, ``p`` about 50 N), which is why the conventional law hardly learns:
-  with this gain it moves M_hat by 0.1 kg in 5 s; with 1e-3 by 5 kg; with 1e-2 it wanders
-  (1027 kg at 2 s, 1014 kg at 5 s); with 1 it runs into the bound.  Kept small so that the
-  gradient term does not bias the composite estimate (gamma 1e-3 with kappa 1 ends at 1098 kg).
-* ``kappa_1 = kappa_2 = 500`` (so ``gamma kappa = 5e-3``): in the seed run P_1 is about 1.2e3 N^2 s
-  at 0.1 s and 3e3 at 0.5 s, so the estimate converges at ``gamma kappa P`` = 6 to 15 1/s from the
-  first tenth of a second on: within 2 % after 0.24 s (mass) and 0.40 s (inertia).
-  ``gamma kappa`` = 5e-4 needs 1.0 s / 1.6 s, 1e-2 needs 0.16 s / 0.27 s; the semi-implicit step is
-  stable for any value, and larger values only pass more of the data's model error through
-  faster.
-* ``forgetting = 0.1`` [1/s]: a memory of about 10 s, longer than the 5 s run (the seed results
-  are the same as with ``l = 0`` to 0.1 kg), but it keeps P bounded in long hardware-in-the-loop
-  runs (``P -> <p^2>/l`` instead of growing for ever and freezing the estimate) and lets the
-  estimate follow a change of load.
-
-Results (seed scenario, 1 kHz): M_hat / I_hat at 2 s and 5 s -- increment 1099.8 / 579.1 and
-1099.9 / 579.2; filtered 1099.9 / 579.0 and 1099.9 / 579.2; accelerometer 1100.0 / 580.0 at both;
-conventional 1000.1 / 500.1 (truth 1100 kg, 580 kg m^2; start 1000, 500).  The increment and
-filtered forms carry a small bias in I: the trapezoid's error ``h^2 F''/12`` (the damper force
-curves fast inside a step, its rate jumping at every sample with the command) is measured against
-an excitation ``p`` that, once the reference is at rest, is itself mostly the residual of the held
-command and so proportional to h: the bias is first order, 0.27 % / 0.14 % / 0.06 % at
-500 Hz / 1 kHz / 2 kHz (mass: 0.01 %).  The accelerometer form is exact at the sample instant.
-Pairing the command with the force at the start of the step instead (rectangle rule) would put
-the least-squares mass at about 1800 kg: that is MODEL's "swamped" discretisation.  Without an
-initial displacement (``config/bump.yaml``, ``config/iso_c.yaml``) the excitation is weaker and
-the estimates learn more slowly (bump: M_hat(5 s) = 1017 kg; ISO C: within 2 % after about 2 s).
+The controller knows the springs, dampers and geometry (``params.vehicle``: its "known model"),
+the measured state row (heave, pitch, travel and its rate, the accelerations for the
+accelerometer regression, and the command the plant applied over the previous step) and the
+bounds and initial estimates of M and I (``controller.*``).  It estimates ``theta_1 = 1/M`` and
+``theta_2 = 1/I`` with the seed's constant moment arms, treating the plant's ``cos(phi)`` as model
+error.
 """
 
 from __future__ import annotations
@@ -202,7 +80,7 @@ def backstepping(
 
 
 class Controller:
-    """Passive, conventional or composite adaptive backstepping controller (see the module docstring).
+    """Passive, conventional or composite adaptive backstepping controller (MODEL.md sections 6, 11).
 
     State between steps: the reference's start (set by the first row), the estimates, the
     regression integrals and the previous sample (for the increment/filtered regressions).

@@ -5,43 +5,11 @@ loaded run (``{topic: {field: array}}``, the bag loader's form) and returns
 ``{name: {"value": float, "unit": str, "description": str}}``.  Undefined values (a passive run has
 no parameter estimates; a signal that never settles) are ``nan``.
 
-Definitions and decisions (where MODEL.md is silent):
-
-* **RMS** over all samples (uniform sampling assumed); **peak** = max |x|.
-* **ISO 2631-1 W_k** (vertical, seated): ``W_k = H_h H_l H_t H_s`` with the band limits
-  (2nd-order Butterworth high pass ``f1 = 0.4 Hz``, low pass ``f2 = 100 Hz``, ``Q1 = Q2 = 1/sqrt 2``),
-  acceleration-velocity transition ``H_t = (1 + s/w3) / (1 + s/(Q4 w4) + s^2/w4^2)``
-  (``f3 = f4 = 12.5 Hz``, ``Q4 = 0.63``) and upward step
-  ``H_s = (1 + s/(Q5 w5) + s^2/w5^2) / (1 + s/(Q6 w6) + s^2/w6^2) (w5/w6)^2``
-  (``f5 = 2.37 Hz``, ``Q5 = 0.91``, ``f6 = 3.35 Hz``, ``Q6 = 0.91``).  :func:`wk_response` is the
-  analytic (complex) response; ``|W_k|`` is 0.482 at 1 Hz, 0.967 at 4 Hz, 1.054 at 6.3 Hz.
-* **Weighted RMS a_w** (:func:`weighted_rms`): ISO's time-domain definition, the RMS of the
-  weighted acceleration history.  Default method ``"iir"``: the analog W_k converted section by
-  section with the bilinear transform, each section's corner frequencies pre-warped so they are
-  exact, run causally from rest as second-order sections (the signal is taken as zero before the
-  first sample, the usual practice).  A band-limit section whose corner lies at or above 0.45 of the
-  sampling rate is dropped (it cannot be represented; at the seed's 1 kHz nothing is dropped).
-  Method ``"fft"``: multiply the FFT of the signal by the analog response (periodic extension;
-  exact for a signal with a whole number of periods).
-* **Settling time** of heave and pitch (:func:`settling_time`): the first sample time after which
-  ``|q|`` stays inside the band ``max(rel |q(0)|, abs_band)`` until the end of the run, with
-  ``rel = 0.02`` (2 % of the initial displacement) and ``abs_band = 0`` by default; ``nan`` if the last
-  sample is outside the band (the run never settles).
-* **Jerk RMS** (the "jitter" of heave and pitch): RMS of the sample-to-sample difference quotient
-  of the acceleration.  The state's accelerations are evaluated with the held command, so command
-  jumps show up in it, as they would in an accelerometer.
-* **Actuator saturation share**: fraction of samples with ``|u| >= u_max (1 - 1e-9)`` (applied u).
-* **Dynamic tyre-load ratio** ``|F_tf| / F_f0`` with the static loads of
-  :class:`~halfcar_ros.core.params.VehicleParams`; the tyre keeps contact while the ratio is below 1.
-* **Parameter estimates**: final signed relative error ``(M_hat(T) - M)/M`` (and ``I``), and the
-  convergence time: the first time after which the relative error stays within 2 %.
-* **Energy balance** (:func:`energy_balance`, MODEL section 3) from the sampled state: stored energy
-  ``E`` at each sample, and the running integrals of ``P_act`` (exactly as
-  :func:`halfcar_ros.core.power.power_arrays`, with the held force), ``P_damp``, ``P_tyre_damp`` and
-  ``P_road`` (trapezoid over the samples).  The residual ``E(T) - E(0) - int(P_act - P_damp -
-  P_tyre_damp + P_road)`` is the error of integrating sampled data (second order in the step) plus
-  any error of the plant; it is reported, with its ratio to the gross throughput
-  ``int(|P_act| + P_damp + P_tyre_damp + |P_road|)``, never hidden.
+What each metric means is in doc/recording-and-analysis.md; how each is computed where MODEL.md is
+silent (the time-domain ISO 2631-1 W_k filter, settling and convergence bands, the saturation
+threshold, the energy balance from sampled data) in MODEL.md section 12.  :func:`wk_response` is
+the analytic W_k; :func:`weighted_rms` defaults to the causal IIR form (``method="iir"``), with the
+FFT of the analog response (``"fft"``) as its check.
 """
 
 from __future__ import annotations

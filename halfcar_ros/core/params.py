@@ -5,7 +5,7 @@ values it allows.  The same schema is used by
 
 * the offline core (:func:`load_params` reads a ROS 2 params file),
 * the rclpy nodes (they declare each parameter with a descriptor built from its spec),
-* the README's parameter table (``python -m halfcar_ros.core.params --markdown``).
+* the parameter table of doc/parameters.md (``python -m halfcar_ros.core.params --markdown``).
 
 Parameter names are dotted ROS 2 names (``vehicle.M``); in a params file they are written nested::
 
@@ -529,7 +529,7 @@ def params_from_mapping(
             raise ParamError(
                 source,
                 name,
-                "unknown parameter" + (f"; did you mean '{hint}'?" if hint else "; see README 'Parameters'"),
+                "unknown parameter" + (f"; did you mean '{hint}'?" if hint else "; see doc/parameters.md"),
             )
     checked: dict[str, ParamValue] = {}
     for spec in SCHEMA:
@@ -698,7 +698,7 @@ def dump_params_yaml(params: Params) -> str:
 
 
 def markdown_table() -> str:
-    """The README's parameter table: name, unit, default, allowed values, meaning."""
+    """The parameter table of doc/parameters.md: name, unit, default, allowed values, meaning."""
     rows = ["| parameter | unit | default | allowed | meaning |", "|---|---|---|---|---|"]
     for spec in SCHEMA:
         default = (

@@ -1,45 +1,18 @@
 """The half-car plant: MODEL.md sections 1-3 with exact geometry, and its fixed-step RK4 runner.
 
-State (MODEL.md section 1), deviations from static equilibrium, SI units::
+State ``x = [z_c, z_c_dot, phi, phi_dot, z_f, z_f_dot, z_r, z_r_dot]`` (MODEL.md section 1),
+deviations from static equilibrium in SI units; ``road4 = (z_rf, z_rr, z_rf_dot, z_rr_dot)`` is
+the road under the front and rear tyre.  The pitch equation uses the ``cos(phi)`` moment arms
+that match the ``sin(phi)`` travel, so the energy balance of MODEL.md section 3 holds
+(:meth:`HalfCarPlant.energy`, :meth:`HalfCarPlant.power_terms`).  The actuator forces are clipped
+to ``[-u_max, u_max]`` whatever is commanded; a NaN command is refused (``ValueError``).
 
-    x = [z_c, z_c_dot, phi, phi_dot, z_f, z_f_dot, z_r, z_r_dot]     [m, m/s, rad, rad/s, m, m/s, m, m/s]
-
-``z_c`` body heave at the centre of gravity (up positive), ``phi`` pitch (positive when the front
-rises), ``z_f``/``z_r`` wheel displacements (up positive).  ``road4 = (z_rf, z_rr, z_rf_dot,
-z_rr_dot)`` is the road under the front and rear tyre [m, m/s].
-
-Physics (MODEL.md sections 1-3)::
-
-    d_f = z_c + a sin(phi) - z_f            d_f_dot = z_c_dot + a cos(phi) phi_dot - z_f_dot
-    d_r = z_c - b sin(phi) - z_r            d_r_dot = z_c_dot - b cos(phi) phi_dot - z_r_dot
-    F_s = k d + k_n d^3                      (spring, tension positive; cubic term optional)
-    F_d = c d_dot                            (c = c_ext if d_dot > 0 else c_comp when asymmetric)
-    F_t = k_t (z_w - z_road) + c_t (z_w_dot - z_road_dot)     (dynamic tyre force, + = unloading)
-    M   z_c_ddot = -(F_sf + F_df) - (F_sr + F_dr) + u_f + u_r
-    I   phi_ddot =  a cos(phi) (u_f - F_sf - F_df) - b cos(phi) (u_r - F_sr - F_dr)
-    m_f z_f_ddot =  F_sf + F_df - u_f - F_tf
-    m_r z_r_ddot =  F_sr + F_dr - u_r - F_tr
-
-Actuator forces ``u_f, u_r`` act between body and wheel, positive pushes the body up and the
-wheel down; the plant clips them to ``[-u_max, u_max]`` (MODEL.md section 2, seed eq. 11) whatever
-it is commanded.  A NaN command is refused (``ValueError``) rather than silently integrated.
-
-Departure from the seed paper: the seed's pitch equation uses the constant moment arms ``a``,
-``b``; this plant uses ``a cos(phi)``, ``b cos(phi)``, the arms that make the moments consistent
-with the ``sin(phi)`` suspension travel (virtual work), so that the energy balance of MODEL.md
-section 3 holds exactly (:meth:`HalfCarPlant.energy`, :meth:`HalfCarPlant.power_terms`).  The
-damper's asymmetric branch uses ``c_comp`` for ``d_dot <= 0`` (the force is continuous at 0).
-
-Timing convention (also in :mod:`halfcar_ros.topics`): t_k = k h, h = ``params.sim.dt``.  The
-command given to :meth:`PlantRunner.advance` at step k is held (zero-order) over [t_k, t_(k+1)].
-:meth:`PlantRunner.state_row` at t_k reports the state x(t_k) and, as ``u_f, u_r``, the *applied*
-(saturated) command held over the previous step [t_(k-1), t_k] (zero at k = 0); the accelerations
-``z_c_ddot, phi_ddot`` and tyre forces in that row are evaluated at t_k with that same command,
-i.e. they are the left limits at t_k (the acceleration jumps when the next command takes over).
-
-Speed: the inner loop (:func:`_make_stepper`, :func:`_make_row_values`) works on plain Python
-floats with :mod:`math`; numpy appears only at the API edges.  ``scripts/bench_plant.py`` prints
-the cost of one plant step.
+:class:`PlantRunner` steps it with the command held (zero-order) over [t_k, t_(k+1)] and the road
+row interpolated inside the step (cubic Hermite).  Its :meth:`~PlantRunner.state_row` at t_k
+reports x(t_k) and, as ``u_f, u_r``, the applied command of the previous step, with the
+accelerations and tyre forces evaluated with it: the timing convention of doc/topics.md.  The
+inner loop is generated Python on plain floats (numpy only at the API edges), because the plant
+step is on the lockstep graph's critical path; ``scripts/bench_plant.py`` prints its cost.
 """
 
 from __future__ import annotations

@@ -1,55 +1,17 @@
 """Actuator power and energy (MODEL.md section 7), per step and over whole runs.
 
-Two forms of one set of formulas:
+Two forms of one set of formulas: :class:`PowerMonitor` (the ``power_monitor`` node's logic and the
+offline loop's) turns one ``/halfcar/state`` row into one ``/halfcar/power`` row in plain Python
+floats; :func:`power_arrays` computes the same fields for a whole run at once (numpy), for the
+analysis.  Both call the same per-interval formulas (:func:`split_trapezoid`,
+:func:`damper_force`); a test checks that they agree to round-off.  The fields are those of
+``topics.POWER`` (doc/topics.md).
 
-* :class:`PowerMonitor` (the ``power_monitor`` node's logic and the offline loop's): ``update(state_row)``
-  takes one ``/halfcar/state`` row and returns one ``/halfcar/power`` row, in pure Python floats;
-* :func:`power_arrays` computes the same fields for a whole run at once (numpy), for the analysis.
-  Both call the same per-interval formulas (:func:`split_trapezoid`, :func:`damper_force`); a test
-  checks that they agree to round-off.
-
-Quantities (units W, J, N^2 s):
-
-``p_act``
-    actuator mechanical power ``u_f d_f_dot + u_r d_r_dot`` at the sample, with the state row's
-    applied ``u`` (positive: the actuators supply energy; negative: they absorb energy that a
-    regenerative actuator could recover).  It includes the pitch term the seed leaves out.
-``e_act``, ``e_consumed``, ``e_regen``
-    net energy ``int P_act dt``, consumed ``int max(P_act, 0) dt`` and regenerable
-    ``int max(-P_act, 0) dt``.
-``p_paper_f``, ``p_paper_r``
-    **the seed paper's printed formula** (eqs. 84-85, indices straightened as in MODEL.md):
-    ``(F_df + u_f)(z_c_dot - z_f_dot)`` and ``(F_dr + u_r)(z_c_dot - z_r_dot)``.  It multiplies the
-    damper-plus-actuator force by the body-minus-wheel velocity *at the centre of gravity* (no pitch
-    term) and is not an energy flow of the model; it is reported because the paper plots it.
-    ``F_df`` is the damper force of the known damper model (asymmetric when
-    ``vehicle.damper_asymmetric``).
-``e_paper_f``, ``e_paper_r``
-    their time integrals (seed eqs. 86-87).
-``p_act_avg``, ``p_paper_avg_f``, ``p_paper_avg_r``
-    running averages ``1/t int_0^t P dt`` (seed eqs. 88-89), ``t`` measured from the first sample;
-    at the first sample (``t = 0``) the average is defined as the instantaneous value.
-``u_sq_integral``
-    ``int (u_f^2 + u_r^2) dt`` (proportional to the copper loss of an electric actuator).
-
-Integration (a decision: the contract says "trapezoidal over the state samples"; this is the
-trapezoid rule applied to the power that is actually delivered).  By the timing convention of
-:mod:`halfcar_ros.topics` the ``u`` of state row ``k`` is the command *held* over
-``[t_(k-1), t_k]``.  Over that interval the power is ``u_k d_dot(t)``, so each interval's integral
-is the trapezoid of ``u_k d_dot_(k-1)`` and ``u_k d_dot_k`` (the held force times the rates at both
-ends), and ``int u^2 dt`` is exactly ``|u_k|^2 (t_k - t_(k-1))``.  The naive trapezoid of the
-sample powers ``u_(k-1) d_dot_(k-1)`` and ``u_k d_dot_k`` would pair the rate at ``t_(k-1)`` with the
-force of the previous interval, a first-order error at every command change.  The paper power is
-treated the same way: the damper force and velocity are sampled, the actuator force is the one held.
-
-Consumed and regenerable energies split each interval's linear interpolant of the power exactly
-at its zero crossing, so ``e_consumed - e_regen == e_act`` up to floating-point round-off (the
-three are accumulated separately).  The step length is taken from the rows' own ``t`` (so realtime
-runs with uneven sampling integrate correctly).  If state rows are missed (a realtime run that
-drops messages), the next row's held force is applied over the whole gap: the energies are then an
-approximation over that gap, as any monitor of sampled data must make.
-
-Speed: :meth:`PowerMonitor.update` takes about 7 us per row here (pure Python floats).
+Each interval is integrated with the force that was actually held over it (the ``u`` of state
+row k is the command of [t_(k-1), t_k]), and consumed and regenerable energy are split exactly
+at the power's zero crossing, so ``e_consumed - e_regen == e_act`` to round-off: MODEL.md
+section 11.  The step length comes from the rows' own ``t``, so uneven realtime sampling
+integrates correctly.
 """
 
 from __future__ import annotations

@@ -1,42 +1,17 @@
 """Road profiles under the front and rear tyre (MODEL.md section 8), as functions of time.
 
 ``make_road(params)`` builds a :class:`RoadProfile` from ``params.road`` (and the wheelbase
-``a + b`` of ``params.vehicle``).  All heights in m, rates in m/s, time in s, distance in m.
+``a + b`` of ``params.vehicle``): ``sine`` (the seed road), ``bump``, ``iso8608`` (classes A..H,
+a seeded sum of sinusoids on geometric bands, faded in over ``iso_fade_length``), ``csv`` (a
+measured profile, C1 cubic Hermite between its points, held after its last) and ``flat``.  With
+``road.rear_delay`` the rear wheel meets the front wheel's road ``(a + b)/V`` later.  Heights in
+m, rates in m/s, time in s, distance in m; the road is 0 before it starts.
 
-* ``sine``: the seed road ``z(t) = A sin(2 pi f t)`` (defaults A = 0.03 m, f = 5 Hz: 0.03 sin(10 pi t)).
-* ``bump``: ``z(t) = A/2 (1 - cos(2 pi V (t - t_0)/L))`` for ``t_0 <= t <= t_0 + L/V``, else 0
-  (value and rate are continuous; the curvature jumps at both ends).
-* ``iso8608``: ISO 8608 class A..H, displacement PSD ``G_d(n) = G_d(n_0) (n/n_0)^-2``,
-  ``n_0 = 0.1`` cycles/m, synthesised as ``h(x) = sum_i sqrt(2 G_d(n_i) dn_i) cos(2 pi n_i x + psi_i)``.
-  The ``iso_n_count`` components split ``[iso_n_min, iso_n_max]`` into geometric (log-equal) bands;
-  ``n_i`` is the band's geometric centre and ``dn_i`` its width, which makes ``G_d(n_i) dn_i`` the
-  exact integral of ``G_d`` over the band for the ``n^-2`` law (and avoids the period ``1/dn`` of
-  an equally spaced synthesis).  Phases ``psi_i`` are uniform on [0, 2 pi) from
-  ``numpy.random.default_rng(iso_seed)``: the same seed gives the same road.  Driven at ``x = V t``.
-  So that the road starts level (the plant starts at static equilibrium), ``h`` is faded in over
-  the first ``iso_fade_length`` metres by ``w(x) = (1 - cos(pi x/X))/2`` (C1; 0 disables the fade).
-  :meth:`IsoRoad.height` is the raw, untapered profile.
-* ``csv``: a measured profile, two columns (time [s] or distance [m] per ``csv_abscissa``, height
-  [m]), comma, semicolon or whitespace separated, one optional header line, ``#`` comments and
-  blank lines ignored.  Between the points the height is the C1 cubic Hermite spline whose knot
-  slopes are the three-point (non-uniform) finite differences ``(h_0 s_1 + h_1 s_0)/(h_0 + h_1)``
-  of the adjacent secant slopes ``s_0, s_1`` over intervals ``h_0, h_1`` (exact for quadratics;
-  one-sided secants at the ends); the rate is that spline's exact derivative.  Before the first
-  and after the last point the height is held (rate 0).  The file should start at height 0, as the
-  plant starts on a level road.  Bad files raise :class:`ParamError` naming the file and the line.
-* ``flat``: zero.
-
-Rear wheel: with ``road.rear_delay`` it meets the front wheel's road ``tau = (a + b)/V`` later,
-``z_rr(t) = z_rf(t - tau)``; without it the same instant (``tau = 0``).
-
-Before the road starts (``t < 0``, in particular ``t < tau`` for the delayed rear wheel) the road
-is 0.  For the seed sine this makes a kink at the rear wheel at ``t = tau`` (the rate jumps from 0
-to ``2 pi f A``), so an RK4 plant loses its fourth order over that one step (MODEL.md section 3).
-
-One-sided limits: where the rate jumps (the sine's start, a CSV profile's ends), :meth:`sample`
-gives the right limit (the road ahead); :meth:`row` gives, for step k, the right limit at t_k and
-the left limit at t_(k+1), so that the plant's Hermite interpolation over [t_k, t_(k+1)] sees the
-road of that step only.
+:meth:`RoadProfile.sample` gives the right limit where the rate jumps; :meth:`RoadProfile.row`
+gives, for step k, the right limit at t_k and the left limit at t_(k+1), so that the plant's
+Hermite interpolation over [t_k, t_(k+1)] sees the road of that step only.  The formulas and the
+choices behind them are in MODEL.md sections 8 and 12; bad CSV files raise :class:`ParamError`
+naming the file and the line.
 """
 
 from __future__ import annotations
