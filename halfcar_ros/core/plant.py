@@ -38,7 +38,7 @@ STATE_NAMES: tuple[str, ...] = ("z_c", "z_c_dot", "phi", "phi_dot", "z_f", "z_f_
 #: integration diverged.  The displacements are absolute, so they follow the road's own height (a
 #: CSV road may climb hundreds of metres); 1e6 is far beyond any road and any vehicle's speeds,
 #: and an unstable RK4 step grows exponentially, so it still stops a few steps after it starts.
-#: The sum, not each component, to keep the check at one ``sum`` per step (~0.1 us).
+#: The sum, not each component, to keep the check at one ``sum`` per step (doc/performance.md).
 DIVERGENCE_BOUND = 1.0e6
 
 
@@ -500,7 +500,7 @@ class PlantRunner:
         uf = lim if uf > lim else -lim if uf < -lim else uf
         ur = lim if ur > lim else -lim if ur < -lim else ur
         x = self._step(self._x, uf, ur, r)
-        total = sum(x)  # one sum per step (~0.1 us; max/min of the components cost ~1.3 us, 14 % of a step)
+        total = sum(x)  # one sum per step: far cheaper than max/min of the components
         if not -DIVERGENCE_BOUND < total < DIVERGENCE_BOUND:  # also false for NaN
             self._diverged(x)
         self._x = x
