@@ -329,14 +329,14 @@ class GraphQos:
 #: QoS per timing mode.  Reliable and transient-local in both: lockstep must never drop, and a
 #: reader that matches late (discovery on a loaded machine takes seconds) still receives the first
 #: road rows and states.  The depth is the slack a slow reader has before it loses messages:
-#: lockstep 10000, the road's preload (ROAD_PRELOAD_ROWS) plus the slack; realtime 5000 (5 s at
-#: 1 kHz), enough for a recorder that matches a writer seconds late, and no deeper because a late
-#: reader (a restarted controller) is first sent the writer's whole history.  A depth above 5000
-#: needs halfcar_ros's DDS profile (nodes/fastdds_profiles.xml).  doc/topics.md has the reasons
-#: with their measurements.
+#: lockstep 10000, the road's preload (ROAD_PRELOAD_ROWS) plus the slack; realtime 30000 (30 s at
+#: 1 kHz), so that an observer starved for seconds (the recorder beside other work, a stalled
+#: host) still receives every message.  The realtime controller reads the states volatile, newest
+#: only (``nodes.qos.latest_only_qos``), so a restarted one is not first sent that history.  A depth
+#: above 5000 needs halfcar_ros's DDS profile (nodes/fastdds_profiles.xml).
 GRAPH_QOS: dict[str, GraphQos] = {
     "lockstep": GraphQos("keep_last", 10000, "reliable", "transient_local"),
-    "realtime": GraphQos("keep_last", 5000, "reliable", "transient_local"),
+    "realtime": GraphQos("keep_last", 30000, "reliable", "transient_local"),
 }
 
 #: lockstep: the road rows road_profile publishes before the plant starts, and the plant waits to
@@ -345,6 +345,10 @@ GRAPH_QOS: dict[str, GraphQos] = {
 #: process a DDS delivery per row while it steps (doc/performance.md).  Must leave the readers'
 #: slack: PRELOAD + LEAD + BATCH <= the lockstep depth.
 ROAD_PRELOAD_ROWS = 8000
+#: realtime: the road rows road_profile keeps published ahead of the plant's step (1 s at 1 kHz),
+#: and the preload the plant waits for before state 0: a road source starved for less than this
+#: never makes the plant hold the road.
+REALTIME_ROAD_LEAD = 1000
 
 #: Every Float64MultiArray topic of the graph, by name.
 LAYOUTS: dict[str, TopicLayout] = {layout.name: layout for layout in (ROAD, STATE, COMMAND, CONTROLLER_STATE, POWER)}

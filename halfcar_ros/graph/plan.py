@@ -18,6 +18,7 @@ from halfcar_ros.core.roads import make_road, road_coverage_warning
 from halfcar_ros.graph import stall_probe
 from halfcar_ros.graph.faults import Fault, parse_fault
 from halfcar_ros.graph.processes import executable, installed
+from halfcar_ros.nodes.local_params import GRAPH_STATE_SUBSCRIBERS
 from halfcar_ros.nodes.ros_args import RosArgs, format_override, parse_value, prevalidate
 
 #: The graph's nodes in start order (the recorder, when on, is started before them).
@@ -168,8 +169,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     if not 0 <= domain_id <= MAX_DOMAIN_ID:
         raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..{MAX_DOMAIN_ID}")
     names = (*NODES, RECORDER) if record else NODES
-    # state subscribers: controller, power_monitor (+ road_profile in realtime; in lockstep it paces on /clock)
-    own = 2 if params.sim.mode == "lockstep" else 3
+    own = GRAPH_STATE_SUBSCRIBERS
     return RunPlan(
         params=params,
         params_file=params_file,

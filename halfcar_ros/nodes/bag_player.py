@@ -67,7 +67,7 @@ from halfcar_ros.nodes.message_types import message_class
 from halfcar_ros.nodes.playback_qos import merge_profiles, to_rclpy_qos
 from halfcar_ros.nodes.reports import write_summary
 from halfcar_ros.nodes.ros_args import format_override, help_requested, parse_ros_args, prevalidate
-from halfcar_ros.nodes.runner import build_node, error_line, init_rclpy, make_executor
+from halfcar_ros.nodes.runner import build_node, error_line, init_rclpy, make_executor, spin_some
 from halfcar_ros.nodes.teardown import shutdown_quietly
 from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, encode_clock
 
@@ -229,7 +229,7 @@ class BagPlayerNode(HalfcarNode):
                     f"timed out after {self.wait_timeout:g} s waiting for {need} subscriber(s) per topic: {lacking}"
                 )
                 return False
-            executor.spin_once(timeout_sec=0.01)
+            spin_some(executor, 0.01)
         return False
 
     def play(self, executor: Any, should_stop: Callable[[], bool]) -> None:
@@ -261,7 +261,7 @@ class BagPlayerNode(HalfcarNode):
                         remaining = due - time.monotonic()
                         if remaining <= 0.0:
                             break
-                        executor.spin_once(timeout_sec=min(remaining, 0.05))
+                        spin_some(executor, min(remaining, 0.05))
                         if should_stop():
                             self._end()
                             return
@@ -269,7 +269,7 @@ class BagPlayerNode(HalfcarNode):
                 else:
                     n += 1
                     if n % SPIN_EVERY == 0:
-                        executor.spin_once(timeout_sec=0.0)
+                        spin_some(executor, 0.0)
                         if should_stop():
                             self._end()
                             return

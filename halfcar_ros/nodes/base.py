@@ -134,11 +134,10 @@ class HalfcarNode(Node):
     NODE_NAME: ClassVar[str] = "halfcar"
     #: lockstep: follow the plant's /clock (every node but the plant).
     USE_SIM_TIME_IN_LOCKSTEP: ClassVar[bool] = True
-    #: lockstep sim time from the ``t`` of the states received instead of ``/clock``
-    #: (:func:`~halfcar_ros.nodes.sim_time.sim_time_from_state`; for a node that subscribes the states).
-    SIM_TIME_FROM_STATE: ClassVar[bool] = True
-    #: realtime: busy-wait this long before each tick of the RateLoop (0: sleep only).
-    BUSY_WAIT_S: ClassVar[float] = 0.0
+    #: lockstep sim time set by the node from what it takes (the ``t`` of the states, or ``/clock``
+    #: rows it reads itself) instead of rclpy's ``/clock`` subscription
+    #: (:func:`~halfcar_ros.nodes.sim_time.sim_time_from_state`).
+    SIM_TIME_FROM_INPUTS: ClassVar[bool] = True
     #: publish this node's parameters once on ``topics.PARAMETERS_TOPIC`` (the graph's nodes).
     ANNOUNCES_PARAMETERS: ClassVar[bool] = False
 
@@ -181,7 +180,7 @@ class HalfcarNode(Node):
         self._sim_clock: Any = None
         if self.lockstep and self.USE_SIM_TIME_IN_LOCKSTEP:
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-            if self.SIM_TIME_FROM_STATE:
+            if self.SIM_TIME_FROM_INPUTS:
                 self._sim_clock = sim_time_from_state(self)
         if self.ANNOUNCES_PARAMETERS:
             self.announce_parameters()
@@ -209,10 +208,13 @@ class HalfcarNode(Node):
             Float64MultiArray, layout.name, on_message, self.qos if qos is None else qos, raw=True
         )
 
-    def polled_subscription(self, layout: TopicLayout, callback: Callable[[Any], None], values: bool = False) -> Polled:
+    def polled_subscription(
+        self, layout: TopicLayout, callback: Callable[[Any], None], values: bool = False, qos: Any = None
+    ) -> Polled:
         """Like :meth:`subscribe`, but outside the executor: :meth:`Polled.poll` hands on what has arrived."""
         handler = self._message_handler(layout, callback, values, sim_time_per_message=False)
-        return Polled(self.untaken_reader(Float64MultiArray, layout.name, self.qos), handler, self._apply_sim_time)
+        reader = self.untaken_reader(Float64MultiArray, layout.name, self.qos if qos is None else qos)
+        return Polled(reader, handler, self._apply_sim_time)
 
     def untaken_reader(self, msg_type: Any, topic: str, qos: Any) -> Subscription:
         """A raw subscription outside the executor, read with :func:`~halfcar_ros.nodes.polling.take_messages`.
@@ -274,7 +276,12 @@ class HalfcarNode(Node):
     def _apply_sim_time(self) -> None:
         """Set the sim time to the newest state a poll took, if any (see :meth:`_message_handler`)."""
         t, self._pending_sim_t = self._pending_sim_t, None
-        if t is not None and self._sim_clock is not None:
+        if t is not None:
+            self.set_sim_time(t)
+
+    def set_sim_time(self, t: float) -> None:
+        """lockstep: the node's ROS clock reads ``t`` (a node with ``SIM_TIME_FROM_INPUTS``)."""
+        if self._sim_clock is not None:
             self._sim_clock.set_ros_time_override(Time(nanoseconds=round(t * 1e9)))
 
     # -- checks and events -------------------------------------------------------------------
@@ -350,6 +357,17 @@ class HalfcarNode(Node):
         return ok
 
     # -- to be specialised -------------------------------------------------------------------
+    def wait_inputs(self) -> Sequence[Subscription]:
+        """The subscriptions the node's wait loop wakes it on (:mod:`~halfcar_ros.nodes.wait_loop`); none: timed."""
+        return ()
+
+    def wait_timeout_s(self) -> float:
+        """The longest the wait loop lets the node wait for its inputs [s]."""
+        return 0.05
+
+    def on_wake(self) -> None:
+        """Take what has arrived and act on it (the wait loop calls it after every wait)."""
+
     def tick(self) -> bool:
         """realtime: one period of the node's wall-clock loop; False: not counted (not started)."""
         return False

@@ -2,21 +2,18 @@
 
 ``ros2 run halfcar_ros controller --ros-args --params-file config/halfcar.yaml -p algorithm:=composite``
 
-Subscribes ``/halfcar/state``; publishes ``/halfcar/command`` (``t, k, u_f, u_r``: the command of
-step k, computed from state k) and ``/halfcar/controller_state`` (estimates, errors, references)
-from the core ``make_controller(params).step_values(state)`` (the state taken as a tuple of
-floats: no numpy on the path from a state to its command).  ``controller.algorithm`` selects the
-law (passive, conventional, composite); the node-local parameter ``algorithm`` is an alias that
-wins when set.
+Answers ``/halfcar/state`` k with ``/halfcar/command`` k (``t, k, u_f, u_r``, computed from state k)
+and ``/halfcar/controller_state`` k (estimates, errors, references), from the core
+``make_controller(params).step_values(state)``.  It waits on the states itself (``rcl_wait``, no
+executor dispatch) and answers as soon as one arrives:
 
-* lockstep: answers every state k < N at once (the plant waits for command k);
-* realtime: a wall-clock loop at ``sim.rate_hz`` steps the law on the newest state received since
-  the previous tick (older unprocessed states are counted as ``states_skipped``).  The state
-  subscription keeps the newest 10 states only (``latest_only_qos``): a controller (re)started
-  mid-run is not made to work through the writer's 10 s of history first.
+* lockstep: every state k < N, in order (the plant waits for command k);
+* realtime: the newest state that has arrived (older ones not yet answered are ``states_skipped``);
+  the states are read volatile, newest only (``latest_only_qos``), so a controller (re)started
+  mid-run answers the current state at once instead of the writer's history.
 
-No command is computed for the final state (k = N), as in the offline loop; the node then exits
-(code 0).
+No command is computed for the final state (k = N), as in the offline loop; the node then exits 0.
+A realtime controller also ends when the plant's state publisher has gone.
 """
 
 from __future__ import annotations
@@ -26,11 +23,17 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from rclpy.subscription import Subscription
+
 from halfcar_ros.core.controllers import make_controller
 from halfcar_ros.nodes.base import HalfcarNode
 from halfcar_ros.nodes.qos import latest_only_qos
 from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE
+
+Row = tuple[float, ...]
+#: How often the controller looks whether the plant is still there, with no state arriving [s].
+WAIT_S = 0.05
 
 
 class ControllerNode(HalfcarNode):
@@ -45,27 +48,47 @@ class ControllerNode(HalfcarNode):
         self.controller = make_controller(self.params)
         self.cmd_pub = self.publisher(COMMAND.name)
         self.cs_pub = self.publisher(CONTROLLER_STATE.name)
-        # realtime: only the newest state matters (a (re)started controller skips the old history)
-        self.sub = self.subscribe(STATE, self.on_state, qos=None if self.lockstep else latest_only_qos(), values=True)
-        self.pending: tuple[float, ...] | None = None
+        self.sub = self.polled_subscription(STATE, self.on_state, values=True, qos=self.state_qos())
+        self.pending: Row | None = None
         self.steps_done = 0
         self.states_skipped = 0
         self.compute_s = 0.0
         self.publish_s = 0.0
         self.last_k = -1
+        self.plant_seen = False
 
-    def on_state(self, row: tuple[float, ...]) -> None:
-        k = self.accept_index(STATE, row)
-        if k is None:
+    def state_qos(self) -> Any:
+        return self.qos if self.lockstep else latest_only_qos()
+
+    # -- the loop's hooks --------------------------------------------------------------------
+    def wait_inputs(self) -> Sequence[Subscription]:
+        return () if self.done else (self.sub.subscription,)
+
+    def wait_timeout_s(self) -> float:
+        return WAIT_S
+
+    def on_wake(self) -> None:
+        if self.done:
+            return
+        self.sub.poll()  # lockstep: answers each state as it is taken; realtime: keeps the newest
+        if self.pending is not None:
+            row, self.pending = self.pending, None
+            self.process(row)
+        elif not self.lockstep:
+            self.watch_plant()
+
+    # -- states ------------------------------------------------------------------------------
+    def on_state(self, row: Row) -> None:
+        if self.done or self.accept_index(STATE, row) is None:
             return
         if self.lockstep:
             self.process(row)
-        else:
-            if self.pending is not None:
-                self.states_skipped += 1
-            self.pending = row
+            return
+        if self.pending is not None:
+            self.states_skipped += 1
+        self.pending = row
 
-    def process(self, row: tuple[float, ...]) -> None:
+    def process(self, row: Row) -> None:
         k = int(row[1])
         self.last_k = k
         if k >= self.n_steps:
@@ -82,15 +105,16 @@ class ControllerNode(HalfcarNode):
         self.counters.msgs_out += 2
         self.steps_done += 1
 
-    def tick(self) -> bool:
-        if self.pending is not None:
-            row, self.pending = self.pending, None
-            self.process(row)
-        return True
+    def watch_plant(self) -> None:
+        """realtime: end once the plant's state publisher has gone (a volatile reader may miss state N)."""
+        publishers = self.sub.get_publisher_count()
+        if publishers:
+            self.plant_seen = True
+        elif self.plant_seen:
+            self.log("info", f"the plant's {STATE.name} publisher has gone after step {self.last_k}; exiting")
+            self.finish()
 
-    def tick_rate_hz(self) -> float | None:
-        return self.params.sim.rate_hz
-
+    # -- reporting ---------------------------------------------------------------------------
     def startup_text(self) -> str:
         c = self.params.controller
         return (

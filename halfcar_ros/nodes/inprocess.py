@@ -1,8 +1,8 @@
-"""The node graph in one process (one Context, one EventsExecutor), and a topic collector.
+"""The node graph in one process (one Context, one loop: :mod:`~halfcar_ros.nodes.composed`), and a topic collector.
 
 Used by the graph tests and the benchmark; no launch files.  :func:`run_inprocess` creates the
 four nodes in a fresh ``Context`` whose arguments carry the params file and ``-p`` overrides
-(exactly what ``--ros-args`` gives each process), spins them until every node is done, and
+(exactly what ``--ros-args`` gives each process), runs them until every node is done, and
 returns what a :class:`Collector` (an ordinary, deserialising subscriber: an independent reader
 of the wire format) received on every topic.
 
@@ -21,7 +21,9 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.nodes.codec import msg_to_row
+from halfcar_ros.nodes.composed import Composed
 from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+from halfcar_ros.nodes.polling import ignore_message
 from halfcar_ros.nodes.qos import qos_for
 from halfcar_ros.nodes.ros_args import format_override
 from halfcar_ros.nodes.runner import make_executor
@@ -29,7 +31,11 @@ from halfcar_ros.topics import LAYOUTS, FloatArray
 
 
 class Collector:
-    """Subscribes ``topics`` (deserialised ``Float64MultiArray``) and keeps every row, in arrival order."""
+    """Keeps every row of ``topics`` (deserialised ``Float64MultiArray``), in arrival order: :meth:`take`.
+
+    Its readers are outside the executor and deserialise into message objects (an independent
+    reader of the wire format, not the nodes' codec).
+    """
 
     def __init__(self, context: Any, mode: str, topics: Sequence[str] | None = None, name: str = "collector") -> None:
         import rclpy
@@ -38,18 +44,28 @@ class Collector:
         self.node = rclpy.create_node(name, context=context)
         self.rows: dict[str, list[FloatArray]] = {}
         self.errors: list[str] = []
+        self._subs: dict[str, Any] = {}
         qos = qos_for(mode)
         for topic in topics if topics is not None else list(LAYOUTS):
-            layout = LAYOUTS[topic]
             self.rows[topic] = []
+            self._subs[topic] = self.node.create_subscription(Float64MultiArray, topic, ignore_message, qos)
 
-            def on_msg(msg: Any, layout: Any = layout) -> None:
+    def take(self) -> int:
+        """Take every message received so far; the number taken."""
+        taken = 0
+        for topic, sub in self._subs.items():
+            layout = LAYOUTS[topic]
+            while True:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, False)
+                if got is None:
+                    break
+                taken += 1
                 try:
-                    self.rows[layout.name].append(msg_to_row(layout, msg))
+                    self.rows[topic].append(msg_to_row(layout, got[0]))
                 except ValueError as exc:
                     self.errors.append(str(exc))
-
-            self.node.create_subscription(Float64MultiArray, topic, on_msg, qos)
+        return taken
 
     def array(self, topic: str) -> FloatArray:
         rows = self.rows[topic]
@@ -113,11 +129,12 @@ def run_inprocess(
         executor = make_executor(context)
         for node in nodes:
             executor.add_node(node)
-        if collector is not None:
-            executor.add_node(collector.node)
+        composed = Composed(context, executor, nodes)
         started = time.monotonic()
         while not all(node.done for node in nodes):
-            executor.spin_once(timeout_sec=0.05)
+            composed.step()
+            if collector is not None:
+                collector.take()
             if time.monotonic() - started > timeout_s:
                 for node in nodes:
                     if not node.done:
@@ -129,9 +146,9 @@ def run_inprocess(
             drain_until = time.monotonic() + 5.0
             state = "/halfcar/state"
             while len(collector.rows[state]) < expected and time.monotonic() < drain_until:
-                executor.spin_once(timeout_sec=0.01)
-            for _ in range(20):
-                executor.spin_once(timeout_sec=0.005)
+                if not collector.take():
+                    time.sleep(0.005)
+            collector.take()
         return InprocessResult(
             topics={t: collector.array(t) for t in collector.rows} if collector is not None else {},
             summaries={node.get_name(): node.summary() for node in nodes},

@@ -39,6 +39,10 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ),
 )
 
+#: The /halfcar/state subscribers of the graph's own, which the plant waits for before step 0
+#: (controller, power_monitor); run_graph adds the recorder.
+GRAPH_STATE_SUBSCRIBERS = 2
+
 PLANT_PARAMS: tuple[ParamSpec, ...] = (
     fifo_spec("plant_simulator"),
     ParamSpec(
@@ -46,7 +50,7 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         -1,
         "",
         "number of /halfcar/state subscribers to wait for before step 0 (-1: the graph's own, i.e. "
-        "controller and power_monitor, and road_profile in realtime; run_graph adds the recorder)",
+        "controller and power_monitor; run_graph adds the recorder)",
         low=-1,
         high=1000,
     ),
@@ -67,7 +71,7 @@ RECORDER_PARAMS: tuple[ParamSpec, ...] = (
               high=60.0, low_open=True),
     ParamSpec("compression", "none", "", "MCAP chunk compression", choices=("none", "zstd", "lz4")),
     ParamSpec("discovery_period", 0.5, "s", "how often the graph is polled for new topics", low=0.01, high=60.0),
-    ParamSpec("take_period", 0.005, "s", "how often the received messages are taken and written (in order of "
+    ParamSpec("take_period", 0.01, "s", "how often the received messages are taken and written (in order of "
               "reception)", low=0.0005, high=1.0),
     ParamSpec("state_last", True, "", "subscribe /halfcar/state only once every other graph topic has a publisher "
               "(the plant starts when it sees the recorder's state subscription, so no topic is missed)"),

@@ -2,18 +2,14 @@
 
 ``ros2 run halfcar_ros power_monitor --ros-args --params-file config/halfcar.yaml``
 
-Subscribes ``/halfcar/state`` and answers every state row k with power row k
-(:data:`halfcar_ros.topics.POWER`) from the core ``PowerMonitor`` (trapezoidal integration over
-the state samples).  It is an observer whose integrals need every state sample, in order; it
-takes them in bursts: the subscription is *polled* (``polled_subscription``, outside the executor)
-every :data:`POLL_S` on a steady-clock timer, in both modes, and every state taken is answered at
-once.  A state delivered one by one cost this process an executor wake-up and a callback
-dispatch per step on a 2-core machine where the plant and the controller need the cores.  The
-slack is the QoS history (``LOCKSTEP_DEPTH`` / ``REALTIME_DEPTH`` states, seconds of plant
-progress against a 2 ms poll period); nothing waits for the power rows.  Should a state ever be
-lost in lockstep (the node was starved for longer than the history lasts), the node does not
-integrate across the gap: it ends with exit code 1 and one error line naming the missing steps.
-It exits (code 0) after the final state (k = N).
+Answers every ``/halfcar/state`` row k with power row k (:data:`halfcar_ros.topics.POWER`) from
+the core ``PowerMonitor`` (trapezoidal integration over the state samples).  An observer whose
+integrals need every state, in order, it takes them in bursts: every :data:`POLL_S` it takes what
+has arrived (a subscription outside the executor) and answers each state at once, so a burst of
+power rows goes out together.  Its slack is the QoS history (seconds of plant progress); nothing
+waits for the power rows.  Should a state ever be lost (the node starved for longer than the
+history lasts), the node does not integrate across the gap: it ends with exit code 1 and one error
+line naming the missing steps.  It exits 0 after the final state (k = N).
 """
 
 from __future__ import annotations
@@ -29,8 +25,8 @@ from halfcar_ros.nodes.reader_order import ReaderOrderGate
 from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import POWER, STATE
 
-#: Period of the steady-clock timer that polls the states [s].
-POLL_S = 0.002
+#: How often the states are taken [s].
+POLL_S = 0.01
 
 
 class PowerMonitorNode(HalfcarNode):
@@ -48,10 +44,12 @@ class PowerMonitorNode(HalfcarNode):
         self.last_row: list[float] | None = None
         self.sub: Polled | None = None  # created once the controller's reader is there (ReaderOrderGate)
         self.reader_gate = ReaderOrderGate(self, STATE.name)
-        self.poll_timer = self.steady_timer(POLL_S, self.poll)
 
-    def poll(self) -> None:
-        """Answer the states received since the last poll."""
+    def wait_timeout_s(self) -> float:
+        return POLL_S
+
+    def on_wake(self) -> None:
+        """Answer the states received since the last wake (after the controller's reader is there)."""
         if self.done:
             return
         if self.sub is None:
@@ -65,7 +63,7 @@ class PowerMonitorNode(HalfcarNode):
         if self.done:
             return
         k_value = row[1]
-        if self.lockstep and k_value.is_integer() and self.steps_done + 1 < k_value <= self.n_steps:
+        if k_value.is_integer() and self.steps_done + 1 < k_value <= self.n_steps:
             # a jump ahead: one stray message (rejected as out of order below) or lost states, if the
             # states go on from there (or it is the final one)
             if k_value == self.n_steps or (self.jumped_to is not None and k_value == self.jumped_to + 1):

@@ -33,17 +33,16 @@ def qos_for(mode: str) -> QoSProfile:
 
 
 def latest_only_qos() -> QoSProfile:
-    """RELIABLE, TRANSIENT_LOCAL, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: a realtime reader that uses the newest message.
+    """RELIABLE, VOLATILE, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: a realtime reader that uses the newest message.
 
-    The realtime controller's states: a controller (re)started mid-run is not made to work through
-    the writer's whole history first.  TRANSIENT_LOCAL still, so that a controller matching the
-    plant late receives the final state and ends.
+    The realtime controller's states: a controller (re)started mid-run is not sent the writer's
+    history (seconds of old states) but the states from its match on.
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=LATEST_ONLY_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        durability=DurabilityPolicy.VOLATILE,
     )
 
 

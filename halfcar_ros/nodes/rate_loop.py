@@ -132,25 +132,38 @@ class LoopStats:
         }
 
 
-class RateLoop:
-    """A precise wall-clock loop at ``rate_hz`` that services an executor while it waits.
+#: How often a node's loop gives the executor a turn (parameter services) [s]: ``spin_once(0)``
+#: costs tens of microseconds even with nothing to do, more than a 1 kHz tick can spare.
+SERVICE_PERIOD_S = 0.01
+#: The earliest a RateLoop wakes before a tick [s] (its estimate of the wake-up latency, at most this).
+MAX_LEAD_S = 0.0002
+#: Weight of the newest wake-up in the latency estimate.
+LEAD_GAIN = 0.05
 
-    rclpy timers at 1 kHz jitter by several hundred microseconds (the executor's wait, Python
-    callback dispatch, timer slack).  This loop keeps an absolute schedule ``t0 + i h`` on
-    ``time.perf_counter``: until ``busy_s`` before each tick it handles incoming messages with
-    ``executor.spin_once(timeout)``; the last ``busy_s`` it busy-waits; then it calls ``tick()``.
-    Timer slack is set to 1 ns and the garbage collector is frozen at the start (its collections
-    and pauses are counted in the summary).
+
+class RateLoop:
+    """A precise wall-clock loop at ``rate_hz``: it sleeps to each tick, on an absolute schedule.
+
+    rclpy timers at 1 kHz jitter by hundreds of microseconds (the executor's wait, callback
+    dispatch, timer slack).  This loop keeps the schedule ``t0 + i h`` on ``time.perf_counter``
+    itself: before each tick it sleeps (``clock_nanosleep``) until ``lead`` before the tick is
+    due, then waits out the rest on the clock.  ``lead`` is a running estimate of how late a
+    sleep wakes up (at most :data:`MAX_LEAD_S`), so the loop starts on time without spinning
+    through the period.  Between ticks, at most every :data:`SERVICE_PERIOD_S` and only when the
+    next tick is not near, the executor handles what is pending (parameter services); the node
+    takes its inputs itself, in ``tick()``.  Timer slack is set to 1 ns and the garbage collector
+    is frozen at the start (its collections and pauses are counted in the summary).
 
     Tick i is *late* by ``start_i - (t0 + i h)``; its deadline is the start of the next period, so a
     tick whose work ends after ``t0 + (i + 1) h`` is a deadline miss.  A late loop does not skip
     ticks (simulated time must keep pace with wall time): it runs them back to back, each a miss.
     """
 
-    def __init__(self, rate_hz: float, busy_s: float = 0.0003, capacity: int = 1_000_000) -> None:
+    def __init__(self, rate_hz: float, capacity: int = 1_000_000) -> None:
         self.period = 1.0 / rate_hz
-        self.busy_s = min(busy_s, self.period / 2)
         self.stats = LoopStats(capacity)
+        #: the current head start of a wake-up before its tick [s]
+        self.lead = 0.0
 
     def run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
         set_timer_slack()
@@ -163,22 +176,32 @@ class RateLoop:
             with contextlib.suppress(ValueError):
                 gc.callbacks.remove(self.stats.on_gc)
 
+    def sleep_until(self, due: float) -> None:
+        """Sleep until ``lead`` before ``due``, then wait on the clock until ``due``; update ``lead``."""
+        perf = time.perf_counter
+        target = due - self.lead
+        remaining = target - perf()
+        if remaining > 0.0:
+            time.sleep(remaining)
+            woke = perf()
+            latency = min(max(woke - target, 0.0), MAX_LEAD_S)
+            self.lead += LEAD_GAIN * (latency - self.lead)
+        while perf() < due:
+            pass
+
     def _run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
         period = self.period
-        t0 = time.perf_counter() + period
-        i = 0
         perf = time.perf_counter
+        t0 = perf() + period
+        serviced = perf()
+        i = 0
         while not should_stop():
             due = t0 + i * period
-            while True:
-                remaining = due - perf() - self.busy_s
-                if remaining <= 0.0:
-                    break
-                executor.spin_once(timeout_sec=remaining)
-                if should_stop():
-                    return
-            while perf() < due:
-                pass
+            now = perf()
+            if now - serviced >= SERVICE_PERIOD_S and due - now > period / 2:
+                executor.spin_once(timeout_sec=0.0)
+                serviced = now
+            self.sleep_until(due)
             start = perf()
             counted = tick()
             end = perf()

@@ -46,6 +46,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from halfcar_ros.bag.continuity import StepContinuity
 from halfcar_ros.bag.metadata import Duration as QosDuration
 from halfcar_ros.bag.metadata import QosProfile, run_custom_data
 from halfcar_ros.bag.writer import BagError, BagWriter
@@ -57,6 +58,7 @@ from halfcar_ros.nodes.qos import latched_qos, qos_for
 from halfcar_ros.nodes.reader_order import FIRST_READERS, ReaderOrderGate
 from halfcar_ros.nodes.reports import RECORDING
 from halfcar_ros.nodes.runner import run_node
+from halfcar_ros.nodes.wait_loop import Every
 from halfcar_ros.topics import (
     CLOCK_TOPIC,
     CLOCK_TYPE,
@@ -67,6 +69,8 @@ from halfcar_ros.topics import (
     STRING_TYPE,
 )
 
+#: How often the pending topics' gates are looked at [s].
+GATE_PERIOD_S = 0.02
 DEFAULT_PREFIX = "/halfcar/"
 #: Types of the graph's own topics, known before any publisher appears.
 KNOWN_TYPES: dict[str, str] = {**dict.fromkeys(LAYOUTS, FLOAT64_MULTI_ARRAY), CLOCK_TOPIC: CLOCK_TYPE}
@@ -155,15 +159,30 @@ class RecorderNode(HalfcarNode):
             # at start, transient local: each node's one message, however late this recorder matches it
             # one sample per writer; the reader keeps many: several nodes' samples can arrive between two takes
             self._subscribe(PARAMETERS_TOPIC, STRING_TYPE, latched_qos(depth=100))
+        self.continuity = StepContinuity()
         self.discover()
-        self._gate_timer: Any = None
         self._gate_started = time.monotonic()
-        if self._pending:
-            self._gate_timer = self.create_timer(0.02, self.open_gates)
-        self._poll_timer = self.create_timer(min(0.25, self.flush_interval / 2), self.poll)
-        self._take_timer = self.steady_timer(float(local.get("take_period", 0.005)), self.take_all)
-        self._discovery_timer = self.create_timer(float(local.get("discovery_period", 0.5)), self.discover)
+        self._gates = Every(GATE_PERIOD_S)
+        self._flushes = Every(min(0.25, self.flush_interval / 2))
+        self._takes = Every(float(local.get("take_period", 0.01)))
+        self._discoveries = Every(float(local.get("discovery_period", 0.5)))
         self.status(RECORDING, bag=str(self.output))
+
+    # -- the loop's hooks --------------------------------------------------------------------
+    def wait_timeout_s(self) -> float:
+        return min(self._takes.period_s, GATE_PERIOD_S if self._pending else 1.0)
+
+    def on_wake(self) -> None:
+        """The recorder's periodic work: open gates, take and write, flush, discover new topics."""
+        now = time.monotonic()
+        if self._pending and self._gates.due(now):
+            self.open_gates()
+        if self._takes.due(now):
+            self.take_all()
+        if self._flushes.due(now):
+            self.poll()
+        if self._discoveries.due(now):
+            self.discover()
 
     # -- topics ------------------------------------------------------------------------------
     def unmatched_topics(self) -> list[str]:
@@ -194,7 +213,7 @@ class RecorderNode(HalfcarNode):
           anything is published.  Without it a short run could end before discovery had matched,
           say, power_monitor's writer to the recorder: the bag had no /halfcar/power at all.
         """
-        if self.bag is None or self._gate_timer is None:
+        if self.bag is None or not self._pending:
             return
         for topic, gate in list(self._pending.items()):
             if topic != STATE.name and gate is not None and gate.ready():
@@ -203,9 +222,6 @@ class RecorderNode(HalfcarNode):
                 if gate.timed_out:
                     self.log("warning", gate.waited_text())
         if STATE.name not in self._pending:
-            if not self._pending:
-                self._gate_timer.cancel()
-                self._gate_timer = None
             return
         waited = time.monotonic() - self._gate_started
         state_gate = self._pending[STATE.name]
@@ -216,8 +232,6 @@ class RecorderNode(HalfcarNode):
         if len(self._pending) > 1:
             return  # the other gates open (or time out) first
         del self._pending[STATE.name]
-        self._gate_timer.cancel()
-        self._gate_timer = None
         if state_gate is not None and not readers_first:
             missing = " / ".join(state_gate.missing())
             self.log("warning", f"{STATE.name}: no {missing} after {waited:.1f} s; subscribing anyway")
@@ -293,11 +307,13 @@ class RecorderNode(HalfcarNode):
         batch.sort(key=_stamp_of)  # stable: a topic's messages keep their order
         bag = self.bag
         counts = self.counts
+        continuity = self.continuity
         for stamp, topic, blob in batch:
             if topic not in self._added:
                 self._add_topic(topic)
             bag.write(topic, stamp, blob)
             counts[topic] += 1
+            continuity.see(topic, blob)
         self.counters.msgs_in += len(batch)
         return len(batch)
 
@@ -360,6 +376,8 @@ class RecorderNode(HalfcarNode):
         out["bag"] = str(self.output)
         out["messages_by_topic"] = dict(self.counts)
         out["messages_recorded"] = sum(self.counts.values())
+        # steps missing from the every-step topics (states, road, power), with when
+        out["step_gaps"] = self.continuity.report()
         return out
 
     def summary_keys(self) -> tuple[str, ...]:

@@ -4,30 +4,20 @@
 
 The road (seed sine, bump, ISO 8608 class, CSV, flat; ``road.*`` parameters) is the core's
 ``make_road(params)``; row k (:data:`halfcar_ros.topics.ROAD`) holds the road under both tyres at
-t_k and t_(k+1).  The node stays :data:`LEAD` rows ahead of the plant (the plant needs row k before
-it can publish state k):
+t_k and t_(k+1).  A road is known in advance, so the node sends it ahead, in bursts, paced by the
+plant's ``/clock`` (which it reads itself, every :data:`POLL_S`; no per-step message):
 
-* lockstep: once a road reader has matched (the plant's; one matching later, e.g. the recorder,
-  gets the rows from the writer's history), the preload: rows 0 ..
-  :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` - 1 (all of a run of up to 8 s at 1 kHz; the plant
-  waits for them before it starts, so none of them is sent while it steps).  Then, whenever fewer
-  than LEAD rows are left ahead of the plant's step, the next :data:`BATCH` rows: one burst every
-  BATCH steps instead of one publish per step (TRANSIENT_LOCAL QoS: a reader that matches later,
-  e.g. a restarted recorder, still gets the last rows).  The plant's step is the node's own ROS
-  clock (``use_sim_time``: the plant's ``/clock``, published every ``clock_publish_every`` steps
-  and while the plant waits for a row), read every :data:`POLL_S` on a steady-clock timer.  The
-  node subscribes no per-step
-  topic in lockstep: a ``/halfcar/state`` subscription cost this process a DDS delivery per step
-  (~100 us of CPU per step measured across processes) and the plant's send one reader more.  It
-  stays, every row out, until the plant's final step (its ``/clock`` at t_N) or until the plant has
-  gone, so that a reader matching late still gets the rows; then it exits (code 0) once every row
-  is acknowledged.
-* realtime: on a wall-clock loop at ``min(sim.rate_hz, 100)`` Hz it publishes every row up to
-  (latest state k) + LEAD (it starts once the plant's subscription has matched); the states are
-  *polled* (``polled_subscription``: outside the executor, taken at each tick: the node only needs
-  the newest step index).  The plant holds the road if a row is ever missing (counted,
-  ``road_holds``).  It exits (code 0) when it has seen the final state (k = N): the plant waits for
-  its state subscription before it starts, so it must not leave early.
+* once a road reader has matched (the plant's; a later one, e.g. the recorder, gets the rows from
+  the writer's history), the preload: rows 0 .. :data:`~halfcar_ros.topics.ROAD_PRELOAD_ROWS` - 1
+  in lockstep (all of a run of up to 8 s at 1 kHz), 0 .. :data:`~halfcar_ros.topics.REALTIME_ROAD_LEAD`
+  - 1 in realtime; the plant waits for them before it starts;
+* then, whenever fewer than the lead (lockstep :data:`LEAD`, realtime ``REALTIME_ROAD_LEAD``) rows
+  are left ahead of the plant's step, the next :data:`BATCH` rows at once.
+
+In realtime the lead is a second of road: a road_profile starved for less than that never makes
+the plant hold the road.  The node stays, every row out, until the plant's final step (its
+``/clock`` at t_N) or until the plant has gone, so a reader matching late still gets the rows;
+then it exits 0 once every row is acknowledged.
 """
 
 from __future__ import annotations
@@ -37,30 +27,29 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from rosgraph_msgs.msg import Clock
+
 from halfcar_ros.core.roads import make_road, road_coverage_warning
 from halfcar_ros.nodes.base import HalfcarNode
-from halfcar_ros.nodes.polling import Polled
-from halfcar_ros.nodes.reader_order import ReaderOrderGate
+from halfcar_ros.nodes.polling import take_messages
 from halfcar_ros.nodes.runner import run_node
-from halfcar_ros.topics import CLOCK_TOPIC, ROAD, ROAD_PRELOAD_ROWS, STATE, FloatArray
+from halfcar_ros.topics import CLOCK_TOPIC, REALTIME_ROAD_LEAD, ROAD, ROAD_PRELOAD_ROWS, decode_clock
 
-#: Rows published ahead of the plant's step (well below the QoS depth).
+#: lockstep: rows kept published ahead of the plant's step (well below the QoS depth).
 LEAD = 100
-#: lockstep: rows published per burst (at most LEAD + BATCH rows ahead).
+#: Rows published per burst.
 BATCH = 100
-#: lockstep: period of the steady-clock timer that reads the plant's step from the ROS clock [s].
-POLL_S = 0.002
-#: lockstep: the same once every row is out (only the end of the run is left to notice) [s].
+#: How often the plant's step is read from its /clock [s].
+POLL_S = 0.005
+#: The same once every row is out (only the end of the run is left to notice) [s].
 POLL_DONE_S = 0.05
 
 
 class RoadProfileNode(HalfcarNode):
-    """Publishes the ROAD rows of the run, :data:`LEAD` steps ahead of the plant."""
+    """Publishes the ROAD rows of the run, a lead of rows ahead of the plant."""
 
     NODE_NAME = "road_profile"
     ANNOUNCES_PARAMETERS = True
-    #: lockstep: the ROS clock follows the plant's /clock (rclpy's TimeSource), not the states
-    SIM_TIME_FROM_STATE = False
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -69,59 +58,58 @@ class RoadProfileNode(HalfcarNode):
         if self.coverage_warning is not None:
             self.log("warning", self.coverage_warning)
         self.pub = self.publisher(ROAD.name)
+        self.clock_sub = self.untaken_reader(Clock, CLOCK_TOPIC, self.qos)
+        self.lead = LEAD if self.lockstep else REALTIME_ROAD_LEAD
+        self.preload = min(self.n_steps + 1, ROAD_PRELOAD_ROWS if self.lockstep else REALTIME_ROAD_LEAD)
         self.next_k = 0
-        self.latest_state_k = -1
-        # realtime: the states are subscribed once the controller's reader is there (ReaderOrderGate)
-        self.sub: Polled | None = None
-        self.reader_gate = None if self.lockstep else ReaderOrderGate(self, STATE.name)
-        if self.lockstep:
-            self.preload = min(self.n_steps + 1, ROAD_PRELOAD_ROWS)
-            self.plant_seen = False
-            self.usage.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
-            self.poll_timer: Any = None
-            self.poll_every(POLL_S)
+        self.plant_k = -1
+        self.plant_seen = False
+        self.poll_s = POLL_S
+        self.usage.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
 
-    def poll_every(self, period_s: float) -> None:
-        """lockstep: run :meth:`poll` every ``period_s`` on a steady clock (replacing the timer before)."""
-        if self.poll_timer is not None:
-            self.poll_timer.cancel()
-        self.poll_period = period_s
-        self.poll_timer = self.steady_timer(period_s, self.poll)
+    def wait_timeout_s(self) -> float:
+        return self.poll_s
 
-    def poll(self) -> None:
-        """lockstep: publish the next burst when fewer than LEAD rows are left ahead of the plant's step."""
+    def on_wake(self) -> None:
+        """Publish the next burst when fewer than the lead are left ahead of the plant's step."""
         if self.done:
             return
+        self.read_clock()
         if self.next_k == 0:
             if self.pub.publisher.get_subscription_count() < 1:
-                return  # sent live to a matched reader, not as a late joiner's repair of 8000 rows
+                return  # sent live to a matched reader, not as a late joiner's repair of the preload
             self.publish_until(self.preload - 1)
-        k = round(self.get_clock().now().nanoseconds * 1e-9 / self.h)
-        if k > self.latest_state_k:
-            self.latest_state_k = k
-        if self.next_k <= self.latest_state_k + LEAD:
-            self.publish_until(self.latest_state_k + LEAD + BATCH - 1)
+        if self.next_k <= self.plant_k + self.lead:
+            self.publish_until(self.plant_k + self.lead + BATCH - 1)
         if self.next_k > self.n_steps:
             self.wait_for_the_end()
 
+    def read_clock(self) -> None:
+        """The plant's step from the newest ``/clock`` taken (and, in lockstep, this node's sim time)."""
+        newest: float | None = None
+        for blob, _info in take_messages(self.clock_sub):
+            self.counters.msgs_in += 1
+            newest = decode_clock(blob)
+        if newest is not None:
+            self.plant_k = max(self.plant_k, round(newest / self.h))
+            self.set_sim_time(newest)
+
     def wait_for_the_end(self) -> None:
-        """lockstep, every row out: stay until the plant's final step, or until the plant has gone.
+        """Every row out: stay until the plant's final step, or until the plant has gone.
 
         The writer keeps the rows (TRANSIENT_LOCAL) for a reader that matches late (a recorder
-        started late, or restarted); gone, it would take them with it.  Polled every
-        :data:`POLL_DONE_S` from here on.
+        started late, or restarted); gone, it would take them with it.
         """
         plant_clocks = self.count_publishers(CLOCK_TOPIC)
         if plant_clocks >= 1 and not self.plant_seen:
             self.plant_seen = True
             self.log("info", f"every row is out; staying until the plant's final step (its {CLOCK_TOPIC} is here)")
-        if self.latest_state_k >= self.n_steps:
+        if self.plant_k >= self.n_steps:
             self.finish()  # and (flush) the plant acknowledges every row before the node exits
         elif self.plant_seen and plant_clocks == 0:
-            self.log("info", f"the plant's {CLOCK_TOPIC} is gone at step {self.latest_state_k}; exiting")
+            self.log("info", f"the plant's {CLOCK_TOPIC} is gone at step {max(self.plant_k, 0)}; exiting")
             self.finish()
-        elif self.poll_period != POLL_DONE_S:
-            self.poll_every(POLL_DONE_S)
+        self.poll_s = POLL_DONE_S
 
     def publish_until(self, k_max: int) -> None:
         """Publish every row not yet published up to ``min(k_max, N)``."""
@@ -131,43 +119,19 @@ class RoadProfileNode(HalfcarNode):
             self.counters.msgs_out += 1
             self.next_k += 1
 
-    def on_state(self, row: FloatArray) -> None:
-        """realtime: note the plant's step; the run ends with the final state (k = N)."""
-        k = self.accept_index(STATE, row)
-        if k is not None:
-            self.latest_state_k = k
-            if k >= self.n_steps:
-                self.finish()
-
-    def tick(self) -> bool:
-        if self.sub is None and self.reader_gate is not None and self.reader_gate.ready():
-            self.sub = self.polled_subscription(STATE, self.on_state)
-            self.log("warning" if self.reader_gate.timed_out else "info", self.reader_gate.waited_text())
-        if self.sub is not None:
-            self.sub.poll()
-        if self.done:
-            return True
-        if self.next_k == 0 and self.pub.publisher.get_subscription_count() < 1:
-            return False  # realtime: nobody to send the first rows to yet
-        self.publish_until(self.latest_state_k + LEAD)
-        return True
-
-    def tick_rate_hz(self) -> float | None:
-        return min(self.params.sim.rate_hz, 100.0)
-
     def startup_text(self) -> str:
         r = self.params.road
         return (
             super().startup_text()
-            + f"; road {r.type}, speed {r.speed:g} m/s, rear delay {'on' if r.rear_delay else 'off'}, lead {LEAD} rows"
-            + (f", preload {self.preload} rows" if self.lockstep else "")
+            + f"; road {r.type}, speed {r.speed:g} m/s, rear delay {'on' if r.rear_delay else 'off'}, "
+            f"preload {self.preload} rows, lead {self.lead} rows"
         )
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = super().summary()
         out["rows_published"] = self.next_k
-        # the newest plant step seen (lockstep: from /clock); 0, as every node says, before any
-        out["steps_done"] = max(self.latest_state_k, 0)
+        # the newest plant step seen (from /clock); 0, as every node says, before any
+        out["steps_done"] = max(self.plant_k, 0)
         return out
 
 

@@ -33,6 +33,7 @@ from halfcar_ros.nodes.reports import write_summary
 from halfcar_ros.nodes.ros_args import RosArgs, help_requested, parse_ros_args, prevalidate
 from halfcar_ros.nodes.scheduling import drop_realtime_priority, fifo_priority, take_fifo
 from halfcar_ros.nodes.teardown import shutdown_quietly
+from halfcar_ros.nodes.wait_loop import run_wait_loop
 
 
 class StopFlag:
@@ -102,17 +103,28 @@ def spin_events(executor: Executor, should_stop: Callable[[], bool], timeout_s: 
         executor.spin_once(timeout_sec=timeout_s)
 
 
-def spin_until(executor: Executor, condition: Callable[[], bool], timeout_s: float) -> bool:
-    """Handle events (``spin_once``, 10 ms at most each) until ``condition()`` or ``timeout_s`` [s] have passed.
+def spin_some(executor: Executor, timeout_s: float = 0.002) -> None:
+    """One event of the executor (waiting at most ``timeout_s``), then every halfcar node's turn to take its inputs.
 
-    Returns ``condition()``'s last value: for waits in tests and tools that must neither hang nor
-    sleep longer than needed.
+    For tests and tools that drive nodes of one process by hand; a node's own run is
+    :func:`run_loop`'s.
+    """
+    executor.spin_once(timeout_sec=timeout_s)
+    for node in executor.get_nodes():
+        if isinstance(node, HalfcarNode) and not node.done:
+            node.on_wake()
+
+
+def spin_until(executor: Executor, condition: Callable[[], bool], timeout_s: float) -> bool:
+    """:func:`spin_some` until ``condition()`` or ``timeout_s`` [s] have passed; ``condition()``'s last value.
+
+    For waits in tests and tools that must neither hang nor sleep longer than needed.
     """
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if condition():
             return True
-        executor.spin_once(timeout_sec=0.01)
+        spin_some(executor)
     return bool(condition())
 
 
@@ -123,16 +135,16 @@ def requested_priority(node_name: str, local: dict[str, object], mode: str) -> i
     return fifo_priority(node_name, int(value) if isinstance(value, (int, float)) else 0, mode)
 
 
-def run_loop(node: HalfcarNode, executor: Executor, stop: StopFlag) -> None:
-    """The node's run: its realtime rate loop, or events until it is done; a signal finishes it."""
+def run_loop(node: HalfcarNode, executor: Executor, context: Context, stop: StopFlag) -> None:
+    """The node's run: its realtime rate loop, or its wait loop, until it is done; a signal finishes it."""
     rate = node.tick_rate_hz()
     if node.mode == "realtime" and rate is not None:
-        loop = RateLoop(rate, busy_s=node.BUSY_WAIT_S, capacity=int(node.params.sim.duration * rate) + 10)
+        loop = RateLoop(rate, capacity=int(node.params.sim.duration * rate) + 10)
         node.rate_loop = loop
         loop.run(executor, node.tick, lambda: stop.set or node.done)
         node.counters.deadline_misses = loop.stats.deadline_misses
     else:
-        spin_events(executor, lambda: stop.set or node.done)
+        run_wait_loop(executor, context, [node], lambda: stop.set or node.done)
     if stop.set and not node.done:
         node.extra["stopped_by_signal"] = True
         node.finish()
@@ -190,7 +202,7 @@ def run_node(
         dds_warning = profile_limit_warning(use_halfcar_dds_profile(), max(LOCKSTEP_DEPTH, REALTIME_DEPTH))
         if dds_warning:
             node.log("warning", dds_warning)
-        run_loop(node, executor, stop)
+        run_loop(node, executor, context, stop)
         if priority:
             drop_realtime_priority()  # the run is over: the end and the teardown need no SCHED_FIFO
         report_end(node)

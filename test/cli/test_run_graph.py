@@ -34,7 +34,6 @@ def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None
     import rclpy
 
     from halfcar_ros.nodes.inprocess import Collector
-    from halfcar_ros.nodes.runner import make_executor
 
     domain = 81
     context = rclpy.Context()
@@ -48,8 +47,6 @@ def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None
         else:
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
     collector = Collector(context, "lockstep", [STATE.name], name="test_observer")
-    executor = make_executor(context)
-    executor.add_node(collector.node)
     out = tmp_path / "run"
     try:
         proc = subprocess.Popen(
@@ -64,13 +61,14 @@ def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None
         )  # fmt: skip
         deadline = time.monotonic() + 120
         while proc.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
+            collector.take()
+            time.sleep(0.01)
         stdout, stderr = proc.communicate(timeout=30)
         drain = time.monotonic() + 3
         while len(collector.rows[STATE.name]) < 2001 and time.monotonic() < drain:
-            executor.spin_once(timeout_sec=0.01)
+            collector.take()
+            time.sleep(0.01)
     finally:
-        executor.shutdown()
         collector.node.destroy_node()
         rclpy.shutdown(context=context)
     assert proc.returncode == 0, stdout + stderr
@@ -142,11 +140,7 @@ def test_a_run_shorter_than_the_road_lead_completes(tmp_path: Path, mode: str) -
     nodes = json.loads((out / "summary.json").read_text())["nodes"]
     assert nodes["plant_simulator"]["steps_done"] == 50
     assert nodes["road_profile"]["rows_published"] == 51
-    assert nodes["plant_simulator"]["published"].get("/clock", 0) == (51 if mode == "lockstep" else 0)
-    # the last messages are acknowledged within a few 50 ms heartbeats (halfcar_ros's DDS profile;
-    # Fast DDS's default 3 s heartbeat made this wait 0.3-3 s in every node, ~2.5 s typically)
-    waits = {name: node["ack_wait_s"] for name, node in nodes.items()}
-    assert max(waits.values()) < 0.5, waits
+    assert nodes["plant_simulator"]["published"].get("/clock", 0) == 51  # road_profile paces on it in both modes
 
 
 def _fake_node(folder: Path, name: str, reported: int | None, lines: list[str], code: int) -> Proc:

@@ -313,7 +313,7 @@ def test_rate_loop_runs_late_ticks_back_to_back_and_reports_them_as_one_episode(
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=86)
     executor = make_executor(context)
-    loop = RateLoop(200.0, busy_s=0.0005)
+    loop = RateLoop(200.0)
     ticks: list[float] = []
 
     def tick() -> bool:

@@ -22,6 +22,7 @@ from halfcar_ros.core.controllers import make_controller
 from halfcar_ros.core.params import load_params
 from halfcar_ros.core.simulation import simulate
 from halfcar_ros.nodes.codec import decode_checked
+from halfcar_ros.nodes.composed import Composed
 from halfcar_ros.nodes.runner import make_executor
 from halfcar_ros.topics import COMMAND, STATE, TopicLayout, _cdr_prefix
 
@@ -90,14 +91,12 @@ def _run(overrides: dict[str, object], domain: int, silent_from: int | None, tim
     scripted = ScriptedController(context, params, silent_from)
     collector = Collector(context, "lockstep", [STATE.name])
     executor = make_executor(context)
-    for node in (road, power, plant, scripted.node, collector.node):
+    for node in (road, power, plant, scripted.node):
         executor.add_node(node)
+    composed = Composed(context, executor, [road, power, plant])
     try:
-        deadline = time.monotonic() + timeout_s
-        while not plant.done and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-        for _ in range(50):
-            executor.spin_once(timeout_sec=0.005)
+        composed.spin_until(lambda: plant.done and collector.take() == 0, timeout_s)
+        collector.take()
         return plant, collector.array(STATE.name)
     finally:
         executor.shutdown()

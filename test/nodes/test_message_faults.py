@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import os
 import struct
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,8 @@ rclpy = pytest.importorskip("rclpy")
 from halfcar_ros.core.params import load_params  # noqa: E402
 from halfcar_ros.core.roads import make_road  # noqa: E402
 from halfcar_ros.core.simulation import simulate  # noqa: E402
+from halfcar_ros.nodes.base import HalfcarNode  # noqa: E402
+from halfcar_ros.nodes.composed import Composed  # noqa: E402
 from halfcar_ros.nodes.parameters import flat_overrides  # noqa: E402
 from halfcar_ros.nodes.qos import qos_for  # noqa: E402
 from halfcar_ros.nodes.runner import make_executor  # noqa: E402
@@ -75,6 +76,7 @@ class Harness:
         rclpy.init(context=self.context, domain_id=domain)
         self.nodes: list[Any] = []
         self.executor = make_executor(self.context)
+        self.composed = Composed(self.context, self.executor, [])
         self.test = rclpy.create_node("fault_injector", context=self.context)
         self.add(self.test)
         self.qos = qos_for(mode)
@@ -87,6 +89,8 @@ class Harness:
     def add(self, node: Any) -> Any:
         self.nodes.append(node)
         self.executor.add_node(node)
+        if isinstance(node, HalfcarNode):
+            self.composed.nodes.append(node)
         return node
 
     def publisher(self, topic: str) -> Any:
@@ -105,10 +109,10 @@ class Harness:
         return rows
 
     def spin_until(self, condition: Callable[[], bool], timeout_s: float = 10.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not condition():
-            assert time.monotonic() < deadline, "timed out waiting for the graph"
-            self.executor.spin_once(timeout_sec=0.005)
+        assert self.composed.spin_until(condition, timeout_s), "timed out waiting for the graph"
+
+    def step(self) -> None:
+        self.composed.step(timeout_s=0.005, service_every_s=0.0)
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -169,7 +173,7 @@ def test_realtime_plant_rejects_bad_commands_and_road_rows_and_never_integrates_
         h.spin_until(lambda: plant.road_sub.poll() >= 0 and plant.counters.msgs_in >= sent)
 
         good_u: set[tuple[float, float]] = {(0.0, 0.0)}
-        assert not plant.tick() and plant.started and not states  # the start: state 0 comes in the next tick
+        assert not plant.tick() and plant.gate.started and not states  # the start: state 0 comes in the next tick
         for k in range(n + 1):
             assert plant.tick()
             h.spin_until(lambda k=k: len(states) >= k + 1)
@@ -197,11 +201,12 @@ def test_realtime_plant_rejects_bad_commands_and_road_rows_and_never_integrates_
             for blob in blobs:
                 cmd_pub.publish(blob)
             sent += len(blobs)
-            h.spin_until(lambda sent=sent: plant.counters.msgs_in >= sent)
+            # the plant takes its commands at each tick: take them here as its next tick would
+            h.spin_until(lambda sent=sent: plant.command_sub.poll() >= 0 and plant.counters.msgs_in >= sent)
         assert plant.done
         h.spin_until(lambda: len(h.status) >= 9 and any(e["event"] == "rejected" for e in h.status), 5.0)
         for _ in range(20):
-            h.executor.spin_once(timeout_sec=0.005)
+            h.step()
         summary = plant.summary()
         text = plant.summary_text()
     finally:
@@ -282,7 +287,7 @@ def test_lockstep_controller_and_power_monitor_reject_bad_states() -> None:
             lambda: len(_rejections(h.status, "controller")) >= 5 and len(_rejections(h.status, "power_monitor")) >= 5
         )
         for _ in range(20):
-            h.executor.spin_once(timeout_sec=0.005)
+            h.step()
         ctrl_summary, power_summary = ctrl.summary(), power.summary()
     finally:
         h.close()

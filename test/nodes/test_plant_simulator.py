@@ -32,8 +32,7 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
     import rclpy
 
     from halfcar_ros.nodes.inprocess import Collector
-    from halfcar_ros.nodes.plant_simulator import ROAD_PRELOAD_WAIT_S
-    from halfcar_ros.nodes.runner import make_executor
+    from halfcar_ros.nodes.plant_startup import ROAD_PRELOAD_WAIT_S
 
     lib = package_lib_dir()
     bag = tmp_path / "offline"
@@ -59,19 +58,18 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
     rclpy.init(context=context, domain_id=DOMAIN)
     os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
     collector = Collector(context, "lockstep", [STATE.name], name="test_observer")
-    executor = make_executor(context)
-    executor.add_node(collector.node)
     procs = start_nodes(commands, env)
     try:
         deadline = time.monotonic() + 120
         while procs["plant_simulator"].poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
+            collector.take()
+            time.sleep(0.01)
         drain = time.monotonic() + 5
         while len(collector.rows[STATE.name]) < 3001 and time.monotonic() < drain:
-            executor.spin_once(timeout_sec=0.01)
+            collector.take()
+            time.sleep(0.01)
         codes = {name: proc.wait(timeout=30) for name, proc in procs.items()}
     finally:
-        executor.shutdown()
         collector.node.destroy_node()
         rclpy.shutdown(context=context)
     plant_log = (tmp_path / "plant_simulator.log").read_text()

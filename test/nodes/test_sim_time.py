@@ -23,7 +23,7 @@ from halfcar_ros.core.params import load_params  # noqa: E402
 from halfcar_ros.core.simulation import simulate  # noqa: E402
 from halfcar_ros.nodes.parameters import flat_overrides  # noqa: E402
 from halfcar_ros.nodes.qos import qos_for  # noqa: E402
-from halfcar_ros.nodes.runner import make_executor  # noqa: E402
+from halfcar_ros.nodes.runner import make_executor, spin_some  # noqa: E402
 from halfcar_ros.topics import STATE  # noqa: E402
 
 CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml")
@@ -59,7 +59,7 @@ def test_lockstep_nodes_clock_follows_state_time_without_clock_subscription() ->
         deadline = time.monotonic() + 10.0
         while pub.get_subscription_count() < 2 or clock_pub.get_subscription_count() < 1:
             assert time.monotonic() < deadline, "the nodes did not subscribe"
-            executor.spin_once(timeout_sec=0.01)
+            spin_some(executor, 0.01)
         road, followers = nodes[0], nodes[1:3]
         for node in nodes[:3]:
             assert node.get_parameter("use_sim_time").value is True
@@ -78,13 +78,13 @@ def test_lockstep_nodes_clock_follows_state_time_without_clock_subscription() ->
             deadline = time.monotonic() + 10.0
             while not all(node.get_clock().now().nanoseconds == round(states[k, 0] * 1e9) for node in followers):
                 assert time.monotonic() < deadline, f"clocks did not reach t_{k}"
-                executor.spin_once(timeout_sec=0.01)
+                spin_some(executor, 0.01)
         assert road.get_clock().now().nanoseconds == 0  # no /clock yet: the states do not move its clock
         clock_pub.publish(encode_clock(float(states[2, 0])))
         deadline = time.monotonic() + 10.0
         while road.get_clock().now().nanoseconds != round(states[2, 0] * 1e9):
             assert time.monotonic() < deadline, "road_profile's clock did not follow /clock"
-            executor.spin_once(timeout_sec=0.01)
+            spin_some(executor, 0.01)
         assert states[2, 0] == pytest.approx(2 * reference.params.sim.dt)
         assert np.isfinite(states[:3]).all()
     finally:

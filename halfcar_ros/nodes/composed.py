@@ -1,0 +1,87 @@
+"""Several nodes in one process and one thread, in the spirit of ROS 2 component containers.
+
+Each node stays its own rclpy node, with its name, parameters and topics; they share one Context,
+one executor (their parameter services and any plain rclpy node of the process) and one loop:
+in lockstep the wait loop over all their inputs, in realtime the plant's rate loop, with every
+other node taking what has arrived right after each tick.  Messages between the nodes are
+delivered inside the process, with no thread woken.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+from rclpy.context import Context
+from rclpy.executors import Executor
+
+from halfcar_ros.nodes.base import HalfcarNode
+from halfcar_ros.nodes.rate_loop import SERVICE_PERIOD_S, RateLoop
+from halfcar_ros.nodes.wait_loop import InputWait
+
+
+class Composed:
+    """The loop of ``nodes`` (HalfcarNodes) and of the ``executor`` (everything else in the process)."""
+
+    def __init__(self, context: Context, executor: Executor, nodes: Sequence[HalfcarNode]) -> None:
+        self.context = context
+        self.executor = executor
+        self.nodes = list(nodes)
+        self.waiter = InputWait(context)
+        self._serviced = time.perf_counter()
+
+    def step(self, timeout_s: float = 0.05, service_every_s: float = SERVICE_PERIOD_S) -> None:
+        """One wait (until an input of any node has a message, at most ``timeout_s``), then every node's turn."""
+        live = [node for node in self.nodes if not node.done]
+        inputs = [sub for node in live for sub in node.wait_inputs()]
+        timeouts = [node.wait_timeout_s() for node in live]
+        self.waiter.wait(inputs, min([timeout_s, *timeouts]))
+        self.wake_all()
+        now = time.perf_counter()
+        if now - self._serviced >= service_every_s:
+            self.executor.spin_once(timeout_sec=0.0)
+            self._serviced = now
+
+    def wake_all(self) -> None:
+        for node in self.nodes:
+            if not node.done:
+                node.on_wake()
+
+    def spin_until(self, condition: Callable[[], bool], timeout_s: float, step_s: float = 0.002) -> bool:
+        """Step until ``condition()`` or ``timeout_s`` [s]; ``condition()``'s last value (for tests and tools).
+
+        Each step waits at most ``step_s`` and gives the executor a turn (plain rclpy nodes with
+        callbacks beside the graph's, as in the tests).
+        """
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.step(timeout_s=step_s, service_every_s=0.0)
+        return bool(condition())
+
+    def run(self, should_stop: Callable[[], bool]) -> None:
+        """Run until ``should_stop()`` or every node is done: realtime on the plant's rate loop."""
+        def stop() -> bool:
+            return should_stop() or all(node.done for node in self.nodes)
+
+        clock = next((n for n in self.nodes if n.mode == "realtime" and n.tick_rate_hz() is not None), None)
+        if clock is None:
+            while not stop():
+                self.step()
+            return
+        rate = clock.tick_rate_hz()
+        assert rate is not None
+        loop = RateLoop(rate, capacity=int(clock.params.sim.duration * rate) + 10)
+        clock.rate_loop = loop
+        others = [node for node in self.nodes if node is not clock]
+
+        def tick() -> bool:
+            counted = clock.tick()
+            for node in others:
+                if not node.done:
+                    node.on_wake()
+            return counted
+
+        loop.run(self.executor, tick, stop)
+        clock.counters.deadline_misses = loop.stats.deadline_misses

@@ -1,0 +1,93 @@
+"""The loop of an event-driven node: block until an input has a message (or a timeout), then let the node take it.
+
+The node's inputs are subscriptions outside the executor (``HalfcarNode.untaken_reader``); the
+loop waits on them in ``rcl_wait`` (the GIL released) and calls the node's ``on_wake``, which
+takes what has arrived and acts on it.  A message therefore costs one wake-up of the node's thread
+and no executor dispatch.  A node with no inputs to wait on is woken by the timeout alone: a
+timed poll that takes its messages in bursts.  Between wakes, at most every
+:data:`~halfcar_ros.nodes.rate_loop.SERVICE_PERIOD_S`, the executor gets a turn (parameter
+services).  Several nodes of one process can share one loop (:mod:`halfcar_ros.nodes.composed`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+from rclpy.context import Context
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
+
+from halfcar_ros.nodes.rate_loop import SERVICE_PERIOD_S
+
+
+class Every:
+    """``due(now)``: true once every ``period_s`` (the first time at once): a node's periodic work in ``on_wake``."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.last = float("-inf")
+
+    def due(self, now: float) -> bool:
+        if now - self.last < self.period_s:
+            return False
+        self.last = now
+        return True
+
+
+class Waiting(Protocol):
+    """What a node offers the loop."""
+
+    def wait_inputs(self) -> Sequence[Subscription]: ...
+
+    def wait_timeout_s(self) -> float: ...
+
+    def on_wake(self) -> None: ...
+
+
+class InputWait:
+    """``wait(subscriptions, timeout)``: return when one of them has a message or the timeout has passed."""
+
+    def __init__(self, context: Context) -> None:
+        self.context = context
+        self._wait_set: Any = None
+        self._size = -1
+
+    def wait(self, subscriptions: Sequence[Subscription], timeout_s: float) -> None:
+        if not subscriptions:
+            time.sleep(max(timeout_s, 0.0))
+            return
+        handle = self.context.handle
+        if handle is None:
+            return
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(handle)
+            for sub in subscriptions:
+                stack.enter_context(sub.handle)
+            if self._size != len(subscriptions):
+                self._wait_set = _rclpy.WaitSet(len(subscriptions), 0, 0, 0, 0, 0, handle)
+                self._size = len(subscriptions)
+            wait_set = self._wait_set
+            wait_set.clear_entities()
+            for sub in subscriptions:
+                wait_set.add_subscription(sub.handle)
+            wait_set.wait(max(int(timeout_s * 1e9), 0))
+
+
+def run_wait_loop(
+    executor: Any, context: Context, nodes: Sequence[Waiting], should_stop: Callable[[], bool]
+) -> None:
+    """Wake the nodes on their inputs (or their shortest timeout) until ``should_stop()``."""
+    waiter = InputWait(context)
+    serviced = time.perf_counter()
+    while not should_stop():
+        inputs = [sub for node in nodes for sub in node.wait_inputs()]
+        waiter.wait(inputs, min(node.wait_timeout_s() for node in nodes))
+        for node in nodes:
+            node.on_wake()
+        now = time.perf_counter()
+        if now - serviced >= SERVICE_PERIOD_S:
+            executor.spin_once(timeout_sec=0.0)
+            serviced = now
