@@ -16,11 +16,14 @@ SCENARIO ?= seed
 MODE     ?= lockstep
 # runs/demo for the default demo; runs/demo_<scenario>_<mode> for any other, so one demo never replaces another
 DEMO_OUT ?= runs/$(if $(and $(filter seed,$(SCENARIO)),$(filter lockstep,$(MODE))),demo,demo_$(basename $(notdir $(SCENARIO)))_$(MODE))
-SOURCES  := $(shell find halfcar_ros config -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.csv' \) 2>/dev/null) setup.py setup.cfg package.xml
+SOURCES  := $(shell find halfcar_ros config -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.csv' -o -name '*.xml' \) 2>/dev/null) setup.py setup.cfg package.xml
 
-.PHONY: setup build demo test bench clean
+.PHONY: setup build demo test bench clean link-tools
 
-setup: $(STAMP)
+setup: $(STAMP) link-tools
+# ip, tc and nft for the emulated two-host link (Debian packages; one line when installing)
+link-tools:
+	@scripts/install_link_tools.sh
 $(STAMP): requirements.txt requirements-test.txt
 	@python_exe=$$(scripts/find_python.sh) || exit 1; \
 	echo "[setup] creating $(VENV) with $$python_exe ($$($$python_exe --version))"; \
@@ -43,7 +46,7 @@ demo: $(BUILT)
 	@source $(VENV)/bin/activate && source install/setup.bash && \
 	    python -m halfcar_ros.cli.demo --scenario "$(SCENARIO)" --mode "$(MODE)" --out "$(DEMO_OUT)"
 
-test: $(BUILT)
+test: $(BUILT) link-tools
 	@source $(VENV)/bin/activate && source install/setup.bash && \
 	    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python -m pytest -q test
 
