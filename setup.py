@@ -25,7 +25,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
-    package_data={PACKAGE: ["py.typed", "nodes/fastdds_profiles.xml"]},
+    package_data={PACKAGE: ["py.typed", "nodes/fastdds_profiles.xml", "nodes/fastdds_profiles_udp.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
