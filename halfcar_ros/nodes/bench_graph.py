@@ -96,9 +96,9 @@ def _make_ponger(context: Any) -> Any:
     return node
 
 
-def pong_main(kind: str, domain: int, seconds: float) -> int:
+def pong_main(kind: str, domain: int, seconds: float, discovery: str = "LOCALHOST") -> int:
     """The ponger process: echo every ping until killed or ``seconds`` pass."""
-    context = _init(domain, "LOCALHOST")
+    context = _init(domain, discovery)
     node = _make_ponger(context)
     executor = _executor(kind, context)
     executor.add_node(node)
@@ -117,12 +117,21 @@ def pong_main(kind: str, domain: int, seconds: float) -> int:
 
 
 def ping_pong(
-    kind: str, two_processes: bool, domain: int, pings: int = PINGS, before_teardown: Callable[[], Any] | None = None
+    kind: str,
+    two_processes: bool,
+    domain: int,
+    pings: int = PINGS,
+    before_teardown: Callable[[], Any] | None = None,
+    discovery: str = "LOCALHOST",
+    launch_ponger: Callable[[list[str], dict[str, str]], subprocess.Popen[bytes]] | None = None,
 ) -> dict[str, float]:
     """Round-trip times [us] of ``pings`` sequential ping-pongs (median, p99, mean), and the
     scheduling policy (``os.SCHED_*``) of this process and of the ponger's.
 
     ``before_teardown`` is called once the pings are done, before the ponger is stopped.
+    ``discovery`` is both processes' ROS_AUTOMATIC_DISCOVERY_RANGE; ``launch_ponger(command, env)``
+    starts the ponger process (default: here, with ``env``; the two-host ping-pong starts it in
+    the other network namespace: halfcar_ros.graph.bench_two_hosts).
     """
     import rclpy
     from std_msgs.msg import Float64MultiArray
@@ -130,17 +139,14 @@ def ping_pong(
     from halfcar_ros.topics import STATE
 
     proc = None
-    context = _init(domain, "LOCALHOST" if two_processes else "OFF")
+    context = _init(domain, discovery if two_processes else "OFF")
     node = rclpy.create_node("bench_ping", context=context)
     executor = _executor(kind, context)
     pong_node = None
     if two_processes:
-        env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "halfcar_ros.nodes.bench_graph", "pong", kind, str(domain)],
-            env=env,
-            cwd=str(_ROOT.parent.parent),
-        )
+        env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery}
+        command = [sys.executable, "-m", "halfcar_ros.nodes.bench_graph", "pong", kind, str(domain), "600", discovery]
+        proc = (launch_ponger or _launch_here)(command, env)
     else:
         pong_node = _make_ponger(context)
         executor.add_node(pong_node)
@@ -190,6 +196,10 @@ def ping_pong(
         if pong_node is not None:
             pong_node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def _launch_here(command: list[str], env: dict[str, str]) -> subprocess.Popen[bytes]:
+    return subprocess.Popen(command, env=env, cwd=str(_ROOT.parent.parent))
 
 
 def ping_pong_fifo_main(priority: int, domain: int, pings: int) -> int:
@@ -466,7 +476,8 @@ def main(argv: list[str] | None = None) -> int:
     if args_list[:1] == ["ping-fifo"]:
         return ping_pong_fifo_main(int(args_list[1]), int(args_list[2]), int(args_list[3]))
     if args_list[:1] == ["pong"]:
-        return pong_main(args_list[1], int(args_list[2]), float(args_list[3]) if len(args_list) > 3 else 600.0)
+        seconds = float(args_list[3]) if len(args_list) > 3 else 600.0
+        return pong_main(args_list[1], int(args_list[2]), seconds, *args_list[4:5])
     parser = argparse.ArgumentParser(prog="bench_graph", description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--out", help="folder for bench_graph.json")
     parser.add_argument("--realtime-seconds", type=float, default=30.0)

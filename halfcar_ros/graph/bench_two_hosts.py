@@ -1,0 +1,101 @@
+"""The two-host ping-pong: the baseline of a two-host lockstep step (goal: step <= 1.5 x this).
+
+The ping-pong of :func:`halfcar_ros.nodes.bench_graph.ping_pong` (the same message, QoS, warm-up
+and statistics), with the pinger in the ``rig`` namespace of a :class:`~halfcar_ros.graph.netns.Link`
+and the ponger in ``ecu``, both on the UDPv4-only profile (:mod:`halfcar_ros.graph.dds_env`):
+every round trip crosses the veth twice.
+
+    python -m halfcar_ros.graph.bench_two_hosts [--pings N] [--discovery subnet|static]
+
+(as root, after ``source install/setup.bash``).  The pinger is a process of its own (this
+process is in the host's namespace); ``ping`` is its entry point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from halfcar_ros.graph.dds_env import DEFAULT_DISCOVERY, DISCOVERY_CHOICES, DISCOVERY_RANGE, link_env, two_host_env
+from halfcar_ros.graph.netns import ADDRESSES, Link, LinkError
+
+#: Inside the link's own namespaces no other DDS participant exists: any domain id is private.
+DOMAIN_ID = 15
+PINGS = 2000
+_PACKAGE_PARENT = Path(__file__).resolve().parents[2]
+
+
+def two_host_ping_pong(
+    pings: int = PINGS, kind: str = "events", discovery: str = DEFAULT_DISCOVERY, link: Link | None = None
+) -> dict[str, Any]:
+    """Round-trip times [us] (median, p99, mean) of ``pings`` ping-pongs across a link (a new one,
+    removed at the end, unless ``link`` is given), and the UDP packets that crossed it."""
+    if discovery not in DISCOVERY_CHOICES:
+        raise ValueError(f"discovery {discovery!r}: allowed: {', '.join(DISCOVERY_CHOICES)}")
+    own = link is None
+    link = Link.create() if link is None else link
+    try:
+        before = link.counters()
+        command = [sys.executable, "-m", "halfcar_ros.graph.bench_two_hosts", "ping", link.names["ecu"], kind,
+                   str(pings), discovery]  # fmt: skip
+        result = subprocess.run(
+            link.command("rig", command),
+            env=link_env(os.environ, link, "rig", DOMAIN_ID, discovery),
+            capture_output=True,
+            text=True,
+            timeout=120 + pings * 0.1,
+            cwd=str(_PACKAGE_PARENT),
+        )
+        if result.returncode != 0:
+            raise LinkError(f"two-host ping-pong failed: {result.stderr.strip()[-2000:]}")
+        out: dict[str, Any] = json.loads(result.stdout.strip().splitlines()[-1])
+        after = link.counters()
+    finally:
+        if own:
+            link.remove()
+    out.update(
+        pings=pings,
+        kind=kind,
+        discovery=discovery,
+        udp_packets_rig_to_ecu=after.ecu.udp_in_packets - before.ecu.udp_in_packets,
+        udp_packets_ecu_to_rig=after.rig.udp_in_packets - before.rig.udp_in_packets,
+    )
+    return out
+
+
+def ping_main(ecu_namespace: str, kind: str, pings: int, discovery: str) -> int:
+    """The pinger (in ``rig``): :func:`bench_graph.ping_pong` with its ponger started in ``ecu``."""
+    from halfcar_ros.nodes.bench_graph import ping_pong
+
+    ecu_env = two_host_env(os.environ, int(os.environ["ROS_DOMAIN_ID"]), ADDRESSES["rig"], discovery)
+
+    def launch_in_ecu(command: list[str], _env: dict[str, str]) -> subprocess.Popen[bytes]:
+        return subprocess.Popen(
+            ["ip", "netns", "exec", ecu_namespace, *command], env=ecu_env, cwd=str(_PACKAGE_PARENT)
+        )
+
+    result = ping_pong(kind, True, int(os.environ["ROS_DOMAIN_ID"]), pings, discovery=DISCOVERY_RANGE,
+                       launch_ponger=launch_in_ecu)  # fmt: skip
+    print(json.dumps(result), flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list[:1] == ["ping"]:
+        return ping_main(args_list[1], args_list[2], int(args_list[3]), args_list[4])
+    parser = argparse.ArgumentParser(prog="bench_two_hosts", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--pings", type=int, default=PINGS)
+    parser.add_argument("--discovery", choices=DISCOVERY_CHOICES, default=DEFAULT_DISCOVERY)
+    args = parser.parse_args(args_list)
+    print(json.dumps(two_host_ping_pong(args.pings, discovery=args.discovery), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
