@@ -9,6 +9,7 @@ Also the ``start_nodes`` fixture (node executables as processes, with their logs
 
 from __future__ import annotations
 
+import os
 import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -16,6 +17,7 @@ from typing import IO, Any
 
 import pytest
 
+from halfcar_ros.graph.netns import unavailable_reason
 from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
 
 use_halfcar_dds_profile()
@@ -43,6 +45,17 @@ def start_nodes(tmp_path: Path) -> Iterator[Callable[[dict[str, list[str]], dict
             proc.kill()
             proc.wait()
         log.close()
+
+
+@pytest.fixture
+def netns() -> None:
+    """Skip (one line) where network namespaces cannot be made; fail there if HALFCAR_REQUIRE_NETNS=1."""
+    reason = unavailable_reason()
+    if reason is None:
+        return
+    if os.environ.get("HALFCAR_REQUIRE_NETNS") == "1":
+        pytest.fail(f"{reason} (HALFCAR_REQUIRE_NETNS=1)")
+    pytest.skip(reason)
 
 
 #: A process that pins itself to one CPU, waits until CLOCK_MONOTONIC time ``at`` and then holds the
