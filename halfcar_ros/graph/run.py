@@ -205,6 +205,7 @@ class Run:
             stall_probes=[final_dir / path.name for _, path in self.probes] if plan.stall_probe else None,
         )
         summary = write_run_summary(final_dir, record, self.procs)
+        self.failure = summary["run"]["error"]  # a bag that lost messages fails the run too
         for warning in summary["run"]["warnings"]:
             print(f"run_graph: warning: {warning}", file=sys.stderr, flush=True)
         if not plan.quiet:

@@ -11,6 +11,7 @@ from typing import Any
 from halfcar_ros.core.params import Params
 from halfcar_ros.graph.machine_stalls import machine_stalls
 from halfcar_ros.graph.processes import Proc, hung_in_teardown
+from halfcar_ros.graph.recording_check import loss_text, recording_check
 from halfcar_ros.nodes.reports import read_summary
 
 RECORDER = "recorder"
@@ -75,6 +76,10 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
             key = f"{p.name}.killed{killed[p.name]}"
         nodes[key] = node_entry(folder, p, warnings)
     params = run.params
+    failure = run.failure
+    check = recording_check(nodes) if run.record else None
+    if check is not None and check["missing"] and failure is None:
+        failure = loss_text(check)
     summary: dict[str, Any] = {
         "run": {
             "mode": params.sim.mode,
@@ -86,12 +91,14 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
             "domain_id": run.domain_id,
             "record": run.record,
             "wall_time_s": round(run.wall_s, 3),
-            "ok": run.failure is None,
-            "error": run.failure,
+            "ok": failure is None,
+            "error": failure,
             "faults": run.faults,
             "warnings": warnings,
             # Fast DDS segments of dead processes removed from /dev/shm, before and after the run
             "shm_zombies_removed": run.shm_removed,
+            # the bag against what the nodes published, per topic (recording runs)
+            "recording": check,
         },
         "nodes": nodes,
     }

@@ -10,8 +10,17 @@ from halfcar_ros.core.params import ALGORITHMS, SCHEMA, ParamSpec, ParamValue
 from halfcar_ros.nodes.reader_order import READER_ORDER_TIMEOUT_S
 
 #: SCHED_FIFO priorities in realtime mode where permitted (``sched_fifo_priority`` -1, "auto"): the
-#: plant's tick preempts the controller, and both preempt the observers.
-AUTO_FIFO_BY_NODE: dict[str, int] = {"plant_simulator": 50, "controller": 49}
+#: rig's processes run above all normal work, so that other load on the machine can neither make
+#: the plant late nor starve the road, the power monitor or the recorder (whose histories then
+#: only have to ride out the host's own stalls); the plant's tick preempts the controller, and
+#: both preempt the observers.
+AUTO_FIFO_BY_NODE: dict[str, int] = {
+    "plant_simulator": 50,
+    "controller": 49,
+    "road_profile": 45,
+    "power_monitor": 44,
+    "recorder": 43,
+}
 
 
 def fifo_spec(node: str) -> ParamSpec:
@@ -65,6 +74,7 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 RECORDER_PARAMS: tuple[ParamSpec, ...] = (
+    fifo_spec("recorder"),
     ParamSpec("output", "", "", "bag directory to create (must not exist); empty: rosbag2_<date>-<time> here"),
     ParamSpec("topics", "", "", "comma-separated topics to record; empty: every /halfcar/* topic and /clock"),
     ParamSpec("flush_interval", 1.0, "s", "write the open chunk to disk at least this often", low=0.0,
@@ -112,6 +122,8 @@ PLAYER_PARAMS: tuple[ParamSpec, ...] = (
 NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
     "controller": CONTROLLER_PARAMS,
     "plant_simulator": PLANT_PARAMS,
+    "road_profile": (fifo_spec("road_profile"),),
+    "power_monitor": (fifo_spec("power_monitor"),),
     "recorder": RECORDER_PARAMS,
     "bag_player": PLAYER_PARAMS,
 }
