@@ -264,7 +264,11 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
         row(estimates, quantity, unit, name, pair)
     if "composite" in by_controller:
         run = by_controller["composite"]
-        estimates.notes.append(f"truth: M = {run.params.vehicle.M:g} kg, I = {run.params.vehicle.I:g} kg m^2")
+        v = run.params.vehicle
+        truth = f"truth: M = {v.M + v.payload_dM:g} kg, I = {v.I + v.payload_dI:g} kg m^2"
+        if v.has_payload_step:
+            truth += f" (after the payload step at {v.payload_t:g} s; before it {v.M:g} kg, {v.I:g} kg m^2)"
+        estimates.notes.append(truth)
         for label in ("M", "I"):
             err = m("composite", f"estimate_{label}_rel_error")
             ok = bool(abs(err) <= ESTIMATE_BAND)

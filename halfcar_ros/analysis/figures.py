@@ -12,6 +12,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -200,20 +201,42 @@ FIGURES: tuple[tuple[str, str, tuple[Panel, ...]], ...] = (
             Panel(
                 r"mass estimate $\hat{M}$ [kg]",
                 _adaptive_cs("M_hat"),
-                lambda r: (r.params.vehicle.M,),
+                lambda r: _truths(r.params.vehicle.M, r.params.vehicle.payload_dM, r),
                 "truth",
                 "center right",
             ),
             Panel(
                 r"inertia estimate $\hat{I}$ [kg m²]",
                 _adaptive_cs("I_hat"),
-                lambda r: (r.params.vehicle.I,),
+                lambda r: _truths(r.params.vehicle.I, r.params.vehicle.payload_dI, r),
                 "truth",
                 "center right",
             ),
         ),
     ),
 )
+
+
+def payload_step_time(run: Run) -> float | None:
+    """Time [s] of the run's payload step (MODEL.md section 3a), or None without one (or after the run)."""
+    v = run.params.vehicle
+    if not v.has_payload_step:
+        return None
+    t_p = v.payload_step_index(run.params.sim.dt) * run.params.sim.dt
+    return t_p if t_p <= run.params.sim.duration + 1e-9 else None
+
+
+def _truths(before: float, step: float, run: Run) -> tuple[float, ...]:
+    """The plant's truth, and after a payload step within the run the loaded truth too."""
+    return (before, before + step) if payload_step_time(run) is not None and step != 0.0 else (before,)
+
+
+def _mark_payload_steps(ax: Any, runs: Sequence[Run], first_panel: bool) -> None:
+    """A dotted vertical line at each distinct payload step time of ``runs``, labelled in the first panel."""
+    times = sorted({t for t in (payload_step_time(r) for r in runs) if t is not None})
+    for i, t_p in enumerate(times):
+        label = "payload step" if first_panel and i == 0 else None
+        ax.axvline(t_p, color="#8c564b", linestyle=":", linewidth=1.3, label=label, zorder=1.7)
 
 
 def _assign_colours(runs: Sequence[Run]) -> dict[str, tuple[str, object, float]]:
@@ -237,7 +260,8 @@ def _figure(path: Path, title: str, panels: Sequence[Panel], runs: Sequence[Run]
     styles = _assign_colours(runs)
     fig, axes = plt.subplots(len(panels), 1, figsize=(10, 3.1 * len(panels) + 0.6), sharex=True, squeeze=False)
     drew_any = False
-    for ax, panel in zip(axes[:, 0], panels, strict=True):
+    for i_panel, (ax, panel) in enumerate(zip(axes[:, 0], panels, strict=True)):
+        _mark_payload_steps(ax, runs, i_panel == 0)
         limits_drawn: set[float] = set()
         drew = False
         plotted: list[Run] = []

@@ -60,8 +60,10 @@ from halfcar_ros.topics import CONTROLLER_STATE, POWER, STATE, FloatArray
 __all__ = [
     "WK",
     "Metric",
+    "body_inertia",
     "energy_balance",
     "jerk_rms",
+    "payload_energy",
     "peak",
     "rms",
     "run_metrics",
@@ -223,14 +225,27 @@ def weighted_rms(x: FloatArray, fs: float, method: str = "iir") -> float:
 # ----------------------------------------------------------------------------------------------
 # energy balance (MODEL section 3)
 # ----------------------------------------------------------------------------------------------
+def body_inertia(state: Mapping[str, FloatArray], vehicle: VehicleParams) -> tuple[FloatArray, FloatArray]:
+    """Body mass and pitch inertia in effect at each state sample (MODEL.md section 3a: they jump at the
+    payload step), from the samples' own ``t`` and ``k``."""
+    t = np.asarray(state["t"], dtype=np.float64)
+    k = np.asarray(state["k"], dtype=np.float64)
+    span = float(k[-1] - k[0]) if k.size else 0.0
+    dt = float(t[-1] - t[0]) / span if span > 0 else 1.0
+    M, I = vehicle.mass_at(t, dt)
+    return np.asarray(M, dtype=np.float64), np.asarray(I, dtype=np.float64)
+
+
 def stored_energy(state: Mapping[str, FloatArray], vehicle: VehicleParams) -> FloatArray:
-    """Mechanical energy ``E`` [J] at each sample: kinetic + suspension springs + tyre springs (MODEL section 3)."""
+    """Mechanical energy ``E`` [J] at each sample: kinetic + suspension springs + tyre springs (MODEL section 3),
+    with the body mass and inertia in effect at that sample (section 3a)."""
     v = vehicle
     s = {k: np.asarray(state[k], dtype=np.float64) for k in STATE.fields if k in state}
     d_f, d_r = s["d_f"], s["d_r"]
+    M, I = body_inertia(s, v) if v.has_payload_step else (np.full_like(d_f, v.M), np.full_like(d_f, v.I))
     return np.asarray(
-        0.5 * v.M * s["z_c_dot"] ** 2
-        + 0.5 * v.I * s["phi_dot"] ** 2
+        0.5 * M * s["z_c_dot"] ** 2
+        + 0.5 * I * s["phi_dot"] ** 2
         + 0.5 * v.m_f * s["z_f_dot"] ** 2
         + 0.5 * v.m_r * s["z_r_dot"] ** 2
         + 0.5 * v.k_f * d_f**2
@@ -243,6 +258,22 @@ def stored_energy(state: Mapping[str, FloatArray], vehicle: VehicleParams) -> Fl
     )
 
 
+def payload_energy(state: Mapping[str, FloatArray], vehicle: VehicleParams) -> FloatArray:
+    """Running sum of the kinetic energy the payload brings in at its step (MODEL.md section 3a) [J]:
+    ``1/2 dM z_c_dot^2 + 1/2 dI phi_dot^2`` at the first loaded sample after the first sample, 0 before."""
+    vz = np.asarray(state["z_c_dot"], dtype=np.float64)
+    out = np.zeros_like(vz)
+    if not vehicle.has_payload_step or vz.size < 2:
+        return out
+    M, I = body_inertia(state, vehicle)
+    jumps = np.flatnonzero((M[1:] != M[:-1]) | (I[1:] != I[:-1])) + 1
+    for j in jumps:
+        vp = float(np.asarray(state["phi_dot"], dtype=np.float64)[j])
+        gain = 0.5 * (M[j] - M[j - 1]) * float(vz[j]) ** 2 + 0.5 * (I[j] - I[j - 1]) * vp**2
+        out[j:] += gain
+    return out
+
+
 def _cumtrapz(t: FloatArray, y: FloatArray) -> FloatArray:
     return np.concatenate(([0.0], np.cumsum(0.5 * np.diff(t) * (y[1:] + y[:-1]))))
 
@@ -252,8 +283,9 @@ def energy_balance(state: Mapping[str, FloatArray], vehicle: VehicleParams) -> d
 
     Returns arrays over the samples: ``E`` (stored) [J], running integrals ``W_act``, ``W_damp``,
     ``W_tyre_damp``, ``W_road`` [J] (``W_damp``, ``W_tyre_damp`` dissipated, >= 0 for passive elements),
-    ``W_gross`` (``int |P_act| + P_damp + P_tyre_damp + |P_road|``) and ``residual`` =
-    ``E - E[0] - (W_act - W_damp - W_tyre_damp + W_road)``.
+    ``W_payload`` (the kinetic energy a payload step brings in, MODEL.md section 3a), ``W_gross``
+    (``int |P_act| + P_damp + P_tyre_damp + |P_road|`` + ``|W_payload|``) and ``residual`` =
+    ``E - E[0] - (W_act - W_damp - W_tyre_damp + W_road + W_payload)``.
     """
     v = vehicle
     s = {k: np.asarray(state[k], dtype=np.float64) for k in state}
@@ -275,6 +307,7 @@ def energy_balance(state: Mapping[str, FloatArray], vehicle: VehicleParams) -> d
     W_tyre = _cumtrapz(t, p_tyre)
     W_road = _cumtrapz(t, p_road)
     W_road_abs = _cumtrapz(t, np.abs(p_road))
+    W_payload = payload_energy(s, v)
     return {
         "t": t,
         "E": E,
@@ -282,8 +315,9 @@ def energy_balance(state: Mapping[str, FloatArray], vehicle: VehicleParams) -> d
         "W_damp": W_damp,
         "W_tyre_damp": W_tyre,
         "W_road": W_road,
-        "W_gross": W_act_abs + W_damp + W_tyre + W_road_abs,
-        "residual": E - E[0] - (W_act - W_damp - W_tyre + W_road),
+        "W_payload": W_payload,
+        "W_gross": W_act_abs + W_damp + W_tyre + W_road_abs + np.abs(W_payload),
+        "residual": E - E[0] - (W_act - W_damp - W_tyre + W_road + W_payload),
     }
 
 
@@ -364,8 +398,11 @@ def run_metrics(topics: Mapping[str, Mapping[str, FloatArray]], params: Params) 
         settling_time(t, st["phi"]), "s", "time after which |phi| stays within 2 % of |phi(0)| (nan: never)"
     )
     # wheels, travel, road holding
+    M_t = body_inertia(st, v)[0]
     for side, name in (("f", "front"), ("r", "rear")):
         static = v.static_tyre_load_front if side == "f" else v.static_tyre_load_rear
+        arm = v.b if side == "f" else v.a
+        static_t = (M_t * arm / (v.a + v.b) + (v.m_f if side == "f" else v.m_r)) * v.g
         out[f"wheel_disp_peak_{name}"] = _m(peak(st[f"z_{side}"]), "m", f"peak |z_{side}| ({name} unsprung mass)")
         travel = peak(st[f"d_{side}"])
         out[f"travel_peak_{name}"] = _m(travel, "m", f"peak |d_{side}| ({name} suspension travel)")
@@ -373,10 +410,11 @@ def run_metrics(topics: Mapping[str, Mapping[str, FloatArray]], params: Params) 
             travel / v.travel_limit, "", f"peak |d_{side}| / travel limit ({v.travel_limit:g} m); < 1 within limit"
         )
         out[f"tyre_load_ratio_peak_{name}"] = _m(
-            peak(st[f"F_t{side}"]) / static,
+            peak(st[f"F_t{side}"] / static_t) if v.has_payload_step else peak(st[f"F_t{side}"]) / static,
             "",
-            f"peak |F_t{side}| / F_{side}0 ({name} dynamic tyre-load ratio, F_{side}0 = {static:.1f} N); "
-            "< 1 keeps contact",
+            f"peak |F_t{side}| / F_{side}0 ({name} dynamic tyre-load ratio, F_{side}0 = {static:.1f} N"
+            + (", the loaded body's after the payload step" if v.has_payload_step else "")
+            + "); < 1 keeps contact",
         )
     # actuators
     for side, name in (("f", "front"), ("r", "rear")):
@@ -394,16 +432,25 @@ def run_metrics(topics: Mapping[str, Mapping[str, FloatArray]], params: Params) 
         e = cs.get(field, np.empty(0))
         out[f"tracking_error_{label}_peak"] = _m(peak(e), unit, f"peak |{field}| ({label} tracking error)")
         out[f"tracking_error_{label}_rms"] = _m(rms(e), unit, f"RMS {field}")
-    for field, truth, label, unit in (("M_hat", v.M, "M", "kg"), ("I_hat", v.I, "I", "kg m^2")):
+    for field, truth, label, unit in (
+        ("M_hat", v.M + v.payload_dM, "M", "kg"),
+        ("I_hat", v.I + v.payload_dI, "I", "kg m^2"),
+    ):
         est = cs.get(field, np.empty(0))
         ok = adaptive and est.size > 0
         final = float(est[-1]) if ok else math.nan
+        if ok and v.has_payload_step:  # the truth in effect at each controller sample (MODEL.md section 3a)
+            truth_t = body_inertia(cs, v)[0 if label == "M" else 1]
+            if float(cs["t"][-1]) < v.payload_step_index(params.sim.dt) * params.sim.dt - 1e-9:
+                truth = v.M if label == "M" else v.I  # the run ended before the step
+        else:
+            truth_t = np.full(est.size, truth)
         out[f"estimate_{label}_final"] = _m(final, unit, f"final {field} (truth {truth:g} {unit}; nan: not adaptive)")
         out[f"estimate_{label}_rel_error"] = _m(
             (final - truth) / truth if ok else math.nan, "", f"final ({field} - {label})/{label}, signed"
         )
         out[f"estimate_{label}_converge_time"] = _m(
-            _convergence_time(cs["t"], (est - truth) / truth) if ok else math.nan,
+            _convergence_time(cs["t"], (est - truth_t) / truth_t) if ok else math.nan,
             "s",
             f"time after which |{field} - {label}|/{label} stays within 2 % (nan: never / not adaptive)",
         )

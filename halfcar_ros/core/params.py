@@ -25,13 +25,16 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Union
 
+import numpy as np
+import numpy.typing as npt
 import yaml
 
 ParamValue = Union[bool, int, float, str]  # noqa: UP007 - runtime alias, Python 3.10
+FloatLike = Union[float, npt.NDArray[np.float64]]  # noqa: UP007 - runtime alias, Python 3.10
 
 #: Node names that may have their own section in a params file (besides ``/**``).
 NODE_NAMES: tuple[str, ...] = (
@@ -209,6 +212,31 @@ SCHEMA: tuple[ParamSpec, ...] = (
     _positive("vehicle.g", 9.81, "m/s^2", "gravitational acceleration (static tyre loads)"),
     _positive("vehicle.travel_limit", 0.10, "m", "suspension travel limit, each side of static"),
     _positive("vehicle.u_max", 3000.0, "N", "actuator force limit per corner (plant and controller)"),
+    # payload step (plant truth only: the controller is not told; MODEL.md section 3a)
+    _nonneg(
+        "vehicle.payload_t",
+        2.5,
+        "s",
+        "time of the payload step: from the first step t_k >= payload_t on, the body's mass and inertia are "
+        "M + payload_dM and I + payload_dI (positions and velocities continuous)",
+        high=1.0e6,
+    ),
+    ParamSpec(
+        "vehicle.payload_dM",
+        0.0,
+        "kg",
+        "payload step of the body mass (negative: unloading; 0 with payload_dI = 0: no step)",
+        low=-5000.0,
+        high=5000.0,
+    ),
+    ParamSpec(
+        "vehicle.payload_dI",
+        0.0,
+        "kg m^2",
+        "payload step of the body pitch inertia (negative: unloading; 0 with payload_dM = 0: no step)",
+        low=-5000.0,
+        high=5000.0,
+    ),
     # initial state (deviation from static equilibrium)
     ParamSpec("initial.z_c", 0.02, "m", "initial body heave", low=-0.5, high=0.5),
     ParamSpec("initial.z_c_dot", 0.0, "m/s", "initial body heave rate", low=-10.0, high=10.0),
@@ -371,16 +399,44 @@ class VehicleParams:
     g: float
     travel_limit: float
     u_max: float
+    payload_t: float = 2.5
+    payload_dM: float = 0.0
+    payload_dI: float = 0.0
 
     @property
     def static_tyre_load_front(self) -> float:
-        """F_f0 = (M b/(a+b) + m_f) g  [N]."""
+        """F_f0 = (M b/(a+b) + m_f) g  [N] (before any payload step)."""
         return (self.M * self.b / (self.a + self.b) + self.m_f) * self.g
 
     @property
     def static_tyre_load_rear(self) -> float:
-        """F_r0 = (M a/(a+b) + m_r) g  [N]."""
+        """F_r0 = (M a/(a+b) + m_r) g  [N] (before any payload step)."""
         return (self.M * self.a / (self.a + self.b) + self.m_r) * self.g
+
+    @property
+    def has_payload_step(self) -> bool:
+        """Whether the body's mass or inertia jumps at ``payload_t`` (MODEL.md section 3a)."""
+        return self.payload_dM != 0.0 or self.payload_dI != 0.0
+
+    def loaded(self) -> VehicleParams:
+        """The vehicle after the payload step: ``M + payload_dM``, ``I + payload_dI``, no further step."""
+        return replace(self, M=self.M + self.payload_dM, I=self.I + self.payload_dI, payload_dM=0.0, payload_dI=0.0)
+
+    def payload_step_index(self, dt: float) -> int:
+        """The first step k whose time ``k dt`` is at or after ``payload_t`` (within 1e-9 dt): the step from
+        which the loaded mass and inertia hold.  Without a step, one beyond any run."""
+        if not self.has_payload_step:
+            return 2**62
+        k = max(0, math.ceil(self.payload_t / dt - 1e-9))
+        return k
+
+    def mass_at(self, t: FloatLike, dt: float) -> tuple[FloatLike, FloatLike]:
+        """Body mass and inertia in effect at sample times ``t`` (floats or arrays) of a run with step ``dt``."""
+        loaded = np.asarray(t) >= self.payload_step_index(dt) * dt - 1e-9 * dt
+        return (
+            np.where(loaded, self.M + self.payload_dM, self.M),
+            np.where(loaded, self.I + self.payload_dI, self.I),
+        )
 
 
 @dataclass(frozen=True)
@@ -548,6 +604,15 @@ def params_from_mapping(
 
 
 def _cross_check(p: Params, source: str) -> None:
+    v = p.vehicle
+    if not v.M + v.payload_dM > 0.0:
+        raise ParamError(
+            source, "vehicle.payload_dM", f"{v.payload_dM} leaves no body mass (vehicle.M = {v.M}); allowed: > {-v.M}"
+        )
+    if not v.I + v.payload_dI > 0.0:
+        raise ParamError(
+            source, "vehicle.payload_dI", f"{v.payload_dI} leaves no inertia (vehicle.I = {v.I}); allowed: > {-v.I}"
+        )
     c = p.controller
     if not c.M_min < c.M_max:
         raise ParamError(source, "controller.M_min", f"{c.M_min} must be below controller.M_max = {c.M_max}")

@@ -446,6 +446,10 @@ class PlantRunner:
     value and rate at t_k and at t_(k+1).  Inside the step the road is the cubic Hermite polynomial
     through those (exact for a cubic road; error <= h^4 max|z''''|/384 otherwise), sampled at the RK4
     stage times of each of the ``sim.substeps`` substeps.
+
+    Payload step (MODEL.md section 3a): from step ``k_p`` = ``vehicle.payload_step_index(h)`` on, the
+    state row and the integration use the loaded body (``M + payload_dM``, ``I + payload_dI``); the
+    state itself is continuous across the switch.  Nothing outside the plant is told.
     """
 
     def __init__(self, params: Params) -> None:
@@ -456,11 +460,25 @@ class PlantRunner:
         self._step = _make_stepper(params.vehicle, self.h, self.substeps)
         self._row = _make_row_values(params.vehicle)
         self._umax = params.vehicle.u_max
+        #: the payload step (MODEL.md section 3a): from step ``payload_step`` on, the loaded equations
+        self.payload_step = params.vehicle.payload_step_index(self.h)
+        self._loaded: tuple[StepFn, RowFn] | None = None
+        if params.vehicle.has_payload_step:
+            loaded = params.vehicle.loaded()
+            self._loaded = (_make_stepper(loaded, self.h, self.substeps), _make_row_values(loaded))
         init = params.initial.as_tuple()
         self._x: State8 = (init[0], init[1], init[2], init[3], init[4], init[5], init[6], init[7])
         self._k = 0
         self._uf = 0.0
         self._ur = 0.0
+        if self.payload_step == 0:
+            self._take_payload()
+
+    def _take_payload(self) -> None:
+        """Switch to the loaded body's equations; the state (positions, velocities) is unchanged."""
+        if self._loaded is not None:
+            self._step, self._row = self._loaded
+            self._loaded = None
 
     @property
     def k(self) -> int:
@@ -534,6 +552,8 @@ class PlantRunner:
         self._uf = uf
         self._ur = ur
         self._k += 1
+        if self._k == self.payload_step:
+            self._take_payload()
 
     def _diverged(self, x: Sequence[float]) -> None:
         worst = max(range(len(x)), key=lambda i: abs(x[i]) if x[i] == x[i] else math.inf)
