@@ -12,6 +12,7 @@ EXECUTABLES = {
     "run_graph": "halfcar_ros.cli.run_graph:main",
     "analyze": "halfcar_ros.cli.analyze:main",
     "bag_repair": "halfcar_ros.cli.bag_repair:main",
+    "sweep": "halfcar_ros.cli.sweep:main",
     # nodes
     "road_profile": "halfcar_ros.nodes.road_profile:main",
     "plant_simulator": "halfcar_ros.nodes.plant_simulator:main",

@@ -6,6 +6,11 @@ to round-off do not count as one being better.  Runs are grouped into scenarios 
 initial state, road and timing; the controller settings may differ) and each scenario is judged
 on its own; a claim whose runs are missing is "not decided".
 
+Each claim also has a *margin* (:attr:`Claim.margin`): the smallest of its checks' margins, where a
+"lower" check's margin is ``(b - a)/|b| - MARGIN``, the road-holding check's ``1 - |F_t|/F_0`` and
+the estimate check's ``ESTIMATE_BAND - |error|``: positive exactly where the claim holds, and a
+measure of by how much (the sweeps map it).
+
 Claims (from the abstract of Su, Lin & Liu 2021):
 
 1. *ride*: both adaptive laws improve ride comfort and pitch over the passive suspension:
@@ -54,6 +59,15 @@ class Claim:
     rows: list[tuple[str, str, dict[str, float]]] = field(default_factory=list)  # (quantity, unit, run -> value)
     checks: list[tuple[str, bool]] = field(default_factory=list)  # (comparison text, passed)
     notes: list[str] = field(default_factory=list)
+    #: per check, by how much it passed (> 0) or failed (<= 0), in the check's own relative units
+    margins: list[float] = field(default_factory=list)
+
+    @property
+    def margin(self) -> float:
+        """The smallest check margin: > 0 where every check passes; nan if undecided or a number is missing."""
+        if self.verdict == UNDECIDED or not self.margins:
+            return math.nan
+        return min(self.margins) if all(math.isfinite(m) for m in self.margins) else math.nan
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -172,6 +186,7 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
     def compare(claim: Claim, quantity: str, unit: str, name: str, a: str, b: str) -> None:
         va, vb = m(a, name), m(b, name)
         ok = _lower(va, vb)
+        claim.margins.append((vb - va) / abs(vb) - MARGIN if vb != 0 else math.nan)
         u = f" {unit}" if unit else ""
         change = f" ({(va - vb) / abs(vb):+.1%})" if math.isfinite(va) and math.isfinite(vb) and vb != 0 else ""
         claim.checks.append((f"{quantity}: {a} {_fmt(va)}{u} {'<' if ok else 'not <'} {b} {_fmt(vb)}{u}{change}", ok))
@@ -231,6 +246,7 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
         for axle in ("front", "rear"):
             v = m(c, f"tyre_load_ratio_peak_{axle}")
             ok = bool(v < 1.0)
+            holding.margins.append(1.0 - v)
             holding.checks.append((f"{c} {axle} peak |F_t|/F_0 = {_fmt(v)} {'<' if ok else 'not <'} 1", ok))
     for axle in ("front", "rear"):
         row(holding, f"peak tyre-load ratio, {axle}", "", f"tyre_load_ratio_peak_{axle}", everyone)
@@ -264,14 +280,15 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
         row(estimates, quantity, unit, name, pair)
     if "composite" in by_controller:
         run = by_controller["composite"]
-        v = run.params.vehicle
-        truth = f"truth: M = {v.M + v.payload_dM:g} kg, I = {v.I + v.payload_dI:g} kg m^2"
-        if v.has_payload_step:
-            truth += f" (after the payload step at {v.payload_t:g} s; before it {v.M:g} kg, {v.I:g} kg m^2)"
+        veh = run.params.vehicle
+        truth = f"truth: M = {veh.M + veh.payload_dM:g} kg, I = {veh.I + veh.payload_dI:g} kg m^2"
+        if veh.has_payload_step:
+            truth += f" (after the payload step at {veh.payload_t:g} s; before it {veh.M:g} kg, {veh.I:g} kg m^2)"
         estimates.notes.append(truth)
         for label in ("M", "I"):
             err = m("composite", f"estimate_{label}_rel_error")
             ok = bool(abs(err) <= ESTIMATE_BAND)
+            estimates.margins.append(ESTIMATE_BAND - abs(err))
             estimates.checks.append(
                 (
                     f"composite |{label}_hat - {label}|/{label} = {_fmt(abs(err))} "

@@ -46,6 +46,7 @@ Definitions and decisions (where MODEL.md is silent):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from typing import TypedDict
@@ -192,8 +193,11 @@ def wk_magnitude(f: FloatArray | float) -> FloatArray:
     return np.abs(wk_response(f))
 
 
+@functools.lru_cache(maxsize=64)
 def _wk_sos(fs: float) -> FloatArray:
-    """Second-order sections of the digital W_k at sampling rate ``fs`` (bilinear, pre-warped per section)."""
+    """Second-order sections of the digital W_k at sampling rate ``fs`` (bilinear, pre-warped per section).
+
+    Cached per rate (a sweep computes it for every run); the array is read-only."""
     sos_rows: list[FloatArray] = []
     for num, den in _wk_sections(_angular(fs)):
         b, a = signal.bilinear(num, den, fs=fs)
@@ -202,14 +206,16 @@ def _wk_sos(fs: float) -> FloatArray:
         b = np.asarray(b, dtype=np.float64) / a[0]
         a = np.asarray(a, dtype=np.float64) / a[0]
         sos_rows.append(np.concatenate((b, a)))
-    return np.vstack(sos_rows)
+    sos = np.vstack(sos_rows)
+    sos.flags.writeable = False
+    return sos
 
 
 def weighted_signal(x: FloatArray, fs: float, method: str = "iir") -> FloatArray:
     """The W_k-weighted history of acceleration ``x`` [m/s^2] sampled at ``fs`` [Hz] (see module docstring)."""
     x = np.asarray(x, dtype=np.float64)
     if method == "iir":
-        return np.asarray(signal.sosfilt(_wk_sos(fs), x), dtype=np.float64)
+        return np.asarray(signal.sosfilt(_wk_sos(fs).copy(), x), dtype=np.float64)
     if method == "fft":
         spectrum = np.fft.rfft(x)
         freqs = np.asarray(np.fft.rfftfreq(x.size, d=1.0 / fs), dtype=np.float64)
