@@ -18,7 +18,7 @@ MODE     ?= lockstep
 DEMO_OUT ?= runs/$(if $(and $(filter seed,$(SCENARIO)),$(filter lockstep,$(MODE))),demo,demo_$(basename $(notdir $(SCENARIO)))_$(MODE))
 SOURCES  := $(shell find halfcar_ros config -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.csv' \) 2>/dev/null) setup.py setup.cfg package.xml
 
-.PHONY: setup build demo test bench clean
+.PHONY: setup build demo test bench sweep clean
 
 setup: $(STAMP)
 $(STAMP): requirements.txt requirements-test.txt
@@ -52,3 +52,11 @@ bench: $(BUILT)
 
 clean:
 	rm -rf build install log runs
+
+# The default study (config/sweep_study.yaml, ~2000 scenarios x 3 controllers) on a local Dask cluster;
+# its summary becomes doc/claims.md's tables (scripts/update_claims.py).
+SWEEP_OUT ?= runs/sweep
+sweep: $(BUILT)
+	@source $(VENV)/bin/activate && source install/setup.bash && \
+	    sweep config/sweep_study.yaml --out "$(SWEEP_OUT)" && \
+	    python scripts/update_claims.py "$(SWEEP_OUT)/summary.md" doc/claims.md

@@ -26,7 +26,7 @@ from halfcar_ros.core.plant import PlantRunner
 from halfcar_ros.core.roads import make_road
 from halfcar_ros.core.simulation import simulate
 
-SECTIONS = ("offline", "bag", "graph", "recorder")
+SECTIONS = ("offline", "bag", "graph", "recorder", "sweep")
 
 
 def load_average() -> float:
@@ -122,6 +122,7 @@ def run(argv: list[str] | None = None) -> int:
         "bag": lambda: bench_bag(args.quick),
         "graph": lambda: bench_graph(args.quick),
         "recorder": lambda: bench_recorder(args.quick),
+        "sweep": lambda: __import__("halfcar_ros.sweep.bench", fromlist=["run_benchmark"]).run_benchmark(args.quick),
     }
     started = time.monotonic()
     for name in wanted:

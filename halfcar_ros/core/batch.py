@@ -33,7 +33,7 @@ from halfcar_ros.core import batch_kernel
 from halfcar_ros.core.controllers import Controller
 from halfcar_ros.core.params import ALGORITHMS, REGRESSIONS, Params
 from halfcar_ros.core.power import power_arrays
-from halfcar_ros.core.roads import make_road
+from halfcar_ros.core.roads import make_road, rear_delay
 from halfcar_ros.core.simulation import RunResult
 from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, POWER, ROAD, STATE, FloatArray
 
@@ -92,8 +92,12 @@ def pack(params: Sequence[Params]) -> tuple[FloatArray, FloatArray, IntArray, Fl
     )
     x0 = np.array([p.initial.as_tuple() for p in params], dtype=np.float64)
     roads = np.zeros((len(params), n_max + 1, ROAD.size), dtype=np.float64)
+    made: dict[tuple[object, ...], FloatArray] = {}  # the controllers of one scenario share its road
     for i, p in enumerate(params):
-        rows = np.asarray(make_road(p).rows(p.sim.steps + 1, p.sim.dt), dtype=np.float64)
+        key = (p.road, rear_delay(p), p.sim.steps, p.sim.dt)
+        rows = made.get(key)
+        if rows is None:
+            rows = made[key] = np.asarray(make_road(p).rows(p.sim.steps + 1, p.sim.dt), dtype=np.float64)
         roads[i, : rows.shape[0]] = rows
     return veh, ctl, ints, x0, roads
 

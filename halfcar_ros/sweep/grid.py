@@ -11,7 +11,7 @@ A grid file (YAML)::
       controller.gamma_1@conventional: [1.0e-5, 1.0e-3]     # only the conventional runs get it
       road:                            # a named axis: each value sets several parameters
         - {road.type: iso8608, road.iso_class: A}
-        - {road.type: bump}
+        - {road.type: bump, label: bump}   # optional label (default: the values, space-separated)
     sample:                            # optional: random points, crossed with the axes
       method: sobol                    # montecarlo, lhs (Latin hypercube) or sobol
       count: 64
@@ -166,9 +166,10 @@ def _axis(name: str, raw: object, source: str) -> Axis:
     for item in raw:
         if not isinstance(item, dict) or not item:
             raise ParamError(source, name, f"each value of the named axis '{name}' must map parameters to values")
-        point = {str(k): check_value(str(k), v, source) for k, v in item.items()}
+        label = item.get("label")
+        point = {str(k): check_value(str(k), v, source) for k, v in item.items() if k != "label"}
         out.append(point)
-        labels.append(" ".join(str(v) for v in point.values()))
+        labels.append(str(label) if label is not None else " ".join(str(v) for v in point.values()))
     return Axis(name, tuple(out), tuple(labels))
 
 

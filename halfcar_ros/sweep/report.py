@@ -62,10 +62,16 @@ def scenario_table(rows: pd.DataFrame, grid: Grid) -> pd.DataFrame:
 
 
 def _bins(column: pd.Series) -> pd.Series:
-    """A column's values as groups: itself when it has few distinct values, else quintiles."""
+    """A column's values as groups: itself when it has few distinct values, else quintiles (ordered)."""
     if column.nunique() <= 8 or not pd.api.types.is_numeric_dtype(column):
         return column.astype(str) if not pd.api.types.is_numeric_dtype(column) else column
-    return pd.qcut(column, 5, duplicates="drop").astype(str)
+    return pd.qcut(column, 5, duplicates="drop")
+
+
+def _shown(value: object) -> str:
+    if isinstance(value, pd.Interval):
+        return f"{value.left:.4g} - {value.right:.4g}"
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
 def _share_line(verdicts: pd.Series) -> tuple[str, int, int]:
@@ -145,8 +151,7 @@ def _conditions(table: pd.DataFrame, grid: Grid, gains: list[tuple[str, str]]) -
             for _, m in gains:
                 g = part[f"gain_{m}"].dropna()
                 cells.append(f"{(g > MARGIN).mean():.0%} (median {g.median():+.1%})" if len(g) else "-")
-            shown = f"{value:.4g}" if isinstance(value, float) else value
-            lines.append(f"| `{axis}` | {shown} | {len(part)} | " + " | ".join(cells) + " |")
+            lines.append(f"| `{axis}` | {_shown(value)} | {len(part)} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
 

@@ -1,0 +1,192 @@
+"""The sweep section of ``make bench``: the issue's three goals, each beside its baseline from the same run.
+
+* batch engine: aggregate real-time factor of the compiled closed loop over 1000 scenarios x 5 s at
+  1 kHz on every core (one thread per core: the kernel releases the GIL), against the scalar
+  loop's (``simulate``, composite) measured just before; goal >= 5000x, i.e. the 1000 scenarios
+  in <= 1 s.  Also the whole engine (road rows, packing, power) on one core, for the record;
+* Dask: parallel efficiency of a sweep's tasks on a local cluster of 2 workers against the same
+  tasks run one after another in this process (warm workers: each first runs one task); goal >= 80 %;
+* memory: peak RSS (this process and every child: the cluster's workers) of a 10^5-scenario
+  streamed sweep (the ``sweep`` command, short runs, one controller); goal < 2 GB.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from halfcar_ros.core import batch, batch_kernel
+from halfcar_ros.core.params import ISO_CLASSES, Params, defaults
+from halfcar_ros.core.simulation import simulate
+from halfcar_ros.topics import CONTROLLER_STATE, STATE
+
+CONFIG = Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml"
+
+
+def _scenarios(count: int, duration: float) -> list[Params]:
+    rng = np.random.default_rng(16)
+    out = []
+    for i in range(count):
+        road = ("sine", "bump", "iso8608")[i % 3]
+        out.append(
+            defaults().with_values(
+                **{
+                    "sim.duration": duration,
+                    "controller.algorithm": ("passive", "conventional", "composite")[(i // 3) % 3],
+                    "road.type": road,
+                    "road.iso_class": ISO_CLASSES[i % 5],
+                    "vehicle.M": float(rng.uniform(900.0, 1500.0)),
+                }
+            )
+        )
+    return out
+
+
+def bench_engine(count: int, duration: float, chunk: int = 50) -> dict[str, Any]:
+    params = _scenarios(count, duration)
+    scalar = defaults().with_values(**{"sim.duration": duration, "controller.algorithm": "composite"})
+    scalar_s = min(simulate(scalar).wall_time_s for _ in range(2))
+    packed = [batch.pack(params[i : i + chunk]) for i in range(0, count, chunk)]
+    n = scalar.sim.steps
+    threads = os.cpu_count() or 1
+    # one set of output buffers per thread, touched once (the kernel then writes into mapped memory)
+    buffers = [
+        (np.zeros((chunk, n + 1, STATE.size)), np.zeros((chunk, n, CONTROLLER_STATE.size)),
+         np.zeros((chunk, n, 2)), np.zeros((chunk, 2), dtype=np.int64))
+        for _ in range(threads)
+    ]  # fmt: skip
+
+    def lane(t: int) -> None:
+        for i in range(t, len(packed), threads):
+            m = len(packed[i][0])
+            batch_kernel.closed_loop(*packed[i], *(b[:m] for b in buffers[t]))
+
+    batch_kernel.closed_loop(*(a[:1] for a in packed[0]), *(b[:1] for b in buffers[0]))  # compiled / cached
+    best = float("inf")
+    for _ in range(2):
+        started = time.perf_counter()
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(lane, range(threads)))
+        best = min(best, time.perf_counter() - started)
+    started = time.perf_counter()
+    for i in range(0, min(count, 200), chunk):
+        batch.run_batch(params[i : i + chunk])
+    whole_s = (time.perf_counter() - started) / min(count, 200)
+    aggregate = count * duration / best
+    return {
+        "scenarios": count,
+        "duration_s": duration,
+        "threads": threads,
+        "scalar_loop_realtime_factor": duration / scalar_s,
+        "batch_kernel_wall_s": best,
+        "batch_kernel_aggregate_realtime_factor": aggregate,
+        "batch_vs_scalar": aggregate / (duration / scalar_s),
+        "batch_whole_engine_one_core_realtime_factor": duration / whole_s,
+        "goal": ">= 5000x real time in aggregate (1000 scenarios x 5 s at 1 kHz in <= 1 s)",
+        "goal_met": aggregate >= 5000.0,
+    }
+
+
+def _grid_file(folder: Path, count: int, duration: float, controllers: str, chunk: int) -> Path:
+    path = folder / f"grid_{count}.yaml"
+    path.write_text(
+        f"base: {CONFIG}\ncontrollers: [{controllers}]\nfixed: {{sim.duration: {duration}}}\nchunk: {chunk}\n"
+        f"sample:\n  method: montecarlo\n  count: {count}\n  seed: 1\n  ranges:\n    vehicle.M: [900.0, 1500.0]\n"
+        "    road.speed: [10.0, 30.0]\n    road.type: {choices: [sine, bump, iso8608]}\n"
+    )
+    return path
+
+
+def bench_dask(tasks: int) -> dict[str, Any]:
+    from halfcar_ros.sweep.execute import dask_client
+    from halfcar_ros.sweep.grid import load_grid, make_task
+    from halfcar_ros.sweep.results import run_task
+
+    with tempfile.TemporaryDirectory() as tmp:
+        grid = load_grid(_grid_file(Path(tmp), tasks * 8, 5.0, "passive, conventional, composite", 8))
+        work = [make_task(grid, i) for i in range(tasks)]
+        run_task(work[0])
+        started = time.perf_counter()
+        for task in work:
+            run_task(task)
+        serial_s = time.perf_counter() - started
+        with dask_client(2, None) as client:
+            client.gather(client.map(run_task, work[:2], pure=False))  # warm both workers
+            started = time.perf_counter()
+            client.gather(client.map(run_task, work, pure=False))
+            parallel_s = time.perf_counter() - started
+    efficiency = serial_s / (2.0 * parallel_s)
+    return {
+        "tasks": tasks,
+        "runs": tasks * 24,
+        "in_process_s": serial_s,
+        "dask_2_workers_s": parallel_s,
+        "parallel_efficiency": efficiency,
+        "goal": ">= 80 % parallel efficiency on 2 local workers",
+        "goal_met": efficiency >= 0.8,
+    }
+
+
+def _tree_rss(pid: int) -> int:
+    import psutil
+
+    proc = psutil.Process(pid)
+    total = 0
+    for p in [proc, *proc.children(recursive=True)]:
+        try:
+            total += p.memory_info().rss
+        except psutil.Error:
+            pass
+    return total
+
+
+def bench_memory(count: int) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as tmp:
+        grid = _grid_file(Path(tmp), count, 0.02, "composite", 500)
+        cmd = [sys.executable, "-m", "halfcar_ros.cli.sweep", str(grid), "--out", str(Path(tmp) / "out"), "--quiet"]
+        started = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        peak = [0]
+
+        def sample() -> None:
+            while proc.poll() is None:
+                try:
+                    peak[0] = max(peak[0], _tree_rss(proc.pid))
+                except Exception:
+                    pass
+                time.sleep(0.25)
+
+        watcher = threading.Thread(target=sample, daemon=True)
+        watcher.start()
+        _, err = proc.communicate()
+        watcher.join()
+        wall = time.perf_counter() - started
+        if proc.returncode != 0:
+            raise RuntimeError(f"sweep of {count} scenarios failed: {err.decode()[-500:]}")
+        size = (Path(tmp) / "out" / "results.parquet").stat().st_size
+    return {
+        "scenarios": count,
+        "wall_s": wall,
+        "peak_rss_mb": peak[0] / 2**20,
+        "results_parquet_mb": size / 2**20,
+        "goal": "a 10^5-scenario sweep streams its results and stays under 2 GB RSS (sweep process and workers)",
+        "goal_met": count >= 100_000 and peak[0] < 2 * 2**30,
+    }
+
+
+def run_benchmark(quick: bool = False) -> dict[str, Any]:
+    """The three figures (``quick``: smaller sizes, a smoke test)."""
+    return {
+        "batch_engine": bench_engine(200 if quick else 1000, 5.0),
+        "dask": bench_dask(8 if quick else 40),
+        "memory": bench_memory(10_000 if quick else 100_000),
+    }
