@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from halfcar_ros.core import batch, batch_kernel
-from halfcar_ros.core.params import ISO_CLASSES, Params, defaults
+from halfcar_ros.core.params import ISO_CLASSES, Params, ParamValue, params_from_mapping
 from halfcar_ros.core.simulation import simulate
 from halfcar_ros.topics import CONTROLLER_STATE, STATE
 
@@ -37,23 +37,20 @@ def _scenarios(count: int, duration: float) -> list[Params]:
     out = []
     for i in range(count):
         road = ("sine", "bump", "iso8608")[i % 3]
-        out.append(
-            defaults().with_values(
-                **{
-                    "sim.duration": duration,
-                    "controller.algorithm": ("passive", "conventional", "composite")[(i // 3) % 3],
-                    "road.type": road,
-                    "road.iso_class": ISO_CLASSES[i % 5],
-                    "vehicle.M": float(rng.uniform(900.0, 1500.0)),
-                }
-            )
-        )
+        values: dict[str, ParamValue] = {
+            "sim.duration": duration,
+            "controller.algorithm": ("passive", "conventional", "composite")[(i // 3) % 3],
+            "road.type": road,
+            "road.iso_class": ISO_CLASSES[i % 5],
+            "vehicle.M": float(rng.uniform(900.0, 1500.0)),
+        }
+        out.append(params_from_mapping(values, "<bench>"))
     return out
 
 
 def bench_engine(count: int, duration: float, chunk: int = 50) -> dict[str, Any]:
     params = _scenarios(count, duration)
-    scalar = defaults().with_values(**{"sim.duration": duration, "controller.algorithm": "composite"})
+    scalar = params_from_mapping({"sim.duration": duration, "controller.algorithm": "composite"}, "<bench>")
     scalar_s = min(simulate(scalar).wall_time_s for _ in range(2))
     packed = [batch.pack(params[i : i + chunk]) for i in range(0, count, chunk)]
     n = scalar.sim.steps
@@ -65,12 +62,16 @@ def bench_engine(count: int, duration: float, chunk: int = 50) -> dict[str, Any]
         for _ in range(threads)
     ]  # fmt: skip
 
+    def kernel(i: int, t: int, m: int) -> None:
+        veh, ctl, ints, x0, roads = packed[i]
+        state, cs, cmd, status = buffers[t]
+        batch_kernel.closed_loop(veh[:m], ctl[:m], ints[:m], x0[:m], roads[:m], state[:m], cs[:m], cmd[:m], status[:m])
+
     def lane(t: int) -> None:
         for i in range(t, len(packed), threads):
-            m = len(packed[i][0])
-            batch_kernel.closed_loop(*packed[i], *(b[:m] for b in buffers[t]))
+            kernel(i, t, len(packed[i][0]))
 
-    batch_kernel.closed_loop(*(a[:1] for a in packed[0]), *(b[:1] for b in buffers[0]))  # compiled / cached
+    kernel(0, 0, 1)  # compiled, or loaded from numba's cache
     best = float("inf")
     for _ in range(2):
         started = time.perf_counter()
