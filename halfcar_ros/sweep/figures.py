@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import matplotlib
@@ -22,7 +23,7 @@ import pandas as pd
 
 from halfcar_ros.analysis.claims import FAILS, HOLDS
 from halfcar_ros.sweep.grid import Grid
-from halfcar_ros.sweep.influence import rank
+from halfcar_ros.sweep.influence import Influence
 from halfcar_ros.sweep.results import CLAIM_KEYS
 
 #: metric columns whose distributions are drawn per controller: (column, label)
@@ -130,9 +131,8 @@ def _distributions(rows: pd.DataFrame, controllers: tuple[str, ...], path: Path)
     return True
 
 
-def _influence(table: pd.DataFrame, axes: list[str], path: Path) -> bool:
-    ranked = {key: rank(table, axes, f"margin_{key}")[0] for key in CLAIM_KEYS}
-    ranked = {k: v for k, v in ranked.items() if v}
+def _influence(influences: Mapping[str, tuple[list[Influence], str]], path: Path) -> bool:
+    ranked = {k: v[0] for k, v in influences.items() if v[0]}
     if not ranked:
         return False
     fig, grid_axes = plt.subplots(1, len(ranked), figsize=(3.6 * len(ranked), 3.6), squeeze=False)
@@ -148,18 +148,25 @@ def _influence(table: pd.DataFrame, axes: list[str], path: Path) -> bool:
     return True
 
 
-def write_figures(rows: pd.DataFrame, table: pd.DataFrame, grid: Grid, out: Path) -> list[str]:
-    """Every figure into ``out``; returns the file names written."""
+def write_figures(
+    rows: pd.DataFrame,
+    table: pd.DataFrame,
+    grid: Grid,
+    out: Path,
+    influences: Mapping[str, tuple[list[Influence], str]],
+) -> list[str]:
+    """Every figure into ``out`` (``influences``: :func:`halfcar_ros.sweep.influence.rank` per claim key);
+    returns the file names written."""
     names = ["claims_share.png"]
     _shares(table, out / names[0])
     axes = [c for c in grid.columns if table[c].nunique() > 1]
     for key in CLAIM_KEYS:
-        ranked = [i.axis for i in rank(table, axes, f"margin_{key}")[0]] or axes
+        ranked = [i.axis for i in influences[key][0]] or axes
         order = ranked + [a for a in axes if a not in ranked]
         if _margin_map(table, key, order[:4], out / f"margin_map_{key}.png"):
             names.append(f"margin_map_{key}.png")
     if _distributions(rows, grid.controllers, out / "metric_distributions.png"):
         names.append("metric_distributions.png")
-    if _influence(table, axes, out / "influence.png"):
+    if _influence(influences, out / "influence.png"):
         names.append("influence.png")
     return names

@@ -24,7 +24,7 @@ import pandas as pd
 from halfcar_ros.analysis.claims import FAILS, HOLDS, MARGIN, STATEMENTS
 from halfcar_ros.sweep import figures
 from halfcar_ros.sweep.grid import Grid
-from halfcar_ros.sweep.influence import rank
+from halfcar_ros.sweep.influence import Influence, rank
 from halfcar_ros.sweep.results import CLAIM_KEYS
 
 #: head-to-head metrics: (label, metric column)
@@ -82,7 +82,15 @@ def _share_line(verdicts: pd.Series) -> tuple[str, int, int]:
     return text, k, n
 
 
-def render(table: pd.DataFrame, grid: Grid, figure_names: list[str]) -> str:
+Influences = dict[str, tuple[list[Influence], str]]
+
+
+def influences(table: pd.DataFrame, grid: Grid) -> Influences:
+    """Each claim's influential axes (:func:`halfcar_ros.sweep.influence.rank`), by claim key."""
+    return {key: rank(table, list(grid.columns), f"margin_{key}") for key in CLAIM_KEYS}
+
+
+def render(table: pd.DataFrame, grid: Grid, figure_names: list[str], ranked: Influences | None = None) -> str:
     """The summary's Markdown."""
     lines = [
         "# Where the claims hold",
@@ -123,7 +131,7 @@ def render(table: pd.DataFrame, grid: Grid, figure_names: list[str]) -> str:
             )
         lines.append("")
     lines += _conditions(table, grid, gains)
-    lines += _influences(table, grid)
+    lines += _influences(ranked if ranked is not None else influences(table, grid))
     if figure_names:
         lines += ["## Figures", ""] + [f"![{name}]({name})" for name in figure_names] + [""]
     return "\n".join(lines).rstrip() + "\n"
@@ -155,10 +163,10 @@ def _conditions(table: pd.DataFrame, grid: Grid, gains: list[tuple[str, str]]) -
     return [*lines, ""]
 
 
-def _influences(table: pd.DataFrame, grid: Grid) -> list[str]:
+def _influences(by_claim: Influences) -> list[str]:
     lines = ["## What decides each claim (most influential axes first)", ""]
     for key in CLAIM_KEYS:
-        ranked, method = rank(table, list(grid.columns), f"margin_{key}")
+        ranked, method = by_claim[key]
         if not ranked:
             lines.append(f"- **{key}**: {method}")
             continue
@@ -179,12 +187,13 @@ def write_report(parquet: Path, grid: Grid, out: Path) -> Path:
     rows = rows[[c for c in rows.columns if c in {"scenario", "controller", *grid.columns, *metric_columns}
                  or c.startswith(("claim_", "margin_"))]]  # fmt: skip
     table = scenario_table(rows, grid)
-    names = figures.write_figures(rows, table, grid, out)
+    ranked = influences(table, grid)
+    names = figures.write_figures(rows, table, grid, out, ranked)
     path = out / "summary.md"
     tmp = path.with_suffix(".md.tmp")
-    tmp.write_text(render(table, grid, names), encoding="utf-8")
+    tmp.write_text(render(table, grid, names, ranked), encoding="utf-8")
     tmp.replace(path)
     return path
 
 
-__all__ = ["HEAD_TO_HEAD", "render", "scenario_table", "wilson", "write_report"]
+__all__ = ["HEAD_TO_HEAD", "influences", "render", "scenario_table", "wilson", "write_report"]
