@@ -58,5 +58,5 @@ clean:
 SWEEP_OUT ?= runs/sweep
 sweep: $(BUILT)
 	@source $(VENV)/bin/activate && source install/setup.bash && \
-	    sweep config/sweep_study.yaml --out "$(SWEEP_OUT)" && \
+	    python -m halfcar_ros.cli.sweep config/sweep_study.yaml --out "$(SWEEP_OUT)" && \
 	    python scripts/update_claims.py "$(SWEEP_OUT)/summary.md" doc/claims.md
