@@ -74,7 +74,13 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     dist: Any = distributed  # untyped API
     Client, LocalCluster = dist.Client, dist.LocalCluster
     if scheduler:
-        with Client(scheduler, timeout="30s") as client:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            from halfcar_ros.cli.common import UsageError
+
+            raise UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc})") from None
+        with client:
             yield client
         return
     n = workers if workers else (os.cpu_count() or 1)

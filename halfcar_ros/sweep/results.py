@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import pandas as pd
@@ -59,8 +60,6 @@ def run_values(
 
 def run_task(task: Task) -> pd.DataFrame:
     """Every row of ``task`` (see the module docstring), scenario by scenario, controllers in the grid's order."""
-    from pathlib import Path
-
     base_dir = Path(task.base_dir)
     params = [
         params_from_mapping(run_values(task.base_values, values, c), task.source, base_dir)

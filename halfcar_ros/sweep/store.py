@@ -38,8 +38,13 @@ class Store:
                     "",
                     f"--out {out} holds a sweep of another grid (or base file); remove it or pick a new folder",
                 )
-        elif out.exists() and any(out.iterdir()):
+        elif out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise ParamError(source, "", f"--out {out} exists and is not a sweep folder; pick a new folder")
+        self._manifest = (manifest, want)
+
+    def _prepare(self) -> None:
+        """The folder and its manifest, at the first write (a sweep that fails to start leaves nothing)."""
+        manifest, want = self._manifest
         self.parts.mkdir(parents=True, exist_ok=True)
         if not manifest.is_file():
             tmp = manifest.with_suffix(".tmp")
@@ -51,16 +56,20 @@ class Store:
 
     def finished(self) -> set[int]:
         """Chunk ids with a part on disk."""
+        if not self.parts.is_dir():
+            return set()
         return {int(p.stem.split("-")[1]) for p in self.parts.glob("chunk-*.parquet")}
 
     def write(self, chunk: int, rows: pd.DataFrame) -> None:
         """Store one finished chunk atomically."""
+        self._prepare()
         tmp = self.parts / f".chunk-{chunk:06d}.{os.getpid()}.tmp"
         rows.to_parquet(tmp, index=False)
         os.replace(tmp, self.part(chunk))
 
     def merge(self, chunks: int) -> tuple[Path, Path]:
         """results.parquet and results.csv from every part, in chunk order, streamed."""
+        self._prepare()
         paths = [self.part(i) for i in range(chunks)]
         columns: list[str] = []
         types: dict[str, pa.DataType] = {}

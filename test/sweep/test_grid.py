@@ -87,3 +87,19 @@ def test_a_combination_that_is_invalid_as_a_whole_is_refused_before_anything_run
     grid = load_grid(path)
     with pytest.raises(ParamError, match=r"parameter 'controller.M_hat_0': 1000.0 must lie in \[M_min, M_max\]"):
         grid.validate()
+
+
+def test_an_unreachable_scheduler_is_one_line_and_exit_2(small_grid: Path, tmp_path: Path, capsys) -> None:
+    import socket
+
+    from halfcar_ros.cli.sweep import main
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(SystemExit) as exited:
+        main([str(small_grid), "--out", str(tmp_path / "out"), "--scheduler", f"tcp://127.0.0.1:{port}", "--quiet"])
+    assert exited.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len([line for line in err if "error:" in line]) == 1 and "cannot reach a Dask scheduler" in err[-1]
+    assert not (tmp_path / "out").exists()  # nothing half-written
