@@ -29,6 +29,8 @@ from halfcar_ros.sweep.store import Store
 
 #: tasks in flight per worker (the window)
 IN_FLIGHT_PER_WORKER = 4
+#: how long to try reaching a ``--scheduler`` before giving up
+CONNECT_TIMEOUT = "10s"
 
 
 class ProgressBar:
@@ -75,7 +77,7 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     Client, LocalCluster = dist.Client, dist.LocalCluster
     if scheduler:
         try:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError, ValueError) as exc:
             from halfcar_ros.cli.common import UsageError
 

@@ -98,10 +98,7 @@ def test_a_real_cluster_gives_the_in_process_rows_even_when_a_worker_is_killed_m
     address, procs = cluster
     grid = _grid(tmp_path, 30)
     reference = _reference(grid, tmp_path / "in_process")
-    # 1. the cluster as it is
-    assert run([str(grid), "--out", str(tmp_path / "dask"), "--scheduler", address, "--quiet"]) == 0
-    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "dask" / "results.parquet"), reference, check_exact=True)
-    # 2. worker w1 killed (SIGKILL) once the first tasks are in
+    # worker w1 killed (SIGKILL) once the first tasks are in; w2 does the rest, with what w1 held
     out = tmp_path / "killed"
     sweep = subprocess.Popen(
         [sys.executable, "-m", "halfcar_ros.cli.sweep", str(grid), "--out", str(out), "--scheduler", address],

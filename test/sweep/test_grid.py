@@ -89,11 +89,15 @@ def test_a_combination_that_is_invalid_as_a_whole_is_refused_before_anything_run
         grid.validate()
 
 
-def test_an_unreachable_scheduler_is_one_line_and_exit_2(small_grid: Path, tmp_path: Path, capsys) -> None:
+def test_an_unreachable_scheduler_is_one_line_and_exit_2(
+    small_grid: Path, tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import socket
 
     from halfcar_ros.cli.sweep import main
+    from halfcar_ros.sweep import execute
 
+    monkeypatch.setattr(execute, "CONNECT_TIMEOUT", "2s")  # the real client, only a shorter wait
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
