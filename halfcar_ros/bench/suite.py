@@ -26,7 +26,7 @@ from halfcar_ros.core.plant import PlantRunner
 from halfcar_ros.core.roads import make_road
 from halfcar_ros.core.simulation import simulate
 
-SECTIONS = ("offline", "bag", "graph", "recorder")
+SECTIONS = ("offline", "bag", "graph", "recorder", "sweep")
 
 
 def load_average() -> float:
@@ -127,6 +127,7 @@ def run(argv: list[str] | None = None) -> int:
         "bag": lambda: bench_bag(args.quick),
         "graph": lambda: bench_graph(args.quick),
         "recorder": lambda: bench_recorder(args.quick),
+        "sweep": lambda: bench_sweep(args.quick),
     }
     started = time.monotonic()
     for name in wanted:
@@ -158,6 +159,13 @@ def _flatten(prefix: str, value: Any, rows: list[tuple[str, str]]) -> None:
         rows.append((prefix, ", ".join(f"{v:.3g}" for v in value)))
     else:
         rows.append((prefix, str(value)))
+
+
+def bench_sweep(quick: bool) -> dict[str, Any]:
+    from halfcar_ros.sweep.bench import run_benchmark
+
+    result: dict[str, Any] = run_benchmark(quick)
+    return result
 
 
 def render_markdown(results: dict[str, Any]) -> str:
