@@ -3,12 +3,12 @@
     python scripts/update_claims.py runs/sweep/summary.md [doc/claims.md]
 
 Everything in doc/claims.md after the marker line is replaced by the summary, its headings one
-level down and its figure links pointing into the sweep's folder (figures are not committed).
+level down; its figures are copied to doc/claims/ (committed with the page) and shown from there.
 """
 
 from __future__ import annotations
 
-import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -20,13 +20,15 @@ def main() -> None:
     target = Path(sys.argv[2]) if len(sys.argv) > 2 else Path(__file__).resolve().parents[1] / "doc" / "claims.md"
     head = target.read_text(encoding="utf-8").split(MARKER)[0].rstrip() + "\n\n" if target.is_file() else ""
     lines = []
-    folder = os.path.relpath(summary.parent, target.parent)
+    figures = target.parent / target.stem
+    figures.mkdir(exist_ok=True)
     for line in summary.read_text(encoding="utf-8").splitlines():
         if line.startswith("#"):
             line = "#" + line
         if line.startswith("![") and "](" in line:
             name = line.split("](")[1].rstrip(")")
-            line = f"- [{name}]({folder}/{name}) (written by `make sweep`)"
+            shutil.copyfile(summary.parent / name, figures / name)
+            line = line.replace(f"]({name})", f"]({figures.name}/{name})")
         lines.append(line)
     target.write_text(head + MARKER + "\n\n" + "\n".join(lines).rstrip() + "\n", encoding="utf-8")
     print(f"updated {target} from {summary}")

@@ -184,6 +184,13 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
             claim.verdict = UNDECIDED
             claim.notes.append(f"needs a {' and a '.join(missing)} run in this scenario")
             return
+        involved = {c for c in needed} | {c for _quantity, _unit, values in claim.rows for c in values}
+        degraded = [by_controller[c] for c in sorted(involved) if c in by_controller and by_controller[c].degraded]
+        if degraded:
+            claim.verdict = UNDECIDED
+            for run in degraded:
+                claim.notes.append(f"{run.name} is a degraded realtime run: {'; '.join(run.degraded)}")
+            return
         claim.verdict = HOLDS if claim.checks and all(ok for _, ok in claim.checks) else FAILS
 
     adaptive = [c for c in ("conventional", "composite") if c in by_controller]

@@ -63,13 +63,21 @@ def metrics_markdown(runs: Sequence[Run], metrics: dict[str, dict[str, Metric]])
         for key in metrics[run.name]:
             if key not in names:
                 names.append(key)
-    header = "| metric | unit | " + " | ".join(f"`{r.name}`" for r in runs) + " | description |"
+    header = (
+        "| metric | unit | "
+        + " | ".join(f"`{r.name}`" + (" (DEGRADED)" if r.degraded else "") for r in runs)
+        + " | description |"
+    )
     lines = [
         "# Metrics",
         "",
         "Runs:",
         "",
-        *(f"- `{r.name}`: controller {r.controller}, {scenario_label([r])}; from `{r.source}`" for r in runs),
+        *(
+            f"- `{r.name}`: controller {r.controller}, {scenario_label([r])}; from `{r.source}`"
+            + (f"; **DEGRADED** ({'; '.join(r.degraded)}): its figures are not its controller's" if r.degraded else "")
+            for r in runs
+        ),
         "",
         "n/a: undefined (a passive run has no estimates; a signal that never settles has no settling time).",
         "",
@@ -146,6 +154,8 @@ def analyze_runs(
                 "road": {k.split(".", 1)[1]: v for k, v in run.params.flat().items() if k.startswith("road.")},
                 "params": run.params.flat(),
                 "notes": list(run.notes),
+                # realtime: why its metrics are not its controller's ([] for a clean run)
+                "degraded": list(run.degraded),
                 "metrics": {
                     name: {"value": _json_value(m["value"]), "unit": m["unit"], "description": m["description"]}
                     for name, m in metrics[run.name].items()

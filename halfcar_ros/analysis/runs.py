@@ -46,6 +46,8 @@ class Run:
     mode: str = ""
     version: str = ""
     notes: list[str] = field(default_factory=list)
+    #: realtime: why the run is not a run of its controller (:func:`~halfcar_ros.analysis.run_checks.degradation`)
+    degraded: list[str] = field(default_factory=list)
 
     def has(self, topic: str) -> bool:
         return topic in self.topics and bool(self.topics[topic]) and next(iter(self.topics[topic].values())).size > 0

@@ -19,8 +19,6 @@ lines go to stderr (``--quiet`` silences them); the claim verdicts are printed o
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
 import shutil
 import sys
@@ -29,8 +27,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from halfcar_ros.analysis.run_checks import (
+    degradation,
+    incomplete_reason,
+    realtime_timing_note,
+    road_held_note,
+    run_graph_summary,
+    run_graph_verdict,
+)
 from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 from halfcar_ros.core.params import ParamError
 
@@ -48,108 +52,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="analyse runs that did not complete (a failed or interrupted run) too, each with a note",
     )
     return parser
-
-
-def incomplete_reason(run_: Any, verdict: dict[str, Any]) -> str | None:
-    """Why a run is not a complete, clean run of its parameters, or None: its states must be k = 0..N,
-    each once and finite, and the ``run_graph`` verdict beside its bag (:func:`run_graph_verdict`)
-    must not say failed."""
-    reasons = []
-    k = np.asarray(run_.topics["/halfcar/state"].get("k", ()), dtype=np.float64)
-    # without recorded parameters (analysed with the defaults) the number of steps is not known
-    n = run_.params.sim.steps if run_.params.source != "<defaults>" else (int(k.max()) if k.size else 0)
-    have = int(np.unique(k).size)
-    if have != n + 1 or (k.size and (k.min() != 0 or k.max() != n)):
-        last = f"{k.max():g} (t = {k.max() * run_.params.sim.dt:.4g} s)" if k.size else "none"
-        reasons.append(f"{have} of its {n + 1} states (last step {last})")
-    if k.size > have:
-        reasons.append(f"{k.size - have} states repeat a step index (a second publisher of /halfcar/state?)")
-    power = run_.topics.get("/halfcar/power")
-    if power is not None and "k" in power:
-        power_k = int(np.unique(np.asarray(power["k"])).size)
-        if power_k != have:
-            reasons.append(f"{power_k} power rows for {have} states (the power monitor stopped early?)")
-    columns = np.column_stack([np.asarray(v, dtype=np.float64) for v in run_.topics["/halfcar/state"].values()])
-    bad = int((~np.isfinite(columns)).any(axis=1).sum()) if columns.size else 0
-    if bad:
-        reasons.append(f"{bad} states with non-finite values (this package's plant stops instead of publishing one)")
-    if verdict.get("ok") is False:
-        reasons.append(f"run_graph reported: {verdict.get('error')}")
-    return "; ".join(reasons) or None
-
-
-def run_graph_summary(bag: str) -> dict[str, Any]:
-    """The ``run_graph`` summary beside a bag ({} if there is none): a bag folder's own
-    ``logs/summary.json``; for a bare ``.mcap`` file, the ``logs/`` beside it."""
-    here = Path(bag)
-    path = (here if here.is_dir() else here.parent) / "logs" / "summary.json"
-    try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return summary if isinstance(summary, dict) else {}
-
-
-def run_graph_verdict(summary: dict[str, Any]) -> dict[str, Any]:
-    """The ``run`` part of a ``run_graph`` summary (:func:`run_graph_summary`; {} if it has none)."""
-    verdict = summary.get("run", {})
-    return verdict if isinstance(verdict, dict) else {}
-
-
-def road_held_note(params: Any) -> str | None:
-    """:func:`~halfcar_ros.core.roads.road_coverage_warning` for a run's parameters; None where the
-    road is not a CSV file or the file cannot be read any more."""
-    if params.road.type != "csv":
-        return None
-    from halfcar_ros.core.roads import make_road, road_coverage_warning
-
-    try:
-        return road_coverage_warning(make_road(params), params)
-    except (ParamError, OSError, ValueError):
-        return None
-
-
-def _count(value: object) -> int | None:
-    """``value`` as a count (a finite, non-negative whole number; not a bool), else None."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        return None
-    return int(value) if float(value).is_integer() else None
-
-
-def realtime_timing_note(summary: dict[str, Any]) -> str | None:
-    """A realtime run's timing from its ``run_graph`` summary, as one note: the plant's deadline
-    misses and period error, the passive-fallback steps and, with ``--stall-probe``, how many
-    misses fell in machine stalls.  None for other runs, or where the plant's figures are missing
-    or not numbers (a summary is read, never trusted to be well formed)."""
-    run = summary.get("run")
-    nodes = summary.get("nodes")
-    if not isinstance(run, dict) or run.get("mode") != "realtime" or not isinstance(nodes, dict):
-        return None
-    plant = nodes.get("plant_simulator")
-    if not isinstance(plant, dict):
-        return None
-    ticks, misses = _count(plant.get("ticks")), _count(plant.get("deadline_misses"))
-    if not ticks or misses is None:
-        return None
-    text = (
-        f"realtime timing (run_graph): plant deadline misses {misses} of {ticks} ticks ({100 * misses / ticks:.3f} %)"
-    )
-    episodes = _count(plant.get("deadline_miss_episodes"))
-    if episodes is not None and misses:
-        text += f" in {episodes} episode{'s' if episodes != 1 else ''}"
-    p99 = plant.get("period_error_p99_ms")
-    if isinstance(p99, (int, float)) and not isinstance(p99, bool) and math.isfinite(p99):
-        text += f", period error p99 {p99:.3f} ms"
-    fallback = _count(plant.get("fallback_steps"))
-    if fallback is not None:
-        text += f", passive fallback on {fallback} steps"
-    stalls = summary.get("machine_stalls")
-    inside = _count(stalls.get("misses_in_machine_stalls")) if isinstance(stalls, dict) else None
-    if misses and inside is not None:
-        text += f"; {inside} of the misses during machine stalls (stall probe)"
-        if isinstance(stalls, dict) and stalls.get("all_episodes_listed") is False:
-            text += " (only the first episodes were listed)"
-    return text
 
 
 def check_out_dir(out: Path, force: bool) -> None:
@@ -211,6 +113,11 @@ def _load_runs(args: argparse.Namespace, say: Any) -> list[Any]:
         held = road_held_note(run_.params)
         if held is not None and not any(held in note for note in run_.notes):
             run_.notes.append(held)
+        run_.degraded = degradation(run_, summary)
+        if run_.degraded:
+            text = "; ".join(run_.degraded)
+            run_.notes.append(f"DEGRADED realtime run, no claim decided on it: {text}")
+            print(f"analyze: warning: bag '{bag}': degraded: {text}", file=sys.stderr, flush=True)
         reason = incomplete_reason(run_, verdict)
         if reason is not None:
             if not args.partial:

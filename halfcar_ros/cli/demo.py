@@ -144,7 +144,17 @@ def run(argv: list[str] | None = None) -> int:
         raise SystemExit(f"demo: analysis failed (exit {result.returncode})")
     write_report(report, params_file, params, args, bags, time.monotonic() - started)
     stage(f"done: {report / 'report.md'} (total {time.monotonic() - started:.1f} s)", started)
-    return 0
+    degraded = degraded_runs(report / "metrics.json")
+    for name, reasons in degraded.items():
+        print(f"demo: error: run '{name}' is degraded, its claims are not decided: {'; '.join(reasons)}", flush=True)
+    return 1 if degraded else 0
+
+
+def degraded_runs(metrics_json: Path) -> dict[str, list[str]]:
+    """The runs ``analyze`` flagged as degraded (realtime runs whose controller was not fully in the loop)."""
+    doc = json.loads(metrics_json.read_text(encoding="utf-8"))
+    runs = doc.get("runs", {}) if isinstance(doc, dict) else {}
+    return {name: list(run.get("degraded") or []) for name, run in runs.items() if run.get("degraded")}
 
 
 def prepare_output(out: Path) -> None:
@@ -175,6 +185,12 @@ def write_report(
         f"{params.sim.duration:g} s at {params.sim.rate_hz:g} Hz ({params.sim.steps} steps, "
         f"{params.sim.substeps} RK4 substep(s)); road `{params.road.type}` at {params.road.speed:g} m/s.",
         f"Runs: {', '.join(f'[{b.name}](../{b.name})' for b in bags)}. Total time {elapsed:.1f} s.",
+        "",
+        *(
+            f"**Degraded run `{name}`** (its controller was not fully in the loop; no claim is decided on it): "
+            f"{'; '.join(reasons)}."
+            for name, reasons in degraded_runs(report / "metrics.json").items()
+        ),
         "",
         "Versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()) + f"; {platform.platform()}, "
         f"{os.cpu_count()} cores.",
