@@ -18,7 +18,7 @@ MODE     ?= lockstep
 DEMO_OUT ?= runs/$(if $(and $(filter seed,$(SCENARIO)),$(filter lockstep,$(MODE))),demo,demo_$(basename $(notdir $(SCENARIO)))_$(MODE))
 SOURCES  := $(shell find halfcar_ros config -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.csv' -o -name '*.xml' \) 2>/dev/null) setup.py setup.cfg package.xml
 
-.PHONY: setup build demo test bench sweep clean link-tools
+.PHONY: setup build demo test test-loaded bench sweep clean link-tools
 
 setup: $(STAMP) link-tools
 # ip, tc and nft for the emulated two-host link (Debian packages; one line when installing)
@@ -49,6 +49,13 @@ demo: $(BUILT)
 test: $(BUILT) link-tools
 	@source $(VENV)/bin/activate && source install/setup.bash && \
 	    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python -m pytest -q test
+
+# The whole suite beside two CPU hogs (normal-priority busy loops, one per core), which the target
+# starts and stops itself, also when the suite fails or is interrupted.
+HOGS ?= 2
+test-loaded: $(BUILT) link-tools
+	@source $(VENV)/bin/activate && source install/setup.bash && \
+	    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python -m halfcar_ros.bench.hogs $(HOGS) -- python -m pytest -q test
 
 bench: $(BUILT)
 	@source $(VENV)/bin/activate && source install/setup.bash && python -m halfcar_ros.bench --out bench

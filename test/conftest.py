@@ -19,6 +19,7 @@ import pytest
 
 from halfcar_ros.graph.netns import unavailable_reason
 from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+from halfcar_ros.nodes.scheduling import fifo_permitted
 
 use_halfcar_dds_profile()
 
@@ -76,18 +77,6 @@ while time.perf_counter() < at + seconds:
     pass
 os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # the interpreter's exit is not part of it
 """
-
-
-def fifo_permitted() -> bool:
-    try:
-        import os
-
-        policy = os.sched_getscheduler(0)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        os.sched_setscheduler(0, policy, os.sched_param(0))
-    except (OSError, AttributeError):
-        return False
-    return True
 
 
 @pytest.fixture

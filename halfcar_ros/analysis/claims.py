@@ -114,11 +114,15 @@ def _fmt(x: float) -> str:
 
 
 def scenario_key(run: Run) -> str:
-    """Runs with the same key are compared with each other (controller settings excluded)."""
+    """Runs with the same key are compared with each other (controller settings excluded).
+
+    The timing mode is part of the scenario: a realtime loop applies each command one period later
+    than a lockstep one, which alone changes the ride metrics (doc/design.md).
+    """
     flat = {
         k: v
         for k, v in run.params.flat().items()
-        if not k.startswith("controller.") and k not in ("sim.mode", "sim.lockstep_timeout", "sim.command_timeout")
+        if not k.startswith("controller.") and k not in ("sim.lockstep_timeout", "sim.command_timeout")
     }
     return json.dumps(flat, sort_keys=True, default=str)
 
@@ -136,7 +140,7 @@ def scenario_label(runs: Sequence[Run]) -> str:
         what = f"{road.type} road"
     return (
         f"{what}, V = {road.speed:g} m/s, z_c(0) = {p.initial.z_c:g} m, phi(0) = {p.initial.phi:g} rad, "
-        f"{p.sim.duration:g} s at {p.sim.rate_hz:g} Hz"
+        f"{p.sim.duration:g} s at {p.sim.rate_hz:g} Hz, {p.sim.mode}"
     )
 
 

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from halfcar_ros.bench.hogs import Hogs
 from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
 
 #: Node name -> the /halfcar topics its msgs_out counts (the fallback when no 'published' is reported).
@@ -189,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run_graph --stall-probe: say how many deadline misses fell in machine stalls (the goal stays on all)",
     )
+    parser.add_argument(
+        "--hogs", type=int, default=0, help="CPU hogs (normal-priority busy loops) beside the run, e.g. 2: one per core"
+    )
     parser.add_argument("--run-graph", default=None, help="run_graph executable (default: the installed one)")
     parser.add_argument("-p", "--param", action="append", default=[], help="extra NAME:=VALUE for run_graph")
     parser.add_argument("--quiet", action="store_true")
@@ -246,7 +250,14 @@ def run(argv: list[str] | None = None) -> int:
         if not args.quiet:
             print(f"[soak] {text}", file=sys.stderr, flush=True)
 
-    say(f"{duration:g} s realtime, controller {args.controller}, domain {args.domain_id}, out {out}")
+    if args.hogs < 0:
+        raise UsageError(f"--hogs {args.hogs}: allowed: an integer >= 0")
+    say(
+        f"{duration:g} s realtime, controller {args.controller}, domain {args.domain_id}, "
+        f"{args.hogs} CPU hogs, out {out}"
+    )
+    hogs = Hogs(args.hogs)
+    hogs.start()
     started = time.monotonic()
     log = (out / "run_graph.log").open("wb")
     proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
@@ -286,6 +297,7 @@ def run(argv: list[str] | None = None) -> int:
         raise
     finally:
         log.close()
+        hogs.stop()
     code = proc.returncode
     wall = time.monotonic() - started
     report = evaluate(
@@ -360,7 +372,6 @@ def evaluate(
     received = {
         "power_monitor <- /halfcar/state": (nodes.get("power_monitor", {}).get("msgs_in"), published.get(STATE_TOPIC)),
         "controller <- /halfcar/state": (nodes.get("controller", {}).get("msgs_in"), published.get(STATE_TOPIC)),
-        "road_profile <- /halfcar/state": (nodes.get("road_profile", {}).get("msgs_in"), published.get(STATE_TOPIC)),
     }
     between = [
         {"link": link, "received": got, "published": sent, "missing": sent - got}
@@ -429,6 +440,7 @@ def evaluate(
         "ok": ok,
         "verdicts": verdicts,
         "duration_s": duration,
+        "hogs": args.hogs,
         "wall_time_s": round(wall, 2),
         "warmup_s": warmup,
         "all_nodes_up_at_s": all_up_at,
@@ -453,7 +465,8 @@ def evaluate(
 def markdown(report: Mapping[str, Any]) -> str:
     between = report.get("between_nodes", [])
     lines = [
-        f"# Soak: {report['duration_s']:g} s realtime ({'PASS' if report['ok'] else 'FAIL'})",
+        f"# Soak: {report['duration_s']:g} s realtime, {report.get('hogs', 0)} CPU hogs beside it "
+        f"({'PASS' if report['ok'] else 'FAIL'})",
         "",
         *[f"- {v}" for v in report["verdicts"]],
         "",

@@ -3,7 +3,7 @@
 ``ros2 run halfcar_ros controller --ros-args --params-file config/halfcar.yaml -p algorithm:=composite``
 
 Answers ``/halfcar/state`` k with ``/halfcar/command`` k (``t, k, u_f, u_r``, computed from state k)
-and ``/halfcar/controller_state`` k (estimates, errors, references), from the core
+and ``/halfcar/controller_state`` k (estimates, errors, references; in bursts of :data:`CS_BATCH`), from the core
 ``make_controller(params).step_values(state)``.  It waits on the states itself (``rcl_wait``, no
 executor dispatch) and answers as soon as one arrives:
 
@@ -34,6 +34,9 @@ from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE
 Row = tuple[float, ...]
 #: How often the controller looks whether the plant is still there, with no state arriving [s].
 WAIT_S = 0.05
+#: ``/halfcar/controller_state`` rows go out this many at a time (nothing waits for them; a burst
+#: costs the recorder one wake-up instead of one per row).  The command goes out at once.
+CS_BATCH = 10
 
 
 class ControllerNode(HalfcarNode):
@@ -50,6 +53,7 @@ class ControllerNode(HalfcarNode):
         self.cs_pub = self.publisher(CONTROLLER_STATE.name)
         self.sub = self.polled_subscription(STATE, self.on_state, values=True, qos=self.state_qos())
         self.pending: Row | None = None
+        self.cs_rows: list[Sequence[float]] = []
         self.steps_done = 0
         self.states_skipped = 0
         self.compute_s = 0.0
@@ -98,12 +102,24 @@ class ControllerNode(HalfcarNode):
         u_f, u_r, cs_row = self.controller.step_values(row)
         stepped = time.perf_counter()
         self.cmd_pub.publish_values((row[0], row[1], u_f, u_r))
-        self.cs_pub.publish_values(cs_row)
+        self.cs_rows.append(cs_row)
+        if len(self.cs_rows) >= CS_BATCH:
+            self.flush_cs()
         done = time.perf_counter()
         self.compute_s += stepped - started
         self.publish_s += done - stepped
         self.counters.msgs_out += 2
         self.steps_done += 1
+
+    def flush_cs(self) -> None:
+        """Publish the controller-state rows held back (see :data:`CS_BATCH`)."""
+        rows, self.cs_rows = self.cs_rows, []
+        for cs_row in rows:
+            self.cs_pub.publish_values(cs_row)
+
+    def finish(self) -> None:
+        self.flush_cs()
+        super().finish()
 
     def watch_plant(self) -> None:
         """realtime: end once the plant's state publisher has gone (a volatile reader may miss state N)."""

@@ -304,6 +304,8 @@ class RecorderNode(HalfcarNode):
             last[topic] = previous
         if not batch:
             return 0
+        if self.usage.cpu_first_message is None:
+            self.usage.cpu_first_message = time.process_time()
         batch.sort(key=_stamp_of)  # stable: a topic's messages keep their order
         bag = self.bag
         counts = self.counts

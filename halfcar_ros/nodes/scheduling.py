@@ -16,6 +16,18 @@ def fifo_priority(node_name: str, requested: int, mode: str) -> int:
     return requested
 
 
+def fifo_permitted() -> bool:
+    """Whether this process may take SCHED_FIFO (root, or CAP_SYS_NICE with an RT limit); it keeps its policy."""
+    try:
+        policy = os.sched_getscheduler(0)
+        params = os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, policy, params)
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
 def take_fifo(priority: int) -> str:
     """Put this process under SCHED_FIFO ``priority``; the start-up line's note of what happened ("" for 0)."""
     if not priority:

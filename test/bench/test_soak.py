@@ -1,9 +1,11 @@
-"""The soak, short: 20 s of the realtime graph at 1 kHz, recorded; no message lost, memory flat.
+"""The soak, short: 20 s of the realtime graph at 1 kHz, recorded, beside two CPU hogs; no message lost, memory flat.
 
-The long version is ``python scripts/soak.py --minutes 10`` (goals: none lost, < 10 % memory growth
-after the first minute).  Here: memory growth counted from 5 s after every node is up, and bounded
-by 10 % of the process size or 20 MB, whichever is larger (a 15 s window shows allocator noise of
-a few MB; a leak of a few kB per step -- e.g. a list growing every tick -- is 15-50 MB).
+The long version is ``python scripts/soak.py --minutes 10 --hogs 2`` (goals: none lost, < 10 %
+memory growth after the first minute).  Here: memory growth counted from 5 s after every node is
+up, and bounded by 10 % of the process size or 20 MB, whichever is larger (a 15 s window shows
+allocator noise of a few MB; a leak of a few kB per step -- e.g. a list growing every tick -- is
+15-50 MB).  The hogs (one busy loop per core, normal priority) run where the rig's processes can
+take SCHED_FIFO above them, the design's condition for losing nothing beside other work.
 Deadline misses are reported, not asserted (they measure the loaded machine).  Domain 118.
 """
 
@@ -13,23 +15,28 @@ import json
 from pathlib import Path
 
 from halfcar_ros.bench.soak import NODE_NAMES, run
+from halfcar_ros.nodes.scheduling import fifo_permitted
 
 
-def test_soak_20s_no_message_lost_memory_flat(tmp_path: Path) -> None:
+def test_soak_20s_beside_two_hogs_no_message_lost_memory_flat(tmp_path: Path) -> None:
     out = tmp_path / "soak"
+    hogs = 2 if fifo_permitted() else 0
     code = run(
         [
             "--seconds", "20", "--warmup", "5", "--sample-period", "1", "--out", str(out), "--domain-id", "118",
-            "--max-growth-pct", "10", "--max-growth-mb", "20", "--quiet", "--stall-probe",
+            "--max-growth-pct", "10", "--max-growth-mb", "20", "--quiet", "--stall-probe", "--hogs", str(hogs),
         ]
     )  # fmt: skip
     report = json.loads((out / "soak.json").read_text())
+    assert report["hogs"] == hogs
     assert (out / "soak.md").is_file()
     assert report["run_graph_exit_code"] == 0, report["run"]
     topics = {row["topic"] for row in report["messages"]}
     assert {"/halfcar/state", "/halfcar/command", "/halfcar/road", "/halfcar/power"} <= topics
     for row in report["messages"]:
         assert row["published"] > 0 and row["lost"] == 0, row
+    recording = report["run"]["recording"]  # run_graph's own check agrees
+    assert recording["complete"] and recording["missing"] == 0, recording
     state = next(row for row in report["messages"] if row["topic"] == "/halfcar/state")
     assert state["published"] == 20001
     for name in NODE_NAMES:
@@ -59,7 +66,7 @@ def test_soak_arithmetic_on_a_known_series() -> None:
     assert g["samples"] == 2 and g["growth_mb"] == round(100 / 1024, 2) and g["growth_pct"] == 5.0
     nodes = {
         "plant_simulator": {"published": {"/halfcar/state": 11}},
-        "controller": {"msgs_out": 20},  # no per-topic counts: half each
+        "controller": {"msgs_out": 20},  # no per-topic counts (an older summary): half each
         "road_profile": {"published": {"/halfcar/road": 11}},
         "power_monitor": {"published": {"/halfcar/power": 11}},
     }
