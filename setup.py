@@ -18,6 +18,7 @@ EXECUTABLES = {
     "plant_simulator": "halfcar_ros.nodes.plant_simulator:main",
     "controller": "halfcar_ros.nodes.controller:main",
     "power_monitor": "halfcar_ros.nodes.power_monitor:main",
+    "graph_container": "halfcar_ros.nodes.graph_container:main",
     "recorder": "halfcar_ros.nodes.recorder:main",
     "bag_player": "halfcar_ros.nodes.bag_player:main",
 }

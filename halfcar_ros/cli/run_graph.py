@@ -83,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
         "misses coincided with a machine stall (summary.json: machine_stalls)",
     )
     parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
+    parser.add_argument(
+        "--composed",
+        action="store_true",
+        help="road_profile, plant_simulator, controller and power_monitor as one process on one loop "
+        "(graph_container; the recorder stays its own process)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 

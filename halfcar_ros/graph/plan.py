@@ -24,6 +24,8 @@ from halfcar_ros.nodes.ros_args import RosArgs, format_override, parse_value, pr
 #: The graph's nodes in start order (the recorder, when on, is started before them).
 NODES: tuple[str, ...] = ("power_monitor", "controller", "road_profile", "plant_simulator")
 RECORDER = "recorder"
+#: ``--composed``: the one process that runs the four nodes (``nodes/graph_container.py``).
+CONTAINER = "graph_container"
 #: Largest ROS_DOMAIN_ID: Fast DDS's port formula (7400 + 250 * id + offsets) must stay below 65536.
 MAX_DOMAIN_ID = 232
 
@@ -46,7 +48,15 @@ class RunPlan:
     timeout_s: float
     stall_probe: bool = False
     quiet: bool = False
+    #: the four nodes as one process (:data:`CONTAINER`)
+    composed: bool = False
     warnings: list[str] = field(default_factory=list)
+
+    def processes(self) -> list[tuple[str, tuple[str, ...]]]:
+        """The graph's processes in start order, each with the nodes it runs."""
+        if self.composed:
+            return [(CONTAINER, NODES)]
+        return [(name, (name,)) for name in NODES]
 
     def node_args(self, node: str) -> list[str]:
         """``-p node:name:=value`` for every override of ``node``: rcl lets a node's own section of the
@@ -56,13 +66,16 @@ class RunPlan:
             out += ["-p", f"{node}:{key}:={format_override(value)}"]
         return out
 
-    def command(self, node: str) -> list[str]:
-        """The command line of ``node``, as ``ros2 run halfcar_ros <node> --ros-args ...`` gives it."""
-        extra = ["-p", f"{node}:wait_for_subscribers:={self.wait_for_subscribers}"] if node == "plant_simulator" else []
-        if node == RECORDER:
-            extra = ["-p", f"{RECORDER}:output:={self.out}"]
-        return [str(self.executables[node]), "--ros-args", "--params-file", str(self.params_file),
-                *self.node_args(node), *extra]  # fmt: skip
+    def command(self, process: str, hosts: tuple[str, ...] = ()) -> list[str]:
+        """The command line of ``process`` (running ``hosts``), as ``ros2 run halfcar_ros <process> --ros-args ...``."""
+        args: list[str] = []
+        for node in hosts or (process,):
+            args += self.node_args(node)
+            if node == "plant_simulator":
+                args += ["-p", f"{node}:wait_for_subscribers:={self.wait_for_subscribers}"]
+            if node == RECORDER:
+                args += ["-p", f"{RECORDER}:output:={self.out}"]
+        return [str(self.executables[process]), "--ros-args", "--params-file", str(self.params_file), *args]
 
 
 def default_domain_id() -> int:
@@ -161,14 +174,15 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         raise UsageError("--stall-probe: allowed in realtime runs only (a lockstep run has no deadlines)")
     out = Path(args.out)
     check_out(out)
-    allowed_kill = (*NODES, RECORDER)
+    allowed_kill = (RECORDER,) if args.composed else (*NODES, RECORDER)
     faults = [parse_fault("kill", t, allowed_kill) for t in args.kill] + [
-        parse_fault("restart", t, NODES) for t in args.restart
+        parse_fault("restart", t, () if args.composed else NODES) for t in args.restart
     ]
     domain_id = args.domain_id if args.domain_id is not None else default_domain_id()
     if not 0 <= domain_id <= MAX_DOMAIN_ID:
         raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..{MAX_DOMAIN_ID}")
-    names = (*NODES, RECORDER) if record else NODES
+    names = (CONTAINER,) if args.composed else NODES
+    names = (*names, RECORDER) if record else names
     own = GRAPH_STATE_SUBSCRIBERS
     return RunPlan(
         params=params,
@@ -184,5 +198,6 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         timeout_s=args.timeout if args.timeout is not None else 120.0 + 20.0 * params.sim.duration,
         stall_probe=args.stall_probe,
         quiet=args.quiet,
+        composed=args.composed,
         warnings=[road_warning] if road_warning is not None else [],
     )

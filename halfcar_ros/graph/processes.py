@@ -90,7 +90,13 @@ class Proc:
     started: float = field(default_factory=time.monotonic)
     command: list[str] = field(default_factory=list)
     killed: bool = False  # by an injected fault: its exit is not a failure of the run
+    #: the graph nodes the process runs (a composed process runs several; each writes its own summary)
+    hosts: tuple[str, ...] = ()
     _teardown_verdict: bool | None = None
+
+    def __post_init__(self) -> None:
+        if not self.hosts:
+            self.hosts = (self.name,)
 
     def poll(self) -> int | None:
         return self.popen.poll()
@@ -102,10 +108,15 @@ class Proc:
             return ""
 
     def reported_exit_code(self) -> int | None:
-        """The exit code in the node's own summary file (written before its teardown), if there is one."""
-        summary = read_summary(self.log_path.parent, self.name)
-        code = summary.get("exit_code") if summary is not None else None
-        return code if isinstance(code, int) else None
+        """The worst exit code in its nodes' own summary files (written before the teardown); None if one is missing."""
+        codes = []
+        for node in self.hosts:
+            summary = read_summary(self.log_path.parent, node)
+            code = summary.get("exit_code") if summary is not None else None
+            if not isinstance(code, int):
+                return None
+            codes.append(code)
+        return max(codes)
 
     def succeeded(self) -> bool | None:
         """None while running; True for exit code 0, or for a node that reported success and whose
@@ -133,9 +144,10 @@ class Proc:
     def error_line(self) -> str:
         """The node's error: its summary's, else its last ERROR/FATAL log line, else its last line with
         'error' in it (a Python traceback's exception, say), else its last non-empty line."""
-        summary = read_summary(self.log_path.parent, self.name)
-        if summary is not None and summary.get("error"):
-            return f"[ERROR] {summary['error']}"
+        for node in self.hosts:
+            summary = read_summary(self.log_path.parent, node)
+            if summary is not None and summary.get("error"):
+                return f"[ERROR] {summary['error']}"
         lines = [ln.strip() for ln in self.log_text().splitlines() if ln.strip()]
         if not lines and not self.log_path.exists():
             return "(no log)"
@@ -150,7 +162,12 @@ class Proc:
 
 
 def launch(
-    name: str, command: list[str], log_path: Path, env: Mapping[str, str], procs: list[Proc] | None = None
+    name: str,
+    command: list[str],
+    log_path: Path,
+    env: Mapping[str, str],
+    procs: list[Proc] | None = None,
+    hosts: tuple[str, ...] = (),
 ) -> Proc:
     """Start ``command`` with its output in ``log_path`` (appended to ``procs``)."""
     log = log_path.open("wb")
@@ -162,7 +179,7 @@ def launch(
         start_new_session=True,
         preexec_fn=stop_with_parent,
     )
-    proc = Proc(name, popen, log_path, log, command=command)
+    proc = Proc(name, popen, log_path, log, command=command, hosts=hosts)
     if procs is not None:
         procs.append(proc)
     return proc

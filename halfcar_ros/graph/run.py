@@ -28,7 +28,7 @@ from halfcar_ros.graph.faults import FaultInjector
 from halfcar_ros.graph.machine_stalls import stall_text, start_stall_probes, stop_stall_probes
 from halfcar_ros.graph.plan import NODES, RECORDER, RunPlan
 from halfcar_ros.graph.processes import Proc, launch, stop
-from halfcar_ros.graph.summary import RunRecord, write_run_summary
+from halfcar_ros.graph.summary import RunRecord, cpu_text, write_run_summary
 from halfcar_ros.graph.supervise import Progress, supervise, wait_ready
 from halfcar_ros.nodes.middleware import ShmCleanup, remove_zombie_segments
 from halfcar_ros.nodes.reports import SUMMARY_DIR_ENV
@@ -114,9 +114,11 @@ class Run:
         (log_dir / "params.yaml").write_text(dump_params_yaml(self.plan.params), encoding="utf-8")
         return log_dir
 
-    def start(self, name: str, command: list[str] | None = None, log_name: str | None = None) -> Proc:
+    def start(
+        self, name: str, command: list[str] | None = None, log_name: str | None = None, hosts: tuple[str, ...] = ()
+    ) -> Proc:
         path = self.log_dir / f"{log_name or name}.log"
-        return launch(name, command or self.plan.command(name), path, self.env, self.procs)
+        return launch(name, command or self.plan.command(name, hosts), path, self.env, self.procs, hosts)
 
     def relaunch(self, name: str, command: list[str], log_name: str) -> Proc:
         return self.start(name, command, log_name)
@@ -145,8 +147,8 @@ class Run:
                 return failure
         if self.plan.stall_probe:
             start_stall_probes(self.log_dir, self.env, self.probes)
-        for name in NODES:
-            self.start(name)
+        for name, hosts in self.plan.processes():
+            self.start(name, hosts=hosts)
         graph = [p for p in self.procs if p is not self.recorder]
         observers = [self.recorder] if self.recorder is not None else []
         return supervise(
@@ -213,6 +215,8 @@ class Run:
                 node = summary["nodes"].get(name)
                 if node is not None and "summary_line" in node:
                     print(f"[run_graph] {name}: {node['summary_line']}", flush=True)
+            if summary["run"].get("cpu") is not None:
+                print(f"[run_graph] {cpu_text(summary['run']['cpu'])}", flush=True)
             if summary.get("machine_stalls") is not None:
                 print(f"[run_graph] {stall_text(summary['machine_stalls'])}", flush=True)
         if self.failure is not None:

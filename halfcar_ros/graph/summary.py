@@ -32,32 +32,79 @@ class RunRecord:
     stall_probes: list[Path] | None = None
 
 
-def node_entry(folder: Path, p: Proc, warnings: list[str]) -> dict[str, Any]:
-    """One process's entry: its exit, its own summary (not for a killed one) and its teardown."""
+def node_entry(folder: Path, p: Proc, node: str, warnings: list[str]) -> dict[str, Any]:
+    """One node's entry: its process's exit, its own summary (not for a killed one) and the teardown."""
     entry: dict[str, Any] = {"exit_code": p.poll()}
     if p.killed:
         entry.update(killed=True, pid=p.popen.pid, log=p.log_path.name)
     else:
-        entry.update(read_summary(folder, p.name) or {})
+        entry.update(read_summary(folder, node) or {})
+    if p.name != node:
+        entry["process"] = p.name
     entry["process_exit_code"] = p.poll()  # "exit_code" is the node's own (its summary file), if any
     log = folder / p.log_path.name
     if not p.killed and log.is_file() and hung_in_teardown(log.read_text("utf-8", "replace")):
         entry["teardown_hung"] = True
+        if node != p.hosts[0]:
+            return entry  # one warning per process
         warnings.append(
             f"{p.name}: its teardown hung after its summary; its watchdog ended the process "
             f"(exit code {p.poll()}; see {log.name})"
         )
-    if p.killed and p.name == RECORDER:
+    if p.killed and node == RECORDER:
         warnings.append(
             f"the recorder was killed (injected fault): the bag is incomplete; run bag_repair {folder.parent}"
         )
-    holds = entry.get("road_holds") if p.name == "plant_simulator" else None
+    holds = entry.get("road_holds") if node == "plant_simulator" else None
     if isinstance(holds, int) and holds > 0:
         warnings.append(
             f"plant_simulator: the road row was late on {holds} steps, and the road was held (frozen at the "
             "newest row) over them (road_holds)"
         )
     return entry
+
+
+def cpu_usage(nodes: dict[str, Any]) -> dict[str, Any] | None:
+    """The run's CPU: every process's CPU while it ran (counted once per process), over the plant's loop time.
+
+    ``cores``: CPU seconds of all processes over the wall time of the plant's loop (its first step
+    to its last); ``per_step_us``: the same over the plant's steps; ``by_process``: CPU seconds.
+    None where the plant's loop figures are missing (it never started, or was killed).
+    """
+    plant = nodes.get("plant_simulator")
+    wall = plant.get("loop_wall_s") if isinstance(plant, dict) else None
+    steps = plant.get("steps_done") if isinstance(plant, dict) else None
+    if not isinstance(wall, (int, float)) or not wall > 0 or not isinstance(steps, int) or steps <= 0:
+        return None
+    by_pid: dict[int, tuple[str, float]] = {}
+    for name, entry in nodes.items():
+        if not isinstance(entry, dict) or not isinstance(entry.get("pid"), int):
+            continue
+        cpu = entry.get("cpu_time_running_s")
+        if not isinstance(cpu, (int, float)):
+            continue
+        owner = str(entry.get("process", name))
+        previous = by_pid.get(entry["pid"])
+        if previous is None or cpu > previous[1]:
+            by_pid[entry["pid"]] = (owner, float(cpu))
+    total = sum(cpu for _, cpu in by_pid.values())
+    return {
+        "cores": round(total / wall, 3),
+        "cpu_s": round(total, 3),
+        "loop_wall_s": wall,
+        "per_step_us": round(1e6 * total / steps, 1),
+        "by_process": {owner: round(cpu, 3) for owner, cpu in sorted(by_pid.values())},
+    }
+
+
+def cpu_text(usage: dict[str, Any]) -> str:
+    """One line: cores used, CPU per step, and each process's share."""
+    steps = usage["cpu_s"] / usage["per_step_us"] * 1e6 if usage["per_step_us"] else 0.0
+    parts = ", ".join(f"{name} {1e6 * cpu / steps:.0f}" for name, cpu in usage["by_process"].items()) if steps else ""
+    return (
+        f"CPU: {usage['cores']:.2f} cores ({usage['cpu_s']:.2f} s of CPU in {usage['loop_wall_s']:.2f} s of the "
+        f"plant's loop), {usage['per_step_us']:.0f} us per step ({parts})"
+    )
 
 
 def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> dict[str, Any]:
@@ -70,11 +117,12 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
     killed: dict[str, int] = {}
     warnings: list[str] = list(run.notices)
     for p in procs:
-        key = p.name
-        if p.killed:
-            killed[p.name] = killed.get(p.name, 0) + 1
-            key = f"{p.name}.killed{killed[p.name]}"
-        nodes[key] = node_entry(folder, p, warnings)
+        for node in p.hosts:
+            key = node
+            if p.killed:
+                killed[node] = killed.get(node, 0) + 1
+                key = f"{node}.killed{killed[node]}"
+            nodes[key] = node_entry(folder, p, node, warnings)
     params = run.params
     failure = run.failure
     check = recording_check(nodes) if run.record else None
@@ -99,6 +147,8 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
             "shm_zombies_removed": run.shm_removed,
             # the bag against what the nodes published, per topic (recording runs)
             "recording": check,
+            # every process's CPU over the plant's loop time (cpu_usage)
+            "cpu": cpu_usage(nodes),
         },
         "nodes": nodes,
     }

@@ -76,8 +76,8 @@ def supervise(
 
     ``observers`` (the recorder) are not waited for, but one that fails fails the run.
     """
-    plant = next(p for p in graph if p.name == "plant_simulator")
-    plant_events = EventReader(events_path(folder, plant.name))
+    plant = next(p for p in graph if "plant_simulator" in p.hosts)
+    plant_events = EventReader(events_path(folder, "plant_simulator"))
     plant_done_at: float | None = None
     while True:
         if interrupted():

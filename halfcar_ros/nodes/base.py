@@ -169,6 +169,9 @@ class HalfcarNode(Node):
         self.extra: dict[str, Any] = {}
         #: realtime: the node's wall-clock loop, once it runs
         self.rate_loop: RateLoop | None = None
+        #: the node shares its process's loop with others (:mod:`~halfcar_ros.nodes.composed`): it keeps
+        #: each wake short (no bursts), since every wake holds up the whole loop
+        self.shares_loop = False
         self._pubs: list[Pub] = []
         self._status = self.create_publisher(String, STATUS_TOPIC, 100)
         self._status_sent = 0

@@ -3,7 +3,7 @@
 Each node stays its own rclpy node, with its name, parameters and topics; they share one Context,
 one executor (their parameter services and any plain rclpy node of the process) and one loop:
 in lockstep the wait loop over all their inputs, in realtime the plant's rate loop, with every
-other node taking what has arrived right after each tick.  Messages between the nodes are
+other node taking what has arrived right after each tick (outside the tick's deadline).  Messages between the nodes are
 delivered inside the process, with no thread woken.
 """
 
@@ -27,6 +27,8 @@ class Composed:
         self.context = context
         self.executor = executor
         self.nodes = list(nodes)
+        for node in self.nodes:
+            node.shares_loop = len(self.nodes) > 1
         self.waiter = InputWait(context)
         self._serviced = time.perf_counter()
 
@@ -62,6 +64,7 @@ class Composed:
 
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Run until ``should_stop()`` or every node is done: realtime on the plant's rate loop."""
+
         def stop() -> bool:
             return should_stop() or all(node.done for node in self.nodes)
 
@@ -76,12 +79,10 @@ class Composed:
         clock.rate_loop = loop
         others = [node for node in self.nodes if node is not clock]
 
-        def tick() -> bool:
-            counted = clock.tick()
-            for node in others:
+        def between() -> None:
+            for node in others:  # every node takes what the tick brought: the work stays even, tick by tick
                 if not node.done:
                     node.on_wake()
-            return counted
 
-        loop.run(self.executor, tick, stop)
+        loop.run(self.executor, clock.tick, stop, between)
         clock.counters.deadline_misses = loop.stats.deadline_misses

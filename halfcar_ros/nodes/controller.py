@@ -103,7 +103,7 @@ class ControllerNode(HalfcarNode):
         stepped = time.perf_counter()
         self.cmd_pub.publish_values((row[0], row[1], u_f, u_r))
         self.cs_rows.append(cs_row)
-        if len(self.cs_rows) >= CS_BATCH:
+        if len(self.cs_rows) >= (1 if self.shares_loop else CS_BATCH):
             self.flush_cs()
         done = time.perf_counter()
         self.compute_s += stepped - started

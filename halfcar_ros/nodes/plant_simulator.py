@@ -323,6 +323,7 @@ class PlantSimulatorNode(HalfcarNode):
         if self.wall_first_state is not None and self.steps_done:
             end = self.usage.wall_finished if self.usage.wall_finished is not None else time.monotonic()
             out["step_time_us"] = 1e6 * (end - self.wall_first_state) / self.steps_done
+            out["loop_wall_s"] = round(end - self.wall_first_state, 6)
             out["advance_us_mean"] = 1e6 * self.step_wall_s / self.steps_done if self.lockstep else None
             preloaded = self.gate.preload_last + 1
             if self.lockstep and self.wall_preload_end is not None and self.steps_done > preloaded:

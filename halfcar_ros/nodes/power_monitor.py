@@ -27,6 +27,11 @@ from halfcar_ros.topics import POWER, STATE
 
 #: How often the states are taken [s].
 POLL_S = 0.01
+#: Power rows go out this many at a time (nothing waits for them; a burst costs a reader one
+#: wake-up instead of one per row); the rest at the end.
+POWER_BATCH = 10
+#: Sharing a loop with other nodes: the most states one wake takes (a backlog is worked off a few per tick).
+SHARED_WAKE_STATES = 5
 
 
 class PowerMonitorNode(HalfcarNode):
@@ -44,6 +49,7 @@ class PowerMonitorNode(HalfcarNode):
         self.last_row: list[float] | None = None
         self.sub: Polled | None = None  # created once the controller's reader is there (ReaderOrderGate)
         self.reader_gate = ReaderOrderGate(self, STATE.name)
+        self.pending: list[list[float]] = []
 
     def wait_timeout_s(self) -> float:
         return POLL_S
@@ -57,7 +63,19 @@ class PowerMonitorNode(HalfcarNode):
                 return
             self.sub = self.polled_subscription(STATE, self.on_state, values=True)
             self.log("warning" if self.reader_gate.timed_out else "info", self.reader_gate.waited_text())
-        self.sub.poll()
+        # sharing a loop: a few states per wake (it is called every tick), each answered at once
+        self.sub.poll(SHARED_WAKE_STATES if self.shares_loop else 0)
+        if len(self.pending) >= (1 if self.shares_loop else POWER_BATCH):
+            self.publish_pending()
+
+    def publish_pending(self) -> None:
+        rows, self.pending = self.pending, []
+        for power in rows:
+            self.pub.publish_values(power)
+
+    def finish(self) -> None:
+        self.publish_pending()
+        super().finish()
 
     def on_state(self, row: tuple[float, ...]) -> None:
         if self.done:
@@ -80,7 +98,7 @@ class PowerMonitorNode(HalfcarNode):
         if k is None:
             return
         power = self.monitor.update_values(row)
-        self.pub.publish_values(power)
+        self.pending.append(power)
         self.counters.msgs_out += 1
         self.steps_done = k
         self.last_row = power

@@ -165,13 +165,21 @@ class RateLoop:
         #: the current head start of a wake-up before its tick [s]
         self.lead = 0.0
 
-    def run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
+    def run(
+        self,
+        executor: Any,
+        tick: Callable[[], bool],
+        should_stop: Callable[[], bool],
+        between: Callable[[], None] | None = None,
+    ) -> None:
+        """Tick until ``should_stop()``; ``between()`` runs after each tick, before the loop sleeps (other
+        work of the process: it delays the next tick only if it outlasts the period)."""
         set_timer_slack()
         gc.collect()
         gc.freeze()
         gc.callbacks.append(self.stats.on_gc)
         try:
-            self._run(executor, tick, should_stop)
+            self._run(executor, tick, should_stop, between)
         finally:
             with contextlib.suppress(ValueError):
                 gc.callbacks.remove(self.stats.on_gc)
@@ -189,7 +197,13 @@ class RateLoop:
         while perf() < due:
             pass
 
-    def _run(self, executor: Any, tick: Callable[[], bool], should_stop: Callable[[], bool]) -> None:
+    def _run(
+        self,
+        executor: Any,
+        tick: Callable[[], bool],
+        should_stop: Callable[[], bool],
+        between: Callable[[], None] | None,
+    ) -> None:
         period = self.period
         perf = time.perf_counter
         t0 = perf() + period
@@ -213,4 +227,6 @@ class RateLoop:
                 # an uncounted tick (before the start, or the start itself) has no simulated time to
                 # keep pace with: the schedule moves on to the next period after it, keeping its phase
                 t0 += math.ceil((end - due - period) / period) * period
+            if between is not None:
+                between()
             i += 1

@@ -39,6 +39,8 @@ from halfcar_ros.topics import CLOCK_TOPIC, REALTIME_ROAD_LEAD, ROAD, ROAD_PRELO
 LEAD = 100
 #: Rows published per burst.
 BATCH = 100
+#: Sharing a loop with other nodes: rows published per wake (it is called every tick).
+SHARED_WAKE_ROWS = 5
 #: How often the plant's step is read from its /clock [s].
 POLL_S = 0.005
 #: The same once every row is out (only the end of the run is left to notice) [s].
@@ -79,8 +81,11 @@ class RoadProfileNode(HalfcarNode):
             if self.pub.publisher.get_subscription_count() < 1:
                 return  # sent live to a matched reader, not as a late joiner's repair of the preload
             self.publish_until(self.preload - 1)
-        if self.next_k <= self.plant_k + self.lead:
-            self.publish_until(self.plant_k + self.lead + BATCH - 1)
+        target = self.plant_k + self.lead + BATCH - 1
+        if self.shares_loop:  # a few rows at every wake (every tick) instead of a burst that holds up the loop
+            self.publish_until(min(target, self.next_k + SHARED_WAKE_ROWS - 1))
+        elif self.next_k <= self.plant_k + self.lead:
+            self.publish_until(target)
         if self.next_k > self.n_steps:
             self.wait_for_the_end()
 

@@ -10,11 +10,13 @@ and write the summary; tear down under a watchdog.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rclpy.context import Context
@@ -25,15 +27,14 @@ from rclpy.signals import SignalHandlerOptions
 
 from halfcar_ros.core.params import ParamError
 from halfcar_ros.nodes.base import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, HalfcarNode
+from halfcar_ros.nodes.composed import Composed
 from halfcar_ros.nodes.local_params import local_specs
 from halfcar_ros.nodes.middleware import profile_limit_warning, use_halfcar_dds_profile
 from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, REALTIME_DEPTH
-from halfcar_ros.nodes.rate_loop import RateLoop
 from halfcar_ros.nodes.reports import write_summary
 from halfcar_ros.nodes.ros_args import RosArgs, help_requested, parse_ros_args, prevalidate
 from halfcar_ros.nodes.scheduling import drop_realtime_priority, fifo_priority, take_fifo
 from halfcar_ros.nodes.teardown import shutdown_quietly
-from halfcar_ros.nodes.wait_loop import run_wait_loop
 
 
 class StopFlag:
@@ -135,19 +136,13 @@ def requested_priority(node_name: str, local: dict[str, object], mode: str) -> i
     return fifo_priority(node_name, int(value) if isinstance(value, (int, float)) else 0, mode)
 
 
-def run_loop(node: HalfcarNode, executor: Executor, context: Context, stop: StopFlag) -> None:
-    """The node's run: its realtime rate loop, or its wait loop, until it is done; a signal finishes it."""
-    rate = node.tick_rate_hz()
-    if node.mode == "realtime" and rate is not None:
-        loop = RateLoop(rate, capacity=int(node.params.sim.duration * rate) + 10)
-        node.rate_loop = loop
-        loop.run(executor, node.tick, lambda: stop.set or node.done)
-        node.counters.deadline_misses = loop.stats.deadline_misses
-    else:
-        run_wait_loop(executor, context, [node], lambda: stop.set or node.done)
-    if stop.set and not node.done:
-        node.extra["stopped_by_signal"] = True
-        node.finish()
+def run_loop(nodes: Sequence[HalfcarNode], executor: Executor, context: Context, stop: StopFlag) -> None:
+    """The nodes' run (:class:`~halfcar_ros.nodes.composed.Composed`) until they are done; a signal finishes them."""
+    Composed(context, executor, nodes).run(lambda: stop.set)
+    for node in nodes:
+        if stop.set and not node.done:
+            node.extra["stopped_by_signal"] = True
+            node.finish()
 
 
 def report_end(node: HalfcarNode) -> None:
@@ -157,24 +152,42 @@ def report_end(node: HalfcarNode) -> None:
     node.extra["ack_wait_s"] = round(time.monotonic() - acked, 3)
     text = node.summary_text()
     node.log("info", text)
-    write_summary({**node.summary(), "summary_line": text.removeprefix("summary: ")})
+    write_summary({**with_cpu_per_step(node.summary()), "summary_line": text.removeprefix("summary: ")})
+
+
+def with_cpu_per_step(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary with ``cpu_per_step_us``: the process's CPU while it ran over the run's steps, and its ``pid``
+    (the nodes of one process share it: count a process's CPU once)."""
+    steps = summary.get("steps_done") if isinstance(summary.get("steps_done"), int) else summary.get("steps")
+    running = summary.get("cpu_time_running_s")
+    if isinstance(steps, int) and steps > 0 and isinstance(running, (int, float)):
+        summary["cpu_per_step_us"] = round(1e6 * running / steps, 2)
+    summary["pid"] = os.getpid()
+    return summary
 
 
 def run_node(
     node_name: str, factory: Callable[..., HalfcarNode], argv: Sequence[str] | None = None, doc: str = ""
 ) -> int:
     """``main()`` of a node: validate parameters, spin, stop cleanly; return the exit code."""
+    return run_nodes(node_name, {node_name: factory}, argv, doc)
+
+
+def run_nodes(
+    prog: str, factories: Mapping[str, Callable[..., HalfcarNode]], argv: Sequence[str] | None = None, doc: str = ""
+) -> int:
+    """``main()`` of a process of one or several nodes (by name): the process's exit code (the worst node's)."""
     args = list(sys.argv if argv is None else argv)
     if help_requested(args):
-        print(usage(node_name, doc))
+        print(usage(prog, doc))
         return EXIT_OK
     try:
         ros_args = parse_ros_args(args)
-        params, local = prevalidate(node_name, ros_args)
+        views = {name: prevalidate(name, ros_args) for name in factories}
     except ParamError as exc:
-        error_line(node_name, exc)
+        error_line(prog, exc)
         return EXIT_BAD_INPUT
-    priority = requested_priority(node_name, local, params.sim.mode)
+    priority = max(requested_priority(name, local, params.sim.mode) for name, (params, local) in views.items())
     sched_note = take_fifo(priority)  # before rclpy.init: the DDS threads created there inherit it
     try:
         context, stop = init_rclpy(args)
@@ -182,34 +195,43 @@ def run_node(
         if priority:
             drop_realtime_priority()
         error_line(
-            node_name,
+            prog,
             f"rclpy.init failed ({one_line(exc).split(', at ')[0]}); check the --ros-args ([--params-file FILE] "
             "[-p name:=value] ...) and the ROS_* environment variables (ROS_DOMAIN_ID: an integer)",
         )
         return EXIT_BAD_INPUT
-    node: HalfcarNode | None = None
+    nodes: list[HalfcarNode] = []
     executor: Executor | None = None
     code = EXIT_OK
     try:
-        node = build_node(node_name, factory, ros_args, context)
-        if node is None:
-            return EXIT_BAD_INPUT
+        for name, factory in factories.items():
+            node = build_node(name, factory, ros_args, context)
+            if node is None:
+                return EXIT_BAD_INPUT
+            nodes.append(node)
         executor = make_executor(context)
-        executor.add_node(node)
-        if sched_note:
-            node.extra["scheduling"] = sched_note
-        node.log("info", node.startup_text() + (f"; {sched_note}" if sched_note else ""))
-        dds_warning = profile_limit_warning(use_halfcar_dds_profile(), max(LOCKSTEP_DEPTH, REALTIME_DEPTH))
-        if dds_warning:
-            node.log("warning", dds_warning)
-        run_loop(node, executor, context, stop)
+        for node in nodes:
+            executor.add_node(node)
+            start_line(node, sched_note)
+        run_loop(nodes, executor, context, stop)
         if priority:
             drop_realtime_priority()  # the run is over: the end and the teardown need no SCHED_FIFO
-        report_end(node)
-        code = node.exit_code
+        for node in nodes:
+            report_end(node)
+        code = max(node.exit_code for node in nodes)
     except KeyboardInterrupt:  # a second Ctrl-C during shutdown
         code = EXIT_OK
     finally:
         failing = sys.exc_info()[0] is not None  # an exception on its way out: Python would exit 1
-        shutdown_quietly(executor, node, context, lambda: EXIT_FAILED if failing else code, node_name)
+        shutdown_quietly(executor, nodes, context, lambda: EXIT_FAILED if failing else code, prog)
     return code
+
+
+def start_line(node: HalfcarNode, sched_note: str) -> None:
+    """The node's one start-up line (and a warning if the DDS profile in effect caps the histories)."""
+    if sched_note:
+        node.extra["scheduling"] = sched_note
+    node.log("info", node.startup_text() + (f"; {sched_note}" if sched_note else ""))
+    dds_warning = profile_limit_warning(use_halfcar_dds_profile(), max(LOCKSTEP_DEPTH, REALTIME_DEPTH))
+    if dds_warning:
+        node.log("warning", dds_warning)

@@ -65,8 +65,8 @@ class TeardownWatchdog:
         faulthandler.cancel_dump_traceback_later()
 
 
-def shutdown_quietly(executor: Any, node: Any, context: Any, code: Callable[[], int], what: str) -> None:
-    """Shut the executor down, destroy the node, shut rclpy down: each step even if the one before failed.
+def shutdown_quietly(executor: Any, nodes: Any, context: Any, code: Callable[[], int], what: str) -> None:
+    """Shut the executor down, destroy the node(s), shut rclpy down: each step even if the one before failed.
 
     Under a :class:`TeardownWatchdog` (exit code ``code()``, name ``what`` in its line).
     """
@@ -77,9 +77,10 @@ def shutdown_quietly(executor: Any, node: Any, context: Any, code: Callable[[], 
         with contextlib.suppress(Exception):
             if executor is not None:
                 executor.shutdown()
-        with contextlib.suppress(Exception):
-            if node is not None:
-                node.destroy_node()
+        for node in nodes if isinstance(nodes, (list, tuple)) else [nodes]:
+            with contextlib.suppress(Exception):
+                if node is not None:
+                    node.destroy_node()
         with contextlib.suppress(Exception):
             rclpy.shutdown(context=context)
     finally:

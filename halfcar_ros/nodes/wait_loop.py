@@ -4,23 +4,20 @@ The node's inputs are subscriptions outside the executor (``HalfcarNode.untaken_
 loop waits on them in ``rcl_wait`` (the GIL released) and calls the node's ``on_wake``, which
 takes what has arrived and acts on it.  A message therefore costs one wake-up of the node's thread
 and no executor dispatch.  A node with no inputs to wait on is woken by the timeout alone: a
-timed poll that takes its messages in bursts.  Between wakes, at most every
-:data:`~halfcar_ros.nodes.rate_loop.SERVICE_PERIOD_S`, the executor gets a turn (parameter
-services).  Several nodes of one process can share one loop (:mod:`halfcar_ros.nodes.composed`).
+timed poll that takes its messages in bursts.  The loop itself, with the executor's turn between
+wakes, is :class:`~halfcar_ros.nodes.composed.Composed` (one node or several of one process).
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 from rclpy.context import Context
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
-
-from halfcar_ros.nodes.rate_loop import SERVICE_PERIOD_S
 
 
 class Every:
@@ -74,20 +71,3 @@ class InputWait:
             for sub in subscriptions:
                 wait_set.add_subscription(sub.handle)
             wait_set.wait(max(int(timeout_s * 1e9), 0))
-
-
-def run_wait_loop(
-    executor: Any, context: Context, nodes: Sequence[Waiting], should_stop: Callable[[], bool]
-) -> None:
-    """Wake the nodes on their inputs (or their shortest timeout) until ``should_stop()``."""
-    waiter = InputWait(context)
-    serviced = time.perf_counter()
-    while not should_stop():
-        inputs = [sub for node in nodes for sub in node.wait_inputs()]
-        waiter.wait(inputs, min(node.wait_timeout_s() for node in nodes))
-        for node in nodes:
-            node.on_wake()
-        now = time.perf_counter()
-        if now - serviced >= SERVICE_PERIOD_S:
-            executor.spin_once(timeout_sec=0.0)
-            serviced = now

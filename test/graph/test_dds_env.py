@@ -17,7 +17,13 @@ def _canonical(element: ET.Element) -> str:
 
 
 def test_the_udp_profile_has_the_writer_and_reader_profiles_of_the_shared_memory_one() -> None:
+    """The same histories and heartbeat; only the local profile's NACK suppression differs (a UDP link loses
+    samples, and their repair must not wait for it)."""
     udp, local = ET.parse(UDP_PROFILES_FILE).getroot(), ET.parse(PROFILES_FILE).getroot()
+    for times in local.iter(f"{{{NS['p']}}}times"):
+        for element in times.findall("p:nackSupressionDuration", NS):
+            times.remove(element)
+    assert not list(udp.iter(f"{{{NS['p']}}}nackSupressionDuration"))
     for kind in ("data_writer", "data_reader"):
         expected = [_canonical(e) for e in local.findall(f"p:{kind}", NS)]
         assert [_canonical(e) for e in udp.findall(f"p:{kind}", NS)] == expected and expected

@@ -1,0 +1,38 @@
+"""graph_container: road_profile, plant_simulator, controller and power_monitor as one process on one loop.
+
+``ros2 run halfcar_ros graph_container --ros-args --params-file config/halfcar.yaml``
+
+The composed form of the graph (:mod:`halfcar_ros.nodes.composed`, in the spirit of a ROS 2
+component container): each node is still its own rclpy node, with its name, its parameters (a
+params file's node sections and ``-p node:name:=value`` apply as to the separate executables),
+its topics, its summary and its events; their messages to each other stay inside the process.
+The recorder, a user's observers and an external controller stay separate processes.  In
+realtime the process runs at the plant's SCHED_FIFO priority.  ``run_graph --composed`` starts it.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from halfcar_ros.nodes.controller import ControllerNode
+from halfcar_ros.nodes.plant_simulator import PlantSimulatorNode
+from halfcar_ros.nodes.power_monitor import PowerMonitorNode
+from halfcar_ros.nodes.road_profile import RoadProfileNode
+from halfcar_ros.nodes.runner import run_nodes
+
+#: The nodes it runs, in the order they are created.
+NODES = {
+    RoadProfileNode.NODE_NAME: RoadProfileNode,
+    PowerMonitorNode.NODE_NAME: PowerMonitorNode,
+    ControllerNode.NODE_NAME: ControllerNode,
+    PlantSimulatorNode.NODE_NAME: PlantSimulatorNode,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    sys.exit(run_nodes("graph_container", NODES, argv, __doc__ or ""))
+
+
+if __name__ == "__main__":
+    main()
