@@ -298,12 +298,14 @@ def test_bad_choices_are_rejected(tmp_path: Path, option: list[str]) -> None:
     assert not (tmp_path / "x").exists()
 
 
-def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None:
+@pytest.mark.parametrize("processes", ["separate", "composed"])
+def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path, processes: str) -> None:
     """With the recorder: the bag (read back by the bag reader) holds exactly the offline run.
 
     With two node-specific overrides (the plant's mass, the controller's initial estimate), which the
     recorder is not given: the offline run with both equals the graph, and analysis takes each
     from the node that ran with it (``/halfcar/parameters``), not from the recorder's parameters.
+    The same with the four nodes composed in one process (``--composed``): each still gets its own.
     """
     from halfcar_ros.analysis.runs import load_run
     from halfcar_ros.bag.reader import load_bag
@@ -314,8 +316,9 @@ def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None
         [
             *_run_graph(),
             "--params", str(CONFIG), "--controller", "conventional", "--mode", "lockstep", "--duration", "1",
-            "--out", str(out), "--domain-id", "83", "--record", "--quiet",
+            "--out", str(out), "--domain-id", "83" if processes == "separate" else "85", "--record", "--quiet",
             "-p", "plant_simulator:vehicle.M:=1300.0", "-p", "controller:controller.M_hat_0:=1200.0",
+            *(["--composed"] if processes == "composed" else []),
         ],
         capture_output=True,
         text=True,
@@ -343,6 +346,15 @@ def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path) -> None
     assert run.controller == "conventional"
     assert any("recorder's parameters differ" in note and "vehicle.M" in note for note in run.notes), run.notes
     assert any(note.startswith("controller ran with other parameters") for note in run.notes), run.notes
+    summary = json.loads((out / "logs" / "summary.json").read_text())
+    assert summary["run"]["recording"]["complete"] is True
+    cpu = summary["run"]["cpu"]
+    processes_seen = (
+        {"graph_container", "recorder"}
+        if processes == "composed"
+        else {"plant_simulator", "controller", "road_profile", "power_monitor", "recorder"}
+    )
+    assert set(cpu["by_process"]) == processes_seen and cpu["cores"] > 0 and cpu["per_step_us"] > 0
 
 
 def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path: Path, machine_stall: Any) -> None:
