@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from halfcar_ros import __version__
+from halfcar_ros.bench import figures_block
 from halfcar_ros.cli.common import OneLineParser
 from halfcar_ros.core.params import Params, defaults
 from halfcar_ros.core.plant import PlantRunner
@@ -27,6 +28,8 @@ from halfcar_ros.core.roads import make_road
 from halfcar_ros.core.simulation import simulate
 
 SECTIONS = ("offline", "bag", "graph", "recorder", "sweep")
+#: The repository (doc/performance.md and README.md get the figures of a whole run).
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def load_average() -> float:
@@ -130,6 +133,8 @@ def run(argv: list[str] | None = None) -> int:
         "sweep": lambda: bench_sweep(args.quick),
     }
     started = time.monotonic()
+    results["machine"]["load_before"] = load_average()
+    measured_at = figures_block.commit(ROOT)
     for name in wanted:
         print(f"[bench {time.monotonic() - started:6.1f} s] {name} ...", flush=True)
         load_before = load_average()
@@ -140,9 +145,21 @@ def run(argv: list[str] | None = None) -> int:
         section["load_average_before_after"] = [load_before, load_average()]
         results["sections"][name] = section
         (out / "results.json").write_text(json.dumps(results, indent=2, default=float), encoding="utf-8")
+    results["machine"]["load_after"] = load_average()
+    (out / "results.json").write_text(json.dumps(results, indent=2, default=float), encoding="utf-8")
     (out / "results.md").write_text(render_markdown(results), encoding="utf-8")
     print((out / "results.md").read_text(encoding="utf-8"))
     failed = [n for n, s in results["sections"].items() if "error" in s]
+    if not failed and set(wanted) == set(SECTIONS) and not args.quick:  # a whole run: the pages' figures
+        figures_block.replace_between(
+            ROOT / "doc" / "performance.md", figures_block.BEGIN, figures_block.END,
+            figures_block.block(results, measured_at),
+        )  # fmt: skip
+        figures_block.replace_between(
+            ROOT / "README.md", figures_block.README_BEGIN, figures_block.README_END,
+            figures_block.readme_line(results, measured_at),
+        )  # fmt: skip
+        print("[bench] wrote the figures into doc/performance.md and README.md", flush=True)
     return 1 if failed else 0
 
 

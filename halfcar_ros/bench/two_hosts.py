@@ -1,6 +1,6 @@
 """The two-host ping-pong: the baseline of a two-host lockstep step (goal: step <= 1.5 x this).
 
-The ping-pong of :func:`halfcar_ros.bench.graph.ping_pong` (the same message, QoS, warm-up
+The ping-pong of :func:`halfcar_ros.bench.ping_pong.ping_pong` (the same message, QoS, warm-up
 and statistics), with the pinger in the ``rig`` namespace of a :class:`~halfcar_ros.graph.netns.Link`
 and the ponger in ``ecu``, both on the UDPv4-only profile (:mod:`halfcar_ros.graph.dds_env`):
 every round trip crosses the veth twice.
@@ -69,8 +69,8 @@ def two_host_ping_pong(
 
 
 def ping_main(ecu_namespace: str, kind: str, pings: int, discovery: str) -> int:
-    """The pinger (in ``rig``): :func:`bench_graph.ping_pong` with its ponger started in ``ecu``."""
-    from halfcar_ros.bench.graph import ping_pong
+    """The pinger (in ``rig``): :func:`halfcar_ros.bench.ping_pong.ping_pong` with its ponger started in ``ecu``."""
+    from halfcar_ros.bench.ping_pong import ping_pong
 
     ecu_env = two_host_env(os.environ, int(os.environ["ROS_DOMAIN_ID"]), ADDRESSES["rig"], discovery)
 

@@ -1,0 +1,167 @@
+"""The bench's headline figures as the table of doc/performance.md (between its markers) and one README line.
+
+``make bench`` writes them from the results of the same run, each figure with its baseline and
+goal, and the commit and time it was measured at: the pages never carry figures of another run.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
+README_BEGIN, README_END = "<!-- bench:readme:begin -->", "<!-- bench:readme:end -->"
+
+
+def commit(root: Path) -> str:
+    """The short commit of ``root`` (with ``+changes`` when the tree differs from it), or ``unknown``."""
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+changes" if dirty else "")
+
+
+def _g(section: Mapping[str, Any], *keys: str) -> Any:
+    value: Any = section
+    for key in keys:
+        if not isinstance(value, Mapping) or key not in value:
+            return None
+        value = value[key]
+    return value
+
+
+def _num(value: Any, fmt: str) -> str:
+    return format(value, fmt) if isinstance(value, (int, float)) else "n/a"
+
+
+def _goal(met: Any) -> str:
+    return "**met**" if met is True else ("not met" if met is False else "")
+
+
+def graph_rows(graph: Mapping[str, Any]) -> list[str]:
+    rows = []
+    goals = graph.get("goals", {})
+    for form in ("separate", "composed"):
+        lock = _g(graph, "lockstep", form) or {}
+        ratio = goals.get(f"lockstep_over_ping_pong[{form}]", {})
+        cpu = goals.get(f"lockstep_cpu_us_per_step[{form}]", {})
+        runs = lock.get("runs") or []
+        rows.append(
+            f"| lockstep step, {form} processes ({len(runs)} runs of {graph['lockstep']['duration_s']:g} s, recorded) "
+            f"| {_num(lock.get('ratio_median'), '.2f')}x the ping-pong (runs: "
+            f"{', '.join(_num(r['ratio'], '.2f') for r in runs)}) | two-process EventsExecutor ping-pong before each "
+            f"run: {', '.join(_num(r['ping_pong_us'], '.0f') for r in runs)} us | <= 1.3x: {_goal(ratio.get('met'))} |"
+        )
+        by_process = ", ".join(f"{k} {v:.0f}" for k, v in (lock.get("cpu_us_per_step_by_process") or {}).items())
+        rows.append(
+            f"| lockstep CPU per step, all processes, {form} | {_num(lock.get('cpu_us_per_step_median'), '.0f')} us "
+            f"({by_process}) | the ping-pong's CPU per round trip, both ends: "
+            f"{_num(lock.get('ping_pong_cpu_us_per_round_trip_median'), '.0f')} us "
+            f"| <= 400 us: {_goal(cpu.get('met'))} |"
+        )
+    for label, text in (("alone", "alone"), ("two_hogs", "beside two CPU hogs")):
+        for form in ("separate", "composed"):
+            rt = _g(graph, "realtime", f"{form}_{label}") or {}
+            key = f"[{form},{label}]"
+            met = [goals.get(f"realtime_{name}{key}", {}).get("met") for name in ("cores", "p99_ms", "miss_fraction")]
+            misses = ", ".join(_num(100 * m, ".3f") for m in rt.get("deadline_miss_fraction_by_run") or [])
+            rows.append(
+                f"| realtime 1 kHz, {form} processes, {text} ({len(rt.get('cores_by_run') or [])} runs of "
+                f"{graph['realtime']['duration_s']:g} s, recorded) | {_num(rt.get('cores'), '.2f')} cores; "
+                f"period error p99 {_num(rt.get('period_error_p99_ms'), '.3f')} ms; misses {misses} %; fallback steps "
+                f"{rt.get('fallback_steps_by_run')} | | cores <= 0.6: {_goal(met[0])}; p99 <= 0.2 ms: {_goal(met[1])}; "
+                f"misses <= 0.1 %: {_goal(met[2])} |"
+            )
+    return rows
+
+
+def section_rows(results: Mapping[str, Any]) -> list[str]:
+    """One table row per headline figure of each section that ran."""
+    sections = results.get("sections", {})
+    rows = []
+    offline = sections.get("offline")
+    if offline:
+        composite = _g(offline, "controllers", "composite") or {}
+        rows.append(
+            f"| offline closed loop, composite, 1 kHz | {_num(composite.get('realtime_factor'), '.1f')}x real time | "
+            f"bare plant RK4 step {_num(offline.get('bare_plant_realtime_factor'), '.0f')}x real time | >= 50x: "
+            f"{_goal(offline.get('goal_met'))} |"
+        )
+    bag = sections.get("bag")
+    if bag:
+        rows.append(
+            f"| bag loading (`load_bag`, CRCs checked) | {_num(_g(bag, 'load_speedup_vs_rosbags'), '.1f')}x rosbags | "
+            f"rosbags `AnyReader` + `deserialize` | |"
+        )
+    graph = sections.get("graph")
+    if graph:
+        rows += graph_rows(graph)
+    recorder = sections.get("recorder")
+    if recorder:
+        rows.append(
+            f"| recorder, sustained with no message lost | {_num(_g(recorder, 'max_lossless_msgs_per_s'), '.0f')} "
+            f"msgs/s | the realtime graph needs about 6000 msgs/s | |"
+        )
+    sweep = sections.get("sweep")
+    if sweep:
+        engine, dask, memory = sweep.get("batch_engine", {}), sweep.get("dask", {}), sweep.get("memory", {})
+        rows.append(
+            f"| sweep batch engine | {_num(engine.get('batch_kernel_aggregate_realtime_factor'), '.0f')}x real time "
+            f"in aggregate | scalar loop {_num(engine.get('scalar_loop_realtime_factor'), '.0f')}x | >= 5000x: "
+            f"{_goal(engine.get('goal_met'))} |"
+        )
+        rows.append(
+            f"| sweep on 2 local Dask workers | {_num(100 * (dask.get('parallel_efficiency') or 0), '.0f')} % parallel "
+            f"efficiency | in-process batch {_num(dask.get('in_process_s'), '.1f')} s "
+            f"| >= 80 %: {_goal(dask.get('goal_met'))} |"
+        )
+        rows.append(
+            f"| sweep of {memory.get('scenarios', 'n/a')} scenarios, streamed | "
+            f"{_num(memory.get('peak_rss_mb'), '.0f')} MB peak RSS | | < 2 GB: {_goal(memory.get('goal_met'))} |"
+        )
+    return rows
+
+
+def block(results: Mapping[str, Any], measured_at: str) -> str:
+    machine = results.get("machine", {})
+    head = (
+        f"`make bench` at commit {measured_at}, {machine.get('date_utc', '')} UTC: {machine.get('cpus', '?')} CPUs, "
+        f"{machine.get('platform', '')}, Python {machine.get('python', '')}; load average "
+        f"{_num(machine.get('load_before'), '.1f')} before the run and {_num(machine.get('load_after'), '.1f')} "
+        "after it."
+    )
+    table = ["| figure | value | baseline in the same run | goal |", "|---|---|---|---|", *section_rows(results)]
+    return "\n".join([head, "", *table])
+
+
+def readme_line(results: Mapping[str, Any], measured_at: str) -> str:
+    graph = _g(results, "sections", "graph") or {}
+    lock = _g(graph, "lockstep", "separate") or {}
+    rt = _g(graph, "realtime", "separate_alone") or {}
+    composed = _g(graph, "realtime", "composed_alone") or {}
+    return (
+        f"Speed (`make bench` at {measured_at}, [performance](doc/performance.md)): a lockstep step takes "
+        f"{_num(lock.get('ratio_median'), '.2f')}x a bare two-process ping-pong; the realtime graph at 1 kHz, "
+        f"recorded, uses {_num(rt.get('cores'), '.2f')} cores ({_num(composed.get('cores'), '.2f')} composed in one "
+        f"process) with a p99 period error of {_num(rt.get('period_error_p99_ms'), '.3f')} ms."
+    )
+
+
+def replace_between(path: Path, begin: str, end: str, text: str) -> bool:
+    """Replace what stands between ``begin`` and ``end`` in ``path``; False if the markers are missing."""
+    if not path.is_file():
+        return False
+    page = path.read_text(encoding="utf-8")
+    if page.count(begin) != 1 or page.count(end) != 1 or page.index(begin) > page.index(end):
+        return False
+    head, rest = page.split(begin, 1)
+    tail = rest.split(end, 1)[1]
+    path.write_text(f"{head}{begin}\n{text}\n{end}{tail}", encoding="utf-8")
+    return True

@@ -1,0 +1,58 @@
+"""The bench's figures reach doc/performance.md and the README from one run, with their commit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from halfcar_ros.bench import figures_block
+
+ROOT = Path(__file__).resolve().parents[2]
+
+RESULTS = {
+    "machine": {"date_utc": "2026-12-16 20:00", "cpus": 2, "platform": "Linux", "python": "3.11.7",
+                "load_before": 0.5, "load_after": 1.5},
+    "sections": {
+        "offline": {"bare_plant_realtime_factor": 120.0, "goal_met": True,
+                    "controllers": {"composite": {"realtime_factor": 55.0}}},
+        "graph": {
+            "lockstep": {"duration_s": 5.0, "separate": {"ratio_median": 1.25, "cpu_us_per_step_median": 390.0,
+                         "ping_pong_cpu_us_per_round_trip_median": 250.0,
+                         "cpu_us_per_step_by_process": {"plant": 120.0},
+                         "runs": [{"ratio": 1.25, "ping_pong_us": 300.0}]}},
+            "realtime": {"duration_s": 30.0, "separate_alone": {"cores": 0.55, "period_error_p99_ms": 0.1,
+                         "deadline_miss_fraction_by_run": [0.0005], "cores_by_run": [0.55],
+                         "fallback_steps_by_run": [0]}},
+            "goals": {"lockstep_over_ping_pong[separate]": {"met": True},
+                      "lockstep_cpu_us_per_step[separate]": {"met": True},
+                      "realtime_cores[separate,alone]": {"met": True}},
+        },
+    },
+}  # fmt: skip
+
+
+def test_the_block_carries_the_commit_every_figure_its_baseline_and_its_goal() -> None:
+    text = figures_block.block(RESULTS, "abc1234")
+    assert text.startswith("`make bench` at commit abc1234, 2026-12-16 20:00 UTC")
+    assert "| offline closed loop, composite, 1 kHz | 55.0x real time | bare plant RK4 step 120x" in text
+    assert "1.25x the ping-pong" in text and "<= 1.3x: **met**" in text
+    assert "390 us (plant 120)" in text and "<= 400 us: **met**" in text
+    assert "0.55 cores" in text and "cores <= 0.6: **met**" in text
+    line = figures_block.readme_line(RESULTS, "abc1234")
+    assert "at abc1234" in line and "1.25x" in line and "0.55 cores" in line
+
+
+def test_the_figures_replace_only_what_stands_between_the_markers(tmp_path: Path) -> None:
+    page = tmp_path / "page.md"
+    page.write_text(f"# Title\n\nbefore\n{figures_block.BEGIN}\nold\n{figures_block.END}\nafter\n")
+    assert figures_block.replace_between(page, figures_block.BEGIN, figures_block.END, "new figures")
+    assert page.read_text() == f"# Title\n\nbefore\n{figures_block.BEGIN}\nnew figures\n{figures_block.END}\nafter\n"
+    assert not figures_block.replace_between(tmp_path / "none.md", figures_block.BEGIN, figures_block.END, "x")
+
+
+def test_the_pages_have_their_markers_once() -> None:
+    for path, (begin, end) in (
+        (ROOT / "doc" / "performance.md", (figures_block.BEGIN, figures_block.END)),
+        (ROOT / "README.md", (figures_block.README_BEGIN, figures_block.README_END)),
+    ):
+        text = path.read_text(encoding="utf-8")
+        assert text.count(begin) == 1 and text.count(end) == 1 and text.index(begin) < text.index(end), path
