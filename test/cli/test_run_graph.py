@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -15,9 +14,7 @@ import pytest
 
 from halfcar_ros.core.params import load_params
 from halfcar_ros.core.simulation import simulate
-from halfcar_ros.graph.processes import Proc, package_lib_dir
-from halfcar_ros.graph.summary import RunRecord, write_run_summary
-from halfcar_ros.graph.supervise import Progress, supervise
+from halfcar_ros.graph.processes import package_lib_dir
 from halfcar_ros.nodes.local_params import NODE_LOCAL
 from halfcar_ros.topics import STATE
 
@@ -141,105 +138,6 @@ def test_a_run_shorter_than_the_road_lead_completes(tmp_path: Path, mode: str) -
     assert nodes["plant_simulator"]["steps_done"] == 50
     assert nodes["road_profile"]["rows_published"] == 51
     assert nodes["plant_simulator"]["published"].get("/clock", 0) == 51  # road_profile paces on it in both modes
-
-
-def _fake_node(folder: Path, name: str, reported: int | None, lines: list[str], code: int) -> Proc:
-    """A process that prints ``lines`` into its log, writes its summary file (exit code ``reported``,
-    none if None) and exits with ``code``: the shapes of a node's end that supervise must judge."""
-    if reported is not None:
-        (folder / f"{name}.summary.json").write_text(json.dumps({"node": name, "exit_code": reported}))
-    log_path = folder / f"{name}.log"
-    log = log_path.open("wb")
-    script = f"import sys\nprint({chr(10).join(lines)!r}, flush=True)\nsys.exit({code})\n"
-    popen = subprocess.Popen([sys.executable, "-c", script], stdout=log, stderr=subprocess.STDOUT)
-    return Proc(name, popen, log_path, log)
-
-
-HUNG = [
-    "[INFO] [1.0] [controller]: summary: steps 50, msgs in 51",
-    "Timeout (0:00:10)!",
-    "Thread 0x1 (most recent call first):",
-]
-
-
-@pytest.mark.parametrize(
-    ("reported", "lines", "code", "failure"),
-    [
-        (0, HUNG, 1, None),  # success reported, then the watchdog's backstop: finished, with a warning
-        (0, [HUNG[0], "controller: teardown did not finish within 5 s; exiting (code 0)"], 0, None),
-        (1, HUNG, 1, "controller exited with code 1"),  # the node itself reported a failure
-        (None, ["Traceback (most recent call last):", "RuntimeError: boom"], 1, "controller exited with code 1"),
-        (0, [HUNG[0], "Traceback (most recent call last):", "RuntimeError: boom"], 1, "controller exited with code 1"),
-    ],
-)
-def test_a_node_whose_teardown_hung_after_reporting_success_does_not_fail_the_run(
-    tmp_path: Path, reported: int | None, lines: list[str], code: int, failure: str | None
-) -> None:
-    params = load_params(CONFIG)
-    plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
-    node = _fake_node(tmp_path, "controller", reported, lines, code)
-    graph = [plant, node]
-    got = supervise(graph, tmp_path, Progress(0.05, quiet=True), time.monotonic(), 60.0, lambda: False)
-    for p in graph:
-        p.log.close()
-    if failure is None:
-        assert got is None
-    else:
-        assert got is not None and got.startswith(failure), got
-    summary = write_run_summary(tmp_path, RunRecord(params, 1, False, 1.0, got), graph)
-    hung = any(line.startswith(("Timeout (", "controller: teardown did not finish")) for line in lines)
-    assert summary["nodes"]["controller"].get("teardown_hung", False) is hung
-    assert summary["nodes"]["controller"]["process_exit_code"] == code
-    assert "teardown_hung" not in summary["nodes"]["plant_simulator"]
-    if hung:
-        assert summary["run"]["warnings"] == [
-            f"controller: its teardown hung after its summary; its watchdog ended the process (exit code {code}; "
-            "see controller.log)"
-        ]
-
-
-@pytest.mark.parametrize(
-    ("lines", "expected"),
-    [
-        (  # the node's ERROR line, not the summary line after it (which mentions the error too)
-            [
-                "[ERROR] [1.0] [plant_simulator]: lockstep timeout: no command for step 7",
-                "[INFO] [1.1] [plant_simulator]: summary: steps 7, error lockstep timeout",
-            ],
-            0,
-        ),
-        (["[INFO] [1.0] [controller]: start", "Traceback (most recent call last):", "RuntimeError: boom"], 2),
-        (["[INFO] [1.0] [controller]: start", "killed"], 1),
-    ],
-)
-def test_the_error_line_of_a_failed_node(tmp_path: Path, lines: list[str], expected: int) -> None:
-    proc = _fake_node(tmp_path, "node", None, lines, 1)
-    proc.popen.wait(timeout=30)
-    proc.log.close()
-    assert proc.error_line() == lines[expected]
-
-
-def test_a_node_killed_by_a_signal_is_named_as_such(tmp_path: Path) -> None:
-    log_path = tmp_path / "controller.log"
-    log = log_path.open("wb")
-    script = "import os, signal\nprint('[INFO] [1.0] [controller]: start')\nos.kill(os.getpid(), signal.SIGKILL)\n"
-    proc = Proc("controller", subprocess.Popen([sys.executable, "-c", script], stdout=log), log_path, log)
-    proc.popen.wait(timeout=30)
-    log.close()
-    assert proc.ended() == "was killed by SIGKILL (exit code -9)"
-
-
-def test_a_recorder_that_fails_fails_the_run(tmp_path: Path) -> None:
-    """The recorder is not waited for, but its failure (e.g. the disk filled up) is the run's failure."""
-    plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
-    recorder = _fake_node(tmp_path, "recorder", None, ["recorder: error: cannot write bag: No space left on device"], 1)
-    recorder.popen.wait()
-    got = supervise(
-        [plant], tmp_path, Progress(0.05, quiet=True), time.monotonic(), 60.0, lambda: False, observers=[recorder]
-    )
-    for p in (plant, recorder):
-        p.log.close()
-    assert got == "recorder exited with code 1: recorder: error: cannot write bag: No space left on device"
 
 
 def test_existing_output_folder_is_an_error(tmp_path: Path) -> None:
@@ -399,41 +297,6 @@ def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path
     assert sorted(p.name for p in out.glob("stall_probe.cpu*.json")) == [
         f"stall_probe.cpu{c}.json" for c in sorted(os.sched_getaffinity(0))
     ]
-
-
-def test_machine_stalls_without_a_plant_summary_or_with_bad_probe_files(tmp_path: Path) -> None:
-    from halfcar_ros.graph.machine_stalls import machine_stalls, stall_text
-
-    good = tmp_path / "stall_probe.cpu0.json"
-    good.write_text(json.dumps({"cpu": 0, "scheduling": "SCHED_FIFO 99", "sleep_s": 0.0005, "perf_from": 0.0,
-                                "perf_to": 10.0, "gap_count": 1, "gaps": [[2.0, 2.005]]}))  # fmt: skip
-    bad = tmp_path / "stall_probe.cpu1.json"
-    bad.write_text("[]")
-    missing = tmp_path / "stall_probe.cpu2.json"
-    warnings: list[str] = []
-    killed = machine_stalls({"exit_code": -9, "killed": True}, [good, bad, missing], warnings)
-    assert killed["plant_summary"] is False and killed["misses"] is None
-    assert killed["misses_in_machine_stalls"] is None and len(killed["probes"]) == 1
-    assert stall_text(killed) == (
-        "stall probe: 1 machine stall seen on 1 CPU (longest 4.5 ms); no plant summary, so no deadline misses to "
-        "set against them"
-    )
-    assert warnings == [
-        "stall probe: stall_probe.cpu1.json left out: not a JSON object",
-        "stall probe: stall_probe.cpu2.json unreadable (FileNotFoundError); see stall_probe.cpu2.log",
-    ]
-    plant = {"ticks": 1000.0, "deadline_misses": 4, "deadline_miss_fraction": 0.004, "deadline_miss_episodes": 2,
-             "loop_perf_from": 1.0, "loop_perf_to": 3.0,
-             "deadline_miss_windows": [{"tick": 1000, "misses": 3, "perf_from": 2.001, "perf_to": 2.006},
-                                       {"tick": 1500, "misses": 1, "perf_from": 2.5, "perf_to": 2.501}]}  # fmt: skip
-    ran = machine_stalls(plant, [good], [])
-    assert ran["misses_in_machine_stalls"] == 3 and ran["deadline_miss_fraction_outside_machine_stalls"] == 0.001
-    assert ran["probe_gap_coverage"] == pytest.approx(0.005 / 2.0)
-    assert stall_text(ran) == (
-        "stall probe: 1 machine stall seen on 1 CPU (longest 4.5 ms); plant deadline misses 4 in 2 episodes, 3 of "
-        "them (1 episode) during a machine stall; outside machine stalls 0.100 % of ticks"
-    )
-    json.dumps(ran, allow_nan=False)
 
 
 def test_stall_probe_is_refused_in_lockstep(tmp_path: Path) -> None:

@@ -1,0 +1,117 @@
+"""Supervision of a run: how a node's end is judged (success, failure, a hung teardown after success), its error line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from halfcar_ros.core.params import load_params
+from halfcar_ros.graph.processes import Proc
+from halfcar_ros.graph.summary import RunRecord, write_run_summary
+from halfcar_ros.graph.supervise import Progress, supervise
+
+CONFIG = Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml"
+
+
+def _fake_node(folder: Path, name: str, reported: int | None, lines: list[str], code: int) -> Proc:
+    """A process that prints ``lines`` into its log, writes its summary file (exit code ``reported``,
+    none if None) and exits with ``code``: the shapes of a node's end that supervise must judge."""
+    if reported is not None:
+        (folder / f"{name}.summary.json").write_text(json.dumps({"node": name, "exit_code": reported}))
+    log_path = folder / f"{name}.log"
+    log = log_path.open("wb")
+    script = f"import sys\nprint({chr(10).join(lines)!r}, flush=True)\nsys.exit({code})\n"
+    popen = subprocess.Popen([sys.executable, "-c", script], stdout=log, stderr=subprocess.STDOUT)
+    return Proc(name, popen, log_path, log)
+
+
+HUNG = [
+    "[INFO] [1.0] [controller]: summary: steps 50, msgs in 51",
+    "Timeout (0:00:10)!",
+    "Thread 0x1 (most recent call first):",
+]
+
+
+@pytest.mark.parametrize(
+    ("reported", "lines", "code", "failure"),
+    [
+        (0, HUNG, 1, None),  # success reported, then the watchdog's backstop: finished, with a warning
+        (0, [HUNG[0], "controller: teardown did not finish within 5 s; exiting (code 0)"], 0, None),
+        (1, HUNG, 1, "controller exited with code 1"),  # the node itself reported a failure
+        (None, ["Traceback (most recent call last):", "RuntimeError: boom"], 1, "controller exited with code 1"),
+        (0, [HUNG[0], "Traceback (most recent call last):", "RuntimeError: boom"], 1, "controller exited with code 1"),
+    ],
+)
+def test_a_node_whose_teardown_hung_after_reporting_success_does_not_fail_the_run(
+    tmp_path: Path, reported: int | None, lines: list[str], code: int, failure: str | None
+) -> None:
+    params = load_params(CONFIG)
+    plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
+    node = _fake_node(tmp_path, "controller", reported, lines, code)
+    graph = [plant, node]
+    got = supervise(graph, tmp_path, Progress(0.05, quiet=True), time.monotonic(), 60.0, lambda: False)
+    for p in graph:
+        p.log.close()
+    if failure is None:
+        assert got is None
+    else:
+        assert got is not None and got.startswith(failure), got
+    summary = write_run_summary(tmp_path, RunRecord(params, 1, False, 1.0, got), graph)
+    hung = any(line.startswith(("Timeout (", "controller: teardown did not finish")) for line in lines)
+    assert summary["nodes"]["controller"].get("teardown_hung", False) is hung
+    assert summary["nodes"]["controller"]["process_exit_code"] == code
+    assert "teardown_hung" not in summary["nodes"]["plant_simulator"]
+    if hung:
+        assert summary["run"]["warnings"] == [
+            f"controller: its teardown hung after its summary; its watchdog ended the process (exit code {code}; "
+            "see controller.log)"
+        ]
+
+
+@pytest.mark.parametrize(
+    ("lines", "expected"),
+    [
+        (  # the node's ERROR line, not the summary line after it (which mentions the error too)
+            [
+                "[ERROR] [1.0] [plant_simulator]: lockstep timeout: no command for step 7",
+                "[INFO] [1.1] [plant_simulator]: summary: steps 7, error lockstep timeout",
+            ],
+            0,
+        ),
+        (["[INFO] [1.0] [controller]: start", "Traceback (most recent call last):", "RuntimeError: boom"], 2),
+        (["[INFO] [1.0] [controller]: start", "killed"], 1),
+    ],
+)
+def test_the_error_line_of_a_failed_node(tmp_path: Path, lines: list[str], expected: int) -> None:
+    proc = _fake_node(tmp_path, "node", None, lines, 1)
+    proc.popen.wait(timeout=30)
+    proc.log.close()
+    assert proc.error_line() == lines[expected]
+
+
+def test_a_node_killed_by_a_signal_is_named_as_such(tmp_path: Path) -> None:
+    log_path = tmp_path / "controller.log"
+    log = log_path.open("wb")
+    script = "import os, signal\nprint('[INFO] [1.0] [controller]: start')\nos.kill(os.getpid(), signal.SIGKILL)\n"
+    proc = Proc("controller", subprocess.Popen([sys.executable, "-c", script], stdout=log), log_path, log)
+    proc.popen.wait(timeout=30)
+    log.close()
+    assert proc.ended() == "was killed by SIGKILL (exit code -9)"
+
+
+def test_a_recorder_that_fails_fails_the_run(tmp_path: Path) -> None:
+    """The recorder is not waited for, but its failure (e.g. the disk filled up) is the run's failure."""
+    plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
+    recorder = _fake_node(tmp_path, "recorder", None, ["recorder: error: cannot write bag: No space left on device"], 1)
+    recorder.popen.wait()
+    got = supervise(
+        [plant], tmp_path, Progress(0.05, quiet=True), time.monotonic(), 60.0, lambda: False, observers=[recorder]
+    )
+    for p in (plant, recorder):
+        p.log.close()
+    assert got == "recorder exited with code 1: recorder: error: cannot write bag: No space left on device"

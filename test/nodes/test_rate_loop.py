@@ -1,0 +1,70 @@
+"""The realtime loop: its schedule, late ticks and deadline-miss episodes."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml")
+
+
+def test_loop_stats_groups_consecutive_misses_into_episodes_and_keeps_the_first(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from halfcar_ros.nodes import rate_loop
+
+    monkeypatch.setattr(rate_loop, "MISS_EPISODES_KEPT", 2)
+    stats = rate_loop.LoopStats(capacity=100)
+    for i in range(20):
+        stats.add(10.0 + 0.001 * i, 0.0)
+    # ticks 3, 4, 5 (one episode), 9 (another), 12-13 (a third: counted, not kept)
+    for tick, late in ((3, 0.0002), (4, 0.0009), (5, 0.0004), (9, 0.0), (12, 0.0), (13, 0.0)):
+        due = 10.0 + 0.001 * tick
+        stats.add_miss(tick, due, due + 0.0015, late)
+    assert stats.deadline_misses == 6
+    assert stats.miss_episode_count == 3
+    windows = stats.miss_windows()
+    assert [(w["tick"], w["misses"]) for w in windows] == [(3, 3), (9, 1)]
+    first = windows[0]
+    assert first["perf_from"] == pytest.approx(10.003) and first["perf_to"] == pytest.approx(10.0065)
+    assert first["at_s"] == pytest.approx(0.003) and first["duration_ms"] == pytest.approx(3.5)
+    assert first["late_max_ms"] == pytest.approx(0.9)
+    report = stats.report(0.001)
+    assert report["deadline_miss_episodes"] == 3 and report["deadline_miss_windows"] == windows
+
+
+def test_rate_loop_runs_late_ticks_back_to_back_and_reports_them_as_one_episode() -> None:
+    """A tick that takes 30 ms at 200 Hz: it and the five ticks due during it miss, in one episode."""
+    import rclpy
+
+    from halfcar_ros.nodes.rate_loop import RateLoop
+    from halfcar_ros.nodes.runner import make_executor
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=86)
+    executor = make_executor(context)
+    loop = RateLoop(200.0)
+    ticks: list[float] = []
+
+    def tick() -> bool:
+        ticks.append(time.perf_counter())
+        if len(ticks) == 6:  # tick 5
+            time.sleep(0.030)
+        return True
+
+    try:
+        loop.run(executor, tick, lambda: len(ticks) >= 30)
+    finally:
+        executor.shutdown()
+        rclpy.shutdown(context=context)
+    assert len(ticks) == 30
+    windows = loop.stats.miss_windows()
+    stalled = next(w for w in windows if w["tick"] == 5)
+    assert 6 <= stalled["misses"] <= 7  # ticks 5..10 (11 only if the machine stalled as well)
+    assert stalled["duration_ms"] >= 30.0
+    assert stalled["at_s"] == pytest.approx(0.025, abs=0.002)
+    # no tick skipped: 6..10 ran right after the slow one, then the schedule went on
+    assert ticks[10] - ticks[5] == pytest.approx(0.030, abs=0.005)
+    assert loop.stats.deadline_misses >= 6
