@@ -1,4 +1,4 @@
-"""Supervision of a run: how a node's end is judged (success, failure, a hung teardown after success), its error line."""
+"""Supervision of a run: how a node's end is judged (success, failure, a hung teardown), its error line."""
 
 from __future__ import annotations
 
