@@ -18,7 +18,7 @@ default) and composed in one process (``--composed``), so every CPU figure inclu
   is the figure, every run's is listed); and a few runs with ``--stall-probe``, which say how many
   misses were the machine's.
 
-Goals (issue 14): lockstep CPU <= 400 us per step over all processes; realtime <= 0.6 cores with
+Goals: lockstep CPU <= 400 us per step over all processes; realtime <= 0.6 cores with
 the recorder; lockstep step <= 1.3 x the two-process EventsExecutor ping-pong; realtime p99 period
 error <= 0.2 ms and misses <= 0.1 %, with and without the hogs.  ROS_DOMAIN_IDs 90..97 are used
 (:data:`DOMAIN_BASE`).

@@ -15,9 +15,8 @@ with one of two ways to find the other host:
 Never ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (the usual partner of ``ROS_STATIC_PEERS``):
 with it rmw_fastrtps (Jazzy) replaces the profile's transports with shared memory and a UDPv4
 transport of its own, so two processes in two namespaces of one machine would talk through
-/dev/shm past the link (measured: a shared-memory segment mapped in the subscriber), and every
-announcement goes to 32 ports of the peer twice (450 kbit/s of discovery with the rig's five
-participants idle, against 6.7 kbit/s with ``subnet``).  doc/two-hosts.md has the measurements.
+/dev/shm past the link, and every announcement goes to 32 ports of the peer twice.
+doc/two-hosts.md has the measurements.
 """
 
 from __future__ import annotations

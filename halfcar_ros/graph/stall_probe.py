@@ -6,8 +6,7 @@
 :data:`SLEEP_S` at a time.  A wake-up later than ``SLEEP_S + THRESHOLD_S`` is a *gap*: for that
 long the highest-priority thread of that CPU could not run.  Inside the guest only interrupts and
 non-preemptible kernel sections can hold such a thread off; on a virtual machine the usual cause
-is the host descheduling the virtual CPU (measured here: gaps of 2-13 ms, a few per CPU per
-30 s, on an otherwise idle machine too, with no steal time reported).
+is the host descheduling the virtual CPU (doc/performance.md has what it saw here).
 
 A gap is stored as ``[from, to]``: the probe's sleep started at ``from`` and it woke at ``to``
 (CLOCK_MONOTONIC seconds, ``time.perf_counter``), so the stall lies inside that window.  A
@@ -18,8 +17,8 @@ is seen; a plant tick misses its deadline after ~0.9 ms of delay (1 kHz).  Gaps 
 1 % of a run's time, so chance overlaps are rare; the attribution says how much of the run the gap
 windows covered (``probe_gap_coverage``).
 
-Cost: ~2000 wake-ups per second per CPU of a few microseconds each at the top priority, so a
-probed run's p99 period error rises (measured: from ~0.001 ms to ~0.03 ms); its misses did not.
+Cost: ~2000 wake-ups per second per CPU of a few microseconds each at the top priority, which
+raise a probed run's period error a little (doc/performance.md).
 """
 
 from __future__ import annotations

@@ -3,48 +3,17 @@
 ``ros2 run halfcar_ros bag_player --ros-args -p bag:=DIR [-p rate:=1.0] [-p topics:=[/halfcar/state]]
 [-p start_offset:=0.5] [-p clock:=true] [-p loop:=false] [-p wait_for_subscribers:=1]``
 
-* **What is played.** Every topic of the bag (``topics`` empty), or the listed ones (a string array
-  ``[/a,/b]`` or a comma-separated string); a topic the bag does not have is an error naming the
-  bag's topics.  Messages are published in log-time order (equal times in file order, as written)
-  exactly as stored: the CDR bytes go to a raw publisher of the recorded type (``Float64MultiArray``,
-  ``Clock``, ``String``, ... -- any installed message type).
-* **Timing** (``rate``).  ``rate`` r > 0: message i is due at wall time ``w0 + (log_i - log_0) / r``
-  -- an absolute schedule on ``time.monotonic``, so lateness never accumulates (a late message is
-  sent at once and the next keeps its own due time); ``rate 1.0`` is recorded speed.  ``rate 0``:
-  as fast as possible.  ``log_0`` is the bag's start plus ``start_offset``; messages logged
-  earlier are skipped.  Bags of ``simulate`` are stamped with the simulation time, live
-  recordings with the receive (wall) time, so rate 1.0 reproduces either run's pace.
-* **/clock** (``clock:=true``): a ``rosgraph_msgs/Clock`` at the simulation time ``t`` (element 0)
-  of the played ``Float64MultiArray`` messages, published before the first message of each new
-  ``t`` (so a ``use_sim_time`` node sees the time of a row before the row).  If the bag's own
-  ``/clock`` is among the played topics it is played as recorded instead (it already is the sim
-  time) and nothing is generated.
-* **QoS.** Each topic's publisher offers the profile recorded in the bag (its publishers' offered
-  profiles).  Several recorded profiles are merged as rosbag2's player does: best effort unless
-  all were reliable, volatile unless all were transient local.  Where the recording has no usable
-  history (``unknown`` / ``system_default`` or depth 0, as Fast DDS reports remote publishers) the
-  publisher keeps the last :data:`FALLBACK_DEPTH` messages, and the start-up line says so.
-  ``durability`` / ``reliability`` / ``qos_depth`` override the recorded policies for every topic
-  (e.g. ``durability:=transient_local`` to feed the graph's nodes, whose subscriptions are
-  transient local (``halfcar_ros.nodes.qos.qos_for``), from an offline ``simulate`` bag, whose topics are
-  recorded volatile; a transient-local offer also serves volatile readers).  With ``rate 0`` a
-  reliable topic's KEEP_LAST depth is raised to its message count (:data:`MAX_SPEED_DEPTH`) so
-  that samples lost in the burst can be repaired from the writer.  A reader whose own history is
-  shorter than the burst and whose callbacks fall behind still loses messages (DDS keep-last
-  semantics): feed such readers at a finite ``rate``.
-* **Start and end.** Before the first message the player waits up to ``wait_timeout`` seconds until
-  every played topic (not a generated /clock) has at least ``wait_for_subscribers`` matched
-  subscriptions (0: do not wait); if they do not appear the run fails (exit code 1).  After the
-  last message it waits up to ``ack_timeout`` seconds until every reliable reader has
-  acknowledged everything, logs a summary line (messages per topic, wall duration, bag time
-  played, achieved speed factor and message rate) and exits 0.  ``loop:=true`` plays the bag
-  again and again until SIGINT.  SIGINT / SIGTERM stop it cleanly (exit 0, summary printed).
-* **Bad input** (a missing or incomplete bag, a negative ``rate``, an unknown topic, an offset
-  past the end, ...): one line naming the bag or the parameter, and exit code 2.
-
-:func:`run` is this module's own ``main`` built from :mod:`halfcar_ros.nodes.runner`'s steps (same
-exit codes, one-line errors, signals, start-up and summary lines): the player follows its own
-schedule instead of a node loop, and its ``topics`` parameter may be a string array.
+Every topic of the bag (or ``topics``), in log-time order, exactly as stored, each to a raw
+publisher of its recorded type with its publishers' recorded QoS merged as rosbag2's player does
+(:mod:`~halfcar_ros.nodes.playback_qos`; ``durability``/``reliability``/``qos_depth`` override it).
+``rate`` r > 0 puts message i at ``w0 + (log_i - log_0) / r`` on an absolute schedule (lateness
+never accumulates); ``rate 0`` plays as fast as possible, with each reliable topic's history
+raised to its message count (:data:`MAX_SPEED_DEPTH`) so a burst can be repaired from the writer.
+``clock:=true`` publishes ``/clock`` at each new ``t`` of the rows before the rows.  It checks the
+whole bag before it publishes anything (one line and exit 2 on a damaged or bad input), waits for
+``wait_for_subscribers`` per topic, and at the end for its readers' acknowledgements.  The
+parameters: doc/recording-and-analysis.md.  :func:`run` is its ``main``, built from
+:mod:`halfcar_ros.nodes.runner`'s steps: the player follows its own schedule instead of a node loop.
 """
 
 from __future__ import annotations

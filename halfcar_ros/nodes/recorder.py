@@ -2,39 +2,17 @@
 
 ``ros2 run halfcar_ros recorder --ros-args --params-file config/halfcar.yaml -p output:=runs/live``
 
-* Topics: ``topics`` (comma-separated), default every ``/halfcar/*`` topic and ``/clock``.  The
-  graph's topics (the layouts of :mod:`halfcar_ros.topics` and ``/clock``) are subscribed at start
-  with the graph's QoS for ``sim.mode`` (lockstep: reliable, transient local, so rows published
-  before the recorder matched are delivered too; realtime: reliable, volatile); other matching
-  topics (e.g. ``/halfcar/status``) are found by polling the graph every ``discovery_period`` s
-  and subscribed with a QoS adapted to their publishers (reliable only if every publisher is,
-  transient local only if every publisher is).
-* ``state_last`` (default true): ``/halfcar/state`` is subscribed only once every other graph topic
-  (road, command, controller_state, power; ``/clock`` in lockstep) has a publisher, or
-  after ``match_timeout`` s with a warning.  The plant waits for its state subscribers (the
-  recorder among them) before its first step, so a run cannot end before a writer matched the
-  recorder (a 1 s lockstep run could: the bag then had no ``/halfcar/power``).
-* ``reader_order`` (default true): ``/halfcar/command`` and ``/halfcar/road`` are subscribed once
-  the plant's readers of them have been discovered, ``/halfcar/state`` once the controller's and
-  the power monitor's have (5 s at most each, then with a warning): a DDS writer hands each sample
-  to its readers in the order it matched them, and a recorder matched first delays every hop of
-  the graph (:data:`~halfcar_ros.nodes.reader_order.FIRST_READERS`).
-* Each message is written as received (the CDR bytes, untouched) with its receive time (the
-  middleware's ``received_timestamp``, wall clock, as ``ros2 bag record`` stamps without sim
-  time) by :class:`~halfcar_ros.bag.writer.BagWriter`.  The readers are *taken*, not called back:
-  they belong to a helper node in no executor (``untaken_reader``), and every ``take_period`` s (default 5 ms) the
-  recorder takes what has arrived on every topic and writes it in order of reception.  One
-  executor wake-up and callback per message (~5 per lockstep step) cost the 2-core graph more
-  than the recording itself.  The offered QoS profiles of a topic's publishers at
-  its first message go into the bag (``metadata.yaml`` and the MCAP channel).
-* ``custom_data``: package version, the run's parameters (params-file YAML), controller, mode and
-  road, from the parameters this node was given (pass it the run's params file).
-* Durability: the open chunk is written and flushed every ``flush_interval`` s (also while no
-  messages arrive), so a SIGKILL loses at most that much; ``bag_repair`` completes such a bag.
-  SIGINT / SIGTERM close the bag completely (summary, footer, final ``metadata.yaml``), after
-  recording what is still queued in the middleware (:meth:`RecorderNode.drain`).
-* ``output`` must not exist (exit code 2, one line; never overwritten); empty: a new
-  ``rosbag2_YYYY_MM_DD-HH_MM_SS`` directory in the working directory, as ``ros2 bag record`` names it.
+Every ``/halfcar/*`` topic and ``/clock`` (or ``topics``): the graph's topics with the graph's QoS,
+others as they appear, with a QoS adapted to their publishers.  The graph's own readers of a topic
+match its writer first (``reader_order``: a writer delivers in the order it matched its readers),
+and ``/halfcar/state`` comes last (``state_last``: the plant starts only once every other writer
+has matched the recorder).  The messages are taken every ``take_period`` (no callback per
+message) and written as received, CDR bytes untouched, stamped with the receive time, in order of
+reception; the step index of the every-step topics is checked as they are written
+(:mod:`~halfcar_ros.bag.continuity`: ``step_gaps`` in the summary).  The open chunk is flushed
+every ``flush_interval``, so a SIGKILL loses at most that much (``bag_repair``); SIGINT / SIGTERM
+record what is still queued and close the bag.  ``output`` must not exist.  The format and every
+parameter: doc/recording-and-analysis.md and doc/parameters.md.
 """
 
 from __future__ import annotations
