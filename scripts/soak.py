@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Soak test of the node graph: ``python scripts/soak.py --minutes 10 --out runs/soak`` (see halfcar_ros/soak.py).
+"""Soak test of the node graph: ``python scripts/soak.py --minutes 10 --out runs/soak`` (see halfcar_ros/bench/soak.py).
 
 Needs the package built with colcon and ``source install/setup.bash`` (it runs the installed
 ``run_graph``).  Exit code 0: every goal met; 1: a goal missed (see ``--out``/soak.md); 2: bad arguments.

@@ -59,8 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--fifo-priority",
         type=int,
         default=None,
-        help="run the plant and the controller under SCHED_FIFO at this priority (0: off; default: the "
-        "nodes' own, i.e. plant 50 and controller 49 in realtime where permitted)",
+        help="run the plant and the controller under SCHED_FIFO at this priority (0: off; default: every "
+        "node's own: in realtime where permitted plant 50, controller 49, road 45, power 44, recorder 43)",
     )
     parser.add_argument(
         "--kill",
