@@ -29,7 +29,7 @@ def test_soak_20s_beside_two_hogs_no_message_lost_memory_flat(tmp_path: Path) ->
     )  # fmt: skip
     report = json.loads((out / "soak.json").read_text())
     assert report["hogs"] == hogs
-    assert (out / "soak.md").is_file()
+    assert (out / "soak.md").is_file() and (out / "soak.png").stat().st_size > 10_000
     assert report["run_graph_exit_code"] == 0, report["run"]
     topics = {row["topic"] for row in report["messages"]}
     assert {"/halfcar/state", "/halfcar/command", "/halfcar/road", "/halfcar/power"} <= topics
@@ -59,7 +59,8 @@ def test_soak_20s_beside_two_hogs_no_message_lost_memory_flat(tmp_path: Path) ->
 
 def test_soak_arithmetic_on_a_known_series() -> None:
     """The report's numbers on hand-made data: growth window, published counts, losses."""
-    from halfcar_ros.bench.soak import ProcTrack, Sample, compare, growth, published_per_topic
+    from halfcar_ros.bench.soak_memory import ProcTrack, Sample, growth
+    from halfcar_ros.bench.soak_report import compare, published_per_topic
 
     track = ProcTrack(1, "plant_simulator", [Sample(t, kb) for t, kb in ((1, 1000), (6, 2000), (10, 2100), (20, 9000))])
     g = growth(track, warmup_s=5.0, end_s=15.0)  # the sample at 20 s (shutdown) is outside the window
