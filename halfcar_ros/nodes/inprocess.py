@@ -67,6 +67,14 @@ class Collector:
                     self.errors.append(str(exc))
         return taken
 
+    def drain(self, expected: Mapping[str, int], timeout_s: float = 10.0) -> None:
+        """Take until every topic holds ``expected[topic]`` rows (what its publishers said they sent), or timeout."""
+        limit = time.monotonic() + timeout_s
+        while any(len(self.rows[t]) < n for t, n in expected.items() if t in self.rows) and time.monotonic() < limit:
+            if not self.take():
+                time.sleep(0.005)
+        self.take()
+
     def array(self, topic: str) -> FloatArray:
         rows = self.rows[topic]
         return np.array(rows) if rows else np.empty((0, LAYOUTS[topic].size))
@@ -79,6 +87,34 @@ class InprocessResult:
     wall_time_s: float
     exit_codes: dict[str, int] = field(default_factory=dict)
     collector_errors: list[str] = field(default_factory=list)
+
+
+def local_context(args: Sequence[str], domain_id: int | None) -> Any:
+    """An initialised rclpy Context whose traffic never leaves this process (discovery OFF)."""
+    import rclpy
+    from rclpy.context import Context
+
+    use_halfcar_dds_profile()  # effective if this is the process's first rclpy.init
+    context = Context()
+    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    try:
+        rclpy.init(args=list(args), context=context, domain_id=domain_id)
+    finally:
+        if previous is None:
+            del os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+        else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    return context
+
+
+def published_counts(nodes: Sequence[Any]) -> dict[str, int]:
+    """Messages per topic the ``nodes`` say they published (their summaries' ``published``)."""
+    out: dict[str, int] = {}
+    for node in nodes:
+        for topic, count in node.summary().get("published", {}).items():
+            out[topic] = out.get(topic, 0) + int(count)
+    return out
 
 
 def run_inprocess(
@@ -96,7 +132,6 @@ def run_inprocess(
     5 s at 1 kHz would lose preloaded road rows and stop with a lockstep timeout at step 5000.
     """
     import rclpy
-    from rclpy.context import Context
 
     from halfcar_ros.nodes.controller import ControllerNode
     from halfcar_ros.nodes.plant_simulator import PlantSimulatorNode
@@ -106,17 +141,7 @@ def run_inprocess(
     args = ["--ros-args", "--params-file", params_file]
     for name, value in (overrides or {}).items():
         args += ["-p", f"{name}:={format_override(value)}"]
-    use_halfcar_dds_profile()  # effective if this is the process's first rclpy.init
-    context = Context()
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # one process: no DDS traffic leaves it
-    try:
-        rclpy.init(args=args, context=context, domain_id=domain_id)
-    finally:
-        if previous is None:
-            del os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    context = local_context(args, domain_id)
     nodes: list[Any] = []
     collector: Collector | None = None
     executor = None
@@ -140,15 +165,8 @@ def run_inprocess(
                     if not node.done:
                         node.fail(f"in-process run did not finish within {timeout_s:g} s")
         wall = time.monotonic() - started
-        # let the collector drain what is still in flight
         if collector is not None:
-            expected = nodes[-1].n_steps + 1
-            drain_until = time.monotonic() + 5.0
-            state = "/halfcar/state"
-            while len(collector.rows[state]) < expected and time.monotonic() < drain_until:
-                if not collector.take():
-                    time.sleep(0.005)
-            collector.take()
+            collector.drain(published_counts(nodes))
         return InprocessResult(
             topics={t: collector.array(t) for t in collector.rows} if collector is not None else {},
             summaries={node.get_name(): node.summary() for node in nodes},
