@@ -83,12 +83,35 @@ def to_rclpy_qos(
     KEEP_LAST depth (not an override of ``depth``) for a reliable offer: see :data:`MAX_SPEED_DEPTH`.
     """
     notes: list[str] = []
-    raised = False
     p = recorded if recorded is not None else (default or QosProfile())
     if recorded is None:
         notes.append("no recorded QoS: rclpy default")
-    rel = p.reliability if reliability == "recorded" else reliability
-    dur = p.durability if durability == "recorded" else durability
+    rel_policy, dur_policy = _policies(
+        p.reliability if reliability == "recorded" else reliability,
+        p.durability if durability == "recorded" else durability,
+        notes,
+    )
+    history, keep = _history(p, depth, notes)
+    raised = depth == 0 and history == HistoryPolicy.KEEP_LAST and keep < min_depth
+    raised = raised and rel_policy == ReliabilityPolicy.RELIABLE
+    if raised:
+        keep = min_depth
+    kwargs: dict[str, Any] = {
+        "history": history,
+        "depth": keep,
+        "reliability": rel_policy,
+        "durability": dur_policy,
+        "avoid_ros_namespace_conventions": p.avoid_ros_namespace_conventions,
+        **_timing(p),
+    }
+    profile = QoSProfile(**kwargs)
+    hist_text = "keep_all" if history == HistoryPolicy.KEEP_ALL else f"keep_last {keep}"
+    text = f"{rel_policy.name.lower()} {dur_policy.name.lower()} {hist_text}"
+    return OfferedQos(profile, text, "; ".join(notes), raised)
+
+
+def _policies(rel: str, dur: str, notes: list[str]) -> tuple[ReliabilityPolicy, DurabilityPolicy]:
+    """Reliability and durability for the stored names; a note for each name mapped to another policy."""
     rel_policy = {
         "reliable": ReliabilityPolicy.RELIABLE,
         "best_effort": ReliabilityPolicy.BEST_EFFORT,
@@ -103,39 +126,30 @@ def to_rclpy_qos(
         notes.append(f"recorded reliability {rel}: {rel_policy.name.lower()}")
     if dur not in ("volatile", "transient_local"):
         notes.append(f"recorded durability {dur}: {dur_policy.name.lower()}")
+    return rel_policy, dur_policy
+
+
+def _history(p: QosProfile, depth: int, notes: list[str]) -> tuple[HistoryPolicy, int]:
+    """History and depth: the override ``depth``, else the stored ones, else keep last FALLBACK_DEPTH."""
     if depth > 0:
-        history, keep = HistoryPolicy.KEEP_LAST, depth
-    elif p.history == "keep_all":
-        history, keep = HistoryPolicy.KEEP_ALL, max(p.depth, 1)
-    elif p.history == "keep_last" and p.depth > 0:
-        history, keep = HistoryPolicy.KEEP_LAST, p.depth
-    else:
-        history, keep = HistoryPolicy.KEEP_LAST, FALLBACK_DEPTH
-        notes.append(f"recorded history {p.history} depth {p.depth}: keep_last {FALLBACK_DEPTH}")
-    if (
-        depth == 0
-        and history == HistoryPolicy.KEEP_LAST
-        and keep < min_depth
-        and rel_policy == ReliabilityPolicy.RELIABLE
-    ):
-        keep = min_depth
-        raised = True
-    kwargs: dict[str, Any] = {
-        "history": history,
-        "depth": keep,
-        "reliability": rel_policy,
-        "durability": dur_policy,
-        "avoid_ros_namespace_conventions": p.avoid_ros_namespace_conventions,
-    }
+        return HistoryPolicy.KEEP_LAST, depth
+    if p.history == "keep_all":
+        return HistoryPolicy.KEEP_ALL, max(p.depth, 1)
+    if p.history == "keep_last" and p.depth > 0:
+        return HistoryPolicy.KEEP_LAST, p.depth
+    notes.append(f"recorded history {p.history} depth {p.depth}: keep_last {FALLBACK_DEPTH}")
+    return HistoryPolicy.KEEP_LAST, FALLBACK_DEPTH
+
+
+def _timing(p: QosProfile) -> dict[str, Any]:
+    """Deadline, lifespan and liveliness of the stored profile, where it has them."""
+    out: dict[str, Any] = {}
     for name in ("deadline", "lifespan", "liveliness_lease_duration"):
         value = _duration(getattr(p, name))
         if value is not None:
-            kwargs[name] = value
+            out[name] = value
     if p.liveliness == "manual_by_topic":
-        kwargs["liveliness"] = LivelinessPolicy.MANUAL_BY_TOPIC
+        out["liveliness"] = LivelinessPolicy.MANUAL_BY_TOPIC
     elif p.liveliness == "automatic":
-        kwargs["liveliness"] = LivelinessPolicy.AUTOMATIC
-    profile = QoSProfile(**kwargs)
-    hist_text = "keep_all" if history == HistoryPolicy.KEEP_ALL else f"keep_last {keep}"
-    text = f"{rel_policy.name.lower()} {dur_policy.name.lower()} {hist_text}"
-    return OfferedQos(profile, text, "; ".join(notes), raised)
+        out["liveliness"] = LivelinessPolicy.AUTOMATIC
+    return out
