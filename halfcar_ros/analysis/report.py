@@ -128,12 +128,14 @@ def analyze_runs(
     scenario_of = {run.name: label for label, group, _ in scenarios for run in group}
     written_figures: list[str] = []
     if figures:
+        from halfcar_ros.analysis.fallback import write_fallback_figures
         from halfcar_ros.analysis.figures import write_figures
 
         # one set of figures per scenario (runs of different scenarios are not overlaid)
         for i, (_, group, _) in enumerate(scenarios, 1):
             prefix = f"scenario{i}_" if len(scenarios) > 1 else ""
             written_figures += [p.name for p in write_figures(group, out_dir, say, prefix)]
+            written_figures += [p.name for p in write_fallback_figures(group, out_dir, prefix)]
     doc: dict[str, object] = {
         "halfcar_ros_version": __version__,
         "runs": {

@@ -187,6 +187,7 @@ def _staging_dir(out: Path) -> Path | None:
 
 def _load_runs(args: argparse.Namespace, say: Any) -> list[Any]:
     """Every BAG as a run (one-line UsageError / BagError otherwise), with distinct names."""
+    from halfcar_ros.analysis.fallback import fallback_note
     from halfcar_ros.analysis.runs import load_run, unique_names
 
     runs = []
@@ -208,6 +209,9 @@ def _load_runs(args: argparse.Namespace, say: Any) -> list[Any]:
         timing = realtime_timing_note(summary)
         if timing is not None:
             run_.notes.append(timing)
+        fallback = fallback_note(run_)
+        if fallback is not None:
+            run_.notes.append(fallback)
         held = road_held_note(run_.params)
         if held is not None and not any(held in note for note in run_.notes):
             run_.notes.append(held)

@@ -15,6 +15,7 @@ import argparse
 
 from halfcar_ros.cli.common import OneLineParser, run_main
 from halfcar_ros.core.params import ALGORITHMS, MODES
+from halfcar_ros.graph.dds_env import DISCOVERY_CHOICES
 from halfcar_ros.graph.plan import make_plan
 from halfcar_ros.graph.run import Run
 
@@ -82,9 +83,36 @@ def build_parser() -> argparse.ArgumentParser:
         help="realtime: run a SCHED_FIFO 99 stall probe on every CPU and say which of the plant's deadline "
         "misses coincided with a machine stall (summary.json: machine_stalls)",
     )
+    add_two_host_options(parser)
     parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
+
+
+def add_two_host_options(parser: argparse.ArgumentParser) -> None:
+    """``--two-hosts`` and the link's options (doc/two-hosts.md)."""
+    parser.add_argument(
+        "--two-hosts",
+        action="store_true",
+        help="the rig (plant, road, power monitor, recorder) and the controller in two network namespaces "
+        "joined by a veth pair, DDS over UDP only (root; doc/two-hosts.md)",
+    )
+    parser.add_argument(
+        "--discovery",
+        choices=DISCOVERY_CHOICES,
+        help="--two-hosts: subnet multicast discovery (default) or static peers as well",
+    )
+    parser.add_argument(
+        "--link-loss", metavar="PCT", help="--two-hosts: drop PCT %% of the UDP packets both ways, the whole run"
+    )
+    parser.add_argument(
+        "--link-partition",
+        metavar="T0:T1",
+        help="--two-hosts: drop every packet from T0 to T1 seconds after the plant started",
+    )
+    parser.add_argument(
+        "--link-rate", metavar="RATE", help="--two-hosts: limit each direction to RATE (tc units, e.g. 2mbit), tbf"
+    )
 
 
 def main_impl(argv: list[str] | None = None) -> int:

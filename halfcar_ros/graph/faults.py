@@ -38,6 +38,9 @@ def parse_fault(action: str, text: str, allowed: Sequence[str]) -> Fault:
 
 #: ``relaunch(node, command, log_name)``: start a node again, as the run started it.
 Relaunch = Callable[[str, list[str], str], Proc]
+#: Further faults on the same clock (e.g. the link's, graph/link_schedule.py): called with the seconds
+#: since the plant started.
+Timed = Callable[[float], None]
 
 
 class FaultInjector:
@@ -51,6 +54,7 @@ class FaultInjector:
         #: what was done: action, node, at_s, planned_s, wall_time, pid or note
         self.done: list[dict[str, Any]] = []
         self.restarts: dict[str, int] = {}
+        self.timed: list[Timed] = []
 
     def plant_started(self) -> None:
         if self.origin is None:
@@ -61,6 +65,8 @@ class FaultInjector:
         if self.origin is None:
             return
         elapsed = time.monotonic() - self.origin
+        for timed in self.timed:
+            timed(elapsed)
         while self.pending and self.pending[0].at_s <= elapsed:
             fault = self.pending.pop(0)
             entry: dict[str, Any] = {"action": fault.action, "node": fault.node, "at_s": round(elapsed, 4),

@@ -2,7 +2,7 @@
 
 Every bad input is refused here, in one line, before a process starts: the params file and each
 node's view of it with the overrides (as rcl will apply them), a CSV road, the output folder,
-the options' ranges, the executables.
+the options' ranges, the executables, and for ``--two-hosts`` that network namespaces can be made.
 """
 
 from __future__ import annotations
@@ -16,7 +16,10 @@ from halfcar_ros.cli.common import UsageError
 from halfcar_ros.core.params import ParamError, Params
 from halfcar_ros.core.roads import make_road, road_coverage_warning
 from halfcar_ros.graph import stall_probe
+from halfcar_ros.graph.dds_env import DEFAULT_DISCOVERY
 from halfcar_ros.graph.faults import Fault, parse_fault
+from halfcar_ros.graph.link_schedule import LinkFaultPlan, parse_link_faults
+from halfcar_ros.graph.netns import unavailable_reason
 from halfcar_ros.graph.processes import executable, installed
 from halfcar_ros.nodes.local_params import GRAPH_STATE_SUBSCRIBERS
 from halfcar_ros.nodes.ros_args import RosArgs, format_override, parse_value, prevalidate
@@ -47,6 +50,10 @@ class RunPlan:
     stall_probe: bool = False
     quiet: bool = False
     warnings: list[str] = field(default_factory=list)
+    #: ``--two-hosts``: the rig and the controller in two network namespaces (graph/two_hosts.py)
+    two_hosts: bool = False
+    discovery: str = DEFAULT_DISCOVERY
+    link_faults: LinkFaultPlan = field(default_factory=LinkFaultPlan)
 
     def node_args(self, node: str) -> list[str]:
         """``-p node:name:=value`` for every override of ``node``: rcl lets a node's own section of the
@@ -134,6 +141,20 @@ def check_options(args: argparse.Namespace) -> None:
         )
 
 
+def check_two_hosts(args: argparse.Namespace) -> LinkFaultPlan:
+    """The link faults' values; they and ``--discovery`` need ``--two-hosts``, which needs namespaces."""
+    link_faults = parse_link_faults(args.link_loss, args.link_partition, args.link_rate)
+    if not args.two_hosts:
+        given = [*link_faults.given(), *(["--discovery"] if args.discovery is not None else [])]
+        if given:
+            raise UsageError(f"{given[0]}: allowed with --two-hosts only (it acts on the link between the hosts)")
+        return link_faults
+    reason = unavailable_reason()
+    if reason is not None:
+        raise UsageError(f"--two-hosts: {reason}")
+    return link_faults
+
+
 def check_out(out: Path) -> None:
     """``--out`` must be a new folder in a writable one."""
     if out.exists():
@@ -149,6 +170,7 @@ def check_out(out: Path) -> None:
 def make_plan(args: argparse.Namespace) -> RunPlan:
     """The validated plan of ``run_graph``'s options; UsageError or ParamError (one line) on bad input."""
     check_options(args)
+    link_faults = check_two_hosts(args)
     params_file = Path(args.params).resolve()
     record = args.record if args.record is not None else installed(RECORDER)
     overrides, node_overrides = split_overrides(args)
@@ -185,4 +207,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         stall_probe=args.stall_probe,
         quiet=args.quiet,
         warnings=[road_warning] if road_warning is not None else [],
+        two_hosts=args.two_hosts,
+        discovery=args.discovery or DEFAULT_DISCOVERY,
+        link_faults=link_faults,
     )

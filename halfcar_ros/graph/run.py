@@ -6,6 +6,9 @@ The run ends when the plant has finished and the others have stopped by themselv
 left is stopped with SIGINT (SIGTERM, SIGKILL after grace periods), the recorder last.  A node
 that fails ends the run (exit 1, its error line).  SIGINT, SIGTERM and SIGHUP of ``run_graph``
 end the run as cleanly (every node stopped, the bag closed, ``summary.json`` written).
+``--two-hosts``: the link is made before the first process starts and removed after the last one
+has stopped (:mod:`halfcar_ros.graph.two_hosts`), its faults carried out on the faults' clock
+(:mod:`halfcar_ros.graph.link_schedule`).
 """
 
 from __future__ import annotations
@@ -25,13 +28,17 @@ from typing import Any
 from halfcar_ros.cli.common import UsageError
 from halfcar_ros.core.params import dump_params_yaml
 from halfcar_ros.graph.faults import FaultInjector
+from halfcar_ros.graph.link_capacity import link_verdict
+from halfcar_ros.graph.link_schedule import LinkSchedule
 from halfcar_ros.graph.machine_stalls import stall_text, start_stall_probes, stop_stall_probes
+from halfcar_ros.graph.netns import LinkError
 from halfcar_ros.graph.plan import NODES, RECORDER, RunPlan
 from halfcar_ros.graph.processes import Proc, launch, stop
 from halfcar_ros.graph.summary import RunRecord, write_run_summary
 from halfcar_ros.graph.supervise import Progress, supervise, wait_ready
+from halfcar_ros.graph.two_hosts import TwoHosts
 from halfcar_ros.nodes.middleware import ShmCleanup, remove_zombie_segments
-from halfcar_ros.nodes.reports import SUMMARY_DIR_ENV
+from halfcar_ros.nodes.reports import SUMMARY_DIR_ENV, read_summary
 
 #: Signals that end a run cleanly.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -101,6 +108,9 @@ class Run:
         self.log_dir = self._make_log_dir()
         self.env = environment(plan, self.log_dir)
         self.injector = FaultInjector(plan.faults, self.procs, self.relaunch)
+        self.hosts: TwoHosts | None = None
+        self.link_schedule: LinkSchedule | None = None
+        self.link_removed: list[str] = []
 
     def _make_log_dir(self) -> Path:
         """DIR itself, or (recording: the recorder creates DIR) a temporary folder moved to DIR/logs at the end."""
@@ -116,7 +126,10 @@ class Run:
 
     def start(self, name: str, command: list[str] | None = None, log_name: str | None = None) -> Proc:
         path = self.log_dir / f"{log_name or name}.log"
-        return launch(name, command or self.plan.command(name), path, self.env, self.procs)
+        if self.hosts is None:
+            return launch(name, command or self.plan.command(name), path, self.env, self.procs)
+        placed = command or self.hosts.command(name, self.plan.command(name))  # a relaunch's is placed already
+        return launch(name, placed, path, self.hosts.env(name, self.env), self.procs)
 
     def relaunch(self, name: str, command: list[str], log_name: str) -> Proc:
         return self.start(name, command, log_name)
@@ -130,7 +143,9 @@ class Run:
                 self.failure = self.launch_and_supervise(progress, interrupted)
             finally:
                 progress.end()
+                self.end_link_faults()
                 self.stop_all()
+                self.remove_link()
             if interrupted() and self.failure is None:
                 self.failure = "interrupted"
         final_dir = self.move_logs()
@@ -138,6 +153,14 @@ class Run:
         return self.report(final_dir)
 
     def launch_and_supervise(self, progress: Progress, interrupted: StopSignals) -> str | None:
+        try:
+            if self.plan.two_hosts:
+                self.open_link()
+            return self.launch_graph(progress, interrupted)
+        except LinkError as exc:
+            return str(exc)
+
+    def launch_graph(self, progress: Progress, interrupted: StopSignals) -> str | None:
         if self.plan.record:
             self.recorder = self.start(RECORDER)
             failure = wait_ready(self.recorder, self.log_dir, interrupted)
@@ -152,6 +175,45 @@ class Run:
         return supervise(
             graph, self.log_dir, progress, self.started, self.plan.timeout_s, interrupted, self.injector, observers
         )
+
+    def open_link(self) -> None:
+        """--two-hosts: the link (stale ones removed first) with its whole-run faults on, before any node starts."""
+        self.hosts = TwoHosts.open(self.plan.discovery, self.plan.domain_id)
+        if not self.plan.quiet:
+            names = self.hosts.link.names
+            print(f"[run_graph] two hosts: rig {names['rig']}, ecu {names['ecu']} (controller), UDP only, "
+                  f"{self.plan.discovery} discovery", flush=True)  # fmt: skip
+        self.link_schedule = LinkSchedule(self.plan.link_faults, self.hosts.link)
+        self.injector.timed.append(self.link_schedule.poll)
+        self.link_schedule.begin()
+
+    def end_link_faults(self) -> None:
+        """Every link fault off and its counters read (the graph has finished or failed; the link still exists)."""
+        if self.link_schedule is not None:
+            try:
+                self.link_schedule.finish(self.injector.origin)
+            except LinkError as exc:
+                self.failure = self.failure or str(exc)
+
+    def remove_link(self) -> None:
+        if self.hosts is not None:
+            try:
+                self.link_removed = self.hosts.close()
+            except LinkError as exc:
+                self.failure = self.failure or str(exc)
+
+    def two_hosts_record(self, final_dir: Path, notices: list[str]) -> dict[str, Any] | None:
+        """summary.json's ``two_hosts``; the link's notices (a partition that did not happen, a link that
+        did not carry the streams) are appended to ``notices``."""
+        if self.hosts is None or self.link_schedule is None:
+            return None
+        entries = self.link_schedule.entries
+        verdict = link_verdict(read_summary(final_dir, "plant_simulator"), self.plan.params, entries)
+        notices += self.link_schedule.not_done()
+        if verdict is not None and verdict["text"]:
+            notices.append(verdict["text"])
+        return {**self.hosts.describe(), "link_faults": entries, "link_verdict": verdict,
+                "namespaces_removed": self.link_removed}  # fmt: skip
 
     def stop_all(self) -> None:
         """The graph, then the probes, then the recorder (which then closes its bag)."""
@@ -193,6 +255,8 @@ class Run:
                 f"({shm['freed_bytes'] / 1e6:.1f} MB)",
                 flush=True,
             )
+        notices = [*plan.warnings, *self.injector.not_done()]
+        two_hosts = self.two_hosts_record(final_dir, notices)
         record = RunRecord(
             params=plan.params,
             domain_id=plan.domain_id,
@@ -201,8 +265,9 @@ class Run:
             failure=self.failure,
             faults=self.injector.done,
             shm_removed=shm,
-            notices=[*plan.warnings, *self.injector.not_done()],
+            notices=notices,
             stall_probes=[final_dir / path.name for _, path in self.probes] if plan.stall_probe else None,
+            two_hosts=two_hosts,
         )
         summary = write_run_summary(final_dir, record, self.procs)
         for warning in summary["run"]["warnings"]:

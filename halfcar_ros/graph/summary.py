@@ -29,6 +29,7 @@ class RunRecord:
     shm_removed: dict[str, int] = field(default_factory=lambda: {"segments": 0, "freed_bytes": 0})
     notices: list[str] = field(default_factory=list)
     stall_probes: list[Path] | None = None
+    two_hosts: dict[str, Any] | None = None
 
 
 def node_entry(folder: Path, p: Proc, warnings: list[str]) -> dict[str, Any]:
@@ -95,6 +96,8 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
         },
         "nodes": nodes,
     }
+    if run.two_hosts is not None:
+        summary["two_hosts"] = run.two_hosts  # placement, discovery, the link's faults (graph/two_hosts.py)
     if run.stall_probes is not None:
         summary["machine_stalls"] = machine_stalls(nodes.get("plant_simulator", {}), run.stall_probes, warnings)
     (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")

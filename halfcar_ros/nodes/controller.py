@@ -9,11 +9,14 @@ executor dispatch) and answers as soon as one arrives:
 
 * lockstep: every state k < N, in order (the plant waits for command k);
 * realtime: the newest state that has arrived (older ones not yet answered are ``states_skipped``);
-  the states are read volatile, newest only (``latest_only_qos``), so a controller (re)started
+  the states are read volatile and best effort, newest only (``latest_only_qos``), so a controller (re)started
   mid-run answers the current state at once instead of the writer's history.
 
 No command is computed for the final state (k = N), as in the offline loop; the node then exits 0.
-A realtime controller also ends when the plant's state publisher has gone.
+A realtime controller also ends when the plant's state publisher has gone, or when no state has
+come for :data:`END_GRACE_S` past the time the run's last step was due (the plant steps on the
+wall clock): over a link that loses or delays packets, state N and the plant's leaving can both
+be lost, and the plant's lease runs out only after 20 s.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE
 Row = tuple[float, ...]
 #: How often the controller looks whether the plant is still there, with no state arriving [s].
 WAIT_S = 0.05
+#: realtime: how long past the run's last step (due by the last state's arrival) the controller waits for more [s].
+END_GRACE_S = 1.0
 
 
 class ControllerNode(HalfcarNode):
@@ -56,6 +61,7 @@ class ControllerNode(HalfcarNode):
         self.publish_s = 0.0
         self.last_k = -1
         self.plant_seen = False
+        self.last_state_at: float | None = None
 
     def state_qos(self) -> Any:
         return self.qos if self.lockstep else latest_only_qos()
@@ -91,6 +97,7 @@ class ControllerNode(HalfcarNode):
     def process(self, row: Row) -> None:
         k = int(row[1])
         self.last_k = k
+        self.last_state_at = time.monotonic()
         if k >= self.n_steps:
             self.finish()
             return
@@ -106,13 +113,19 @@ class ControllerNode(HalfcarNode):
         self.steps_done += 1
 
     def watch_plant(self) -> None:
-        """realtime: end once the plant's state publisher has gone (a volatile reader may miss state N)."""
+        """realtime: end once the plant's state publisher has gone, or no state came past the run's end."""
         publishers = self.sub.get_publisher_count()
         if publishers:
             self.plant_seen = True
         elif self.plant_seen:
             self.log("info", f"the plant's {STATE.name} publisher has gone after step {self.last_k}; exiting")
             self.finish()
+            return
+        if self.last_state_at is not None:
+            due = self.last_state_at + (self.n_steps - self.last_k) * self.params.sim.dt + END_GRACE_S
+            if time.monotonic() > due:
+                self.log("info", f"no state for {END_GRACE_S:g} s past the run's end after step {self.last_k}; exiting")
+                self.finish()
 
     # -- reporting ---------------------------------------------------------------------------
     def startup_text(self) -> str:

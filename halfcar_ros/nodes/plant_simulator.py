@@ -36,7 +36,7 @@ from halfcar_ros.core.command_hold import CommandHold
 from halfcar_ros.core.plant import PlantDivergedError, PlantRunner
 from halfcar_ros.nodes.base import HalfcarNode
 from halfcar_ros.nodes.plant_startup import StartGate
-from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH
+from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, latest_only_qos
 from halfcar_ros.nodes.reports import FALLBACK_END, FALLBACK_START, PROGRESS, STARTED
 from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, STATE, encode_clock
@@ -72,7 +72,9 @@ class PlantSimulatorNode(HalfcarNode):
         self.command: Row | None = None  # lockstep: command of the current step; realtime: newest
         self.state_published = False
         self.road_sub = self.polled_subscription(ROAD, self.on_road, values=True)
-        self.command_sub = self.polled_subscription(COMMAND, self.on_command, values=True)
+        # realtime: the newest command only, best effort (nodes.qos.latest_only_qos)
+        command_qos = None if self.lockstep else latest_only_qos()
+        self.command_sub = self.polled_subscription(COMMAND, self.on_command, values=True, qos=command_qos)
         self.gate = StartGate(self, int(self.local_params.get("wait_for_subscribers", -1)))
         self.hold = CommandHold(self.params)
         self.last_progress = time.monotonic()

@@ -33,15 +33,19 @@ def qos_for(mode: str) -> QoSProfile:
 
 
 def latest_only_qos() -> QoSProfile:
-    """RELIABLE, VOLATILE, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: a realtime reader that uses the newest message.
+    """BEST_EFFORT, VOLATILE, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: a realtime reader that uses the newest message.
 
-    The realtime controller's states: a controller (re)started mid-run is not sent the writer's
-    history (seconds of old states) but the states from its match on.
+    The realtime controller's states and the realtime plant's commands.  Volatile: a controller
+    (re)started mid-run is not sent the writer's history (seconds of old states) but the states
+    from its match on.  Best effort: a lost sample is superseded by the next one a period later,
+    where a reliable reader would hold every later sample back until the lost one is repaired
+    (a heartbeat period, 50 ms: over a link losing 2 % of its packets, 58 % of the plant's steps
+    ran passive; doc/two-hosts.md).  The recorder reads the same topics reliably.
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=LATEST_ONLY_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.VOLATILE,
     )
 
