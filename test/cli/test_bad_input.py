@@ -254,6 +254,27 @@ CASES: dict[str, Case] = {
         ["{dir}/road.csv", "line 1", "no data rows"],
         {"params.yaml": CSV_ROAD, "road.csv": ""},
     ),
+    # --- run_graph's link options (values checked before namespaces are looked for) -----------------
+    "run_graph_link_loss_without_two_hosts": Case(
+        "run_graph", ["--params", str(CONFIG), "--link-loss", "5", *RG, *OUT],
+        ["--link-loss", "allowed with --two-hosts only"],
+    ),
+    "run_graph_discovery_without_two_hosts": Case(
+        "run_graph", ["--params", str(CONFIG), "--discovery", "static", *RG, *OUT],
+        ["--discovery", "allowed with --two-hosts only"],
+    ),
+    "run_graph_link_loss_out_of_range": Case(
+        "run_graph", ["--params", str(CONFIG), "--two-hosts", "--link-loss", "150", *RG, *OUT],
+        ["--link-loss 150", "allowed: a percentage 0..100"],
+    ),
+    "run_graph_link_partition_inverted": Case(
+        "run_graph", ["--params", str(CONFIG), "--two-hosts", "--link-partition", "5:3", *RG, *OUT],
+        ["--link-partition 5:3", "allowed: T0:T1", "0 <= T0 < T1"],
+    ),
+    "run_graph_link_rate_without_unit": Case(
+        "run_graph", ["--params", str(CONFIG), "--two-hosts", "--link-rate", "2", *RG, *OUT],
+        ["--link-rate 2", "allowed: a number and a tc unit", "e.g. 2mbit"],
+    ),
     # --- each node as its installed executable ---------------------------------------------------
     "plant_simulator_nan": Case(
         "plant_simulator",
