@@ -1,6 +1,6 @@
 """``make bench``: every speed figure next to a baseline measured in the same run.
 
-    python -m halfcar_ros.bench --out bench [--quick] [--only offline,bag,graph,recorder]
+    python -m halfcar_ros.bench --out bench [--quick] [--only offline,bag,graph,recorder,two_hosts]
 
 Writes ``bench/results.json`` and ``bench/results.md``.  Figures are ratios against a baseline
 run in the same process and minute (a bare plant step, rosbags' reader, the rclpy ping-pong
@@ -26,7 +26,7 @@ from halfcar_ros.core.plant import PlantRunner
 from halfcar_ros.core.roads import make_road
 from halfcar_ros.core.simulation import simulate
 
-SECTIONS = ("offline", "bag", "graph", "recorder")
+SECTIONS = ("offline", "bag", "graph", "recorder", "two_hosts")
 
 
 def load_average() -> float:
@@ -97,6 +97,14 @@ def bench_recorder(quick: bool) -> dict[str, Any]:
     return run_benchmark(quick=quick)
 
 
+def bench_two_hosts(quick: bool) -> dict[str, Any]:
+    from halfcar_ros.bench.two_hosts import run_benchmark
+    from halfcar_ros.graph.netns import unavailable_reason
+
+    reason = unavailable_reason()
+    return {"skipped": reason} if reason is not None else run_benchmark(quick=quick)
+
+
 def run(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="bench")
@@ -127,6 +135,7 @@ def run(argv: list[str] | None = None) -> int:
         "bag": lambda: bench_bag(args.quick),
         "graph": lambda: bench_graph(args.quick),
         "recorder": lambda: bench_recorder(args.quick),
+        "two_hosts": lambda: bench_two_hosts(args.quick),
     }
     started = time.monotonic()
     for name in wanted:

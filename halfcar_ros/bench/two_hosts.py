@@ -1,4 +1,4 @@
-"""The two-host ping-pong: the baseline of a two-host lockstep step (goal: step <= 1.5 x this).
+"""The two-host benchmark: the lockstep step against the two-host ping-pong, and the realtime command age.
 
 The ping-pong of :func:`halfcar_ros.bench.graph.ping_pong` (the same message, QoS, warm-up
 and statistics), with the pinger in the ``rig`` namespace of a :class:`~halfcar_ros.graph.netns.Link`
@@ -9,6 +9,11 @@ every round trip crosses the veth twice.
 
 (as root, after ``source install/setup.bash``).  The pinger is a process of its own (this
 process is in the host's namespace); ``ping`` is its entry point.
+
+``make bench``'s ``two_hosts`` section (:func:`run_benchmark`): :data:`LOCKSTEP_RUNS` pairs of a
+ping-pong over a new link and, right after it, ``run_graph --two-hosts`` lockstep over another
+link made the same way (goal: the median of the pairs' step / round trip <= 1.5), and one
+``run_graph --two-hosts`` realtime run with the defaults (command age p50 / p99, passive steps).
 """
 
 from __future__ import annotations
@@ -16,8 +21,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +34,10 @@ from halfcar_ros.graph.netns import ADDRESSES, Link, LinkError
 #: Inside the link's own namespaces no other DDS participant exists: any domain id is private.
 DOMAIN_ID = 15
 PINGS = 2000
+#: ping-pong / lockstep pairs of the bench section (the median ratio is the goal's figure).
+LOCKSTEP_RUNS = 5
+REALTIME_KEYS = ("command_age_p50_ms", "command_age_p99_ms", "command_age_max_ms", "fallback_steps",
+                 "deadline_miss_fraction", "period_error_p99_ms", "ticks")  # fmt: skip
 _PACKAGE_PARENT = Path(__file__).resolve().parents[2]
 
 
@@ -66,6 +77,57 @@ def two_host_ping_pong(
         udp_packets_ecu_to_rig=after.rig.udp_in_packets - before.rig.udp_in_packets,
     )
     return out
+
+
+def two_host_run(mode: str, duration: float, *extra: str) -> dict[str, Any]:
+    """One ``run_graph --two-hosts`` run (no recorder, as the one-host bench runs); its summary."""
+    from halfcar_ros.graph.processes import package_lib_dir
+
+    with tempfile.TemporaryDirectory(prefix="bench_two_hosts_") as tmp:
+        out = Path(tmp) / "run"
+        result = subprocess.run(
+            [str(package_lib_dir() / "run_graph"), "--params", str(_PACKAGE_PARENT / "config" / "halfcar.yaml"),
+             "--controller", "composite", "--mode", mode, "--duration", str(duration), "--out", str(out),
+             "--domain-id", str(DOMAIN_ID), "--two-hosts", "--no-record", "--quiet", *extra],
+            capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+        if result.returncode != 0:
+            raise LinkError(f"run_graph --two-hosts {mode} failed: {result.stderr.strip()[-2000:]}")
+        summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    return summary
+
+
+def run_benchmark(quick: bool = False) -> dict[str, Any]:
+    """The ``two_hosts`` section of ``make bench`` (see the module docstring)."""
+    pings, lock_s, rt_s = (300, 1.0, 3.0) if quick else (PINGS, 5.0, 10.0)
+    pairs = []
+    for _ in range(1 if quick else LOCKSTEP_RUNS):
+        rtt = two_host_ping_pong(pings)["median_us"]
+        plant = two_host_run("lockstep", lock_s)["nodes"]["plant_simulator"]
+        step = float(plant["step_time_us"])
+        pairs.append({"ping_pong_us": rtt, "step_time_us": step, "ratio": step / rtt})
+    ratios = [p["ratio"] for p in pairs]
+    realtime = two_host_run("realtime", rt_s)
+    plant = realtime["nodes"]["plant_simulator"]
+    verdict = realtime["two_hosts"].get("link_verdict") or {}
+    ratio = float(statistics.median(ratios))
+    return {
+        "lockstep": {
+            "duration_s": lock_s,
+            "step_time_us_by_run": [p["step_time_us"] for p in pairs],
+            "ping_pong_us_by_run": [p["ping_pong_us"] for p in pairs],
+            "ratio_by_run": ratios,
+            "step_over_two_host_ping_pong": ratio,
+            "goal_ratio_max": 1.5,
+            "goal_met": ratio <= 1.5,
+        },
+        "realtime": {
+            "duration_s": rt_s,
+            "command_timeout_ms": verdict.get("command_timeout_ms"),
+            **{key: plant.get(key) for key in REALTIME_KEYS},
+            "link_carried_the_streams": verdict.get("carried"),
+        },
+    }
 
 
 def ping_main(ecu_namespace: str, kind: str, pings: int, discovery: str) -> int:
