@@ -335,7 +335,7 @@ def test_sigkill_of_a_two_host_run_leaves_no_namespace_or_node(tmp_path: Path) -
     assert load_bag(out).rows[STATE.name].shape[0] > 500  # the recorder, sent SIGTERM, closed its bag
 
 
-def test_a_dead_runs_link_is_removed_before_the_next_run(tmp_path: Path) -> None:
+def test_a_dead_runs_link_is_removed_before_the_next_run_with_static_peers(tmp_path: Path) -> None:
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     stale = f"halfcar-{dead.pid}-1-0123abcd-rig"  # its owner has gone
@@ -343,9 +343,14 @@ def test_a_dead_runs_link_is_removed_before_the_next_run(tmp_path: Path) -> None
     try:
         out = tmp_path / "next"
         result = _run_graph("--mode", "lockstep", "--duration", "0.05", "--out", str(out), "--domain-id", "128",
-                            "--quiet")  # fmt: skip
+                            "--discovery", "static", "--quiet")  # fmt: skip
         assert result.returncode == 0, result.stdout + result.stderr
-        assert stale in _summary(out)["two_hosts"]["stale_links_removed"]
+        hosts = _summary(out)["two_hosts"]
+        assert stale in hosts["stale_links_removed"]
+        assert hosts["discovery"]["choice"] == "static"
+        addresses = hosts["addresses"]
+        assert hosts["discovery"]["static_peers"] == {"rig": addresses["ecu"], "ecu": addresses["rig"]}
+        _assert_equals_oracle(out, 0.05)
         assert stale not in list_namespaces()
     finally:
         subprocess.run(["ip", "netns", "delete", stale], capture_output=True)
