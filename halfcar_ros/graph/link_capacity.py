@@ -4,9 +4,12 @@ A link too slow or too lossy for the state and command streams does not stop a r
 commands arrive late, the plant runs passive while they are older than ``sim.command_timeout``,
 and the run completes.  So the run says it instead (one warning line and summary.json's
 ``two_hosts.link_verdict``) when more than :data:`FALLBACK_SHARE_LIMIT` of the steps ran passive,
-leaving out the fallback windows a planned partition explains (those that begin before the
-partition's end plus :data:`PARTITION_RECOVERY_S`).  The plant falls back exactly while the
-command is older than the timeout, so the share is the share of steps whose command came too late.
+leaving out the fallback windows that something else explains: a planned partition (windows that
+begin before its end plus :data:`PARTITION_RECOVERY_S`) and the plant's own lateness (windows that
+begin during one of its deadline-miss episodes or within ``sim.command_timeout`` and a step after
+it: a stalled rig catches up on its late ticks with the command it had).  The plant falls back
+exactly while the command is older than the timeout, so the share is the share of steps whose
+command came too late.
 """
 
 from __future__ import annotations
@@ -22,14 +25,33 @@ FALLBACK_SHARE_LIMIT = 0.01
 PARTITION_RECOVERY_S = 1.0
 
 
-def excused_steps(windows: Sequence[Sequence[float]], partitions: Sequence[tuple[float, float]], h: float) -> int:
+def excused_steps(
+    windows: Sequence[Sequence[float]],
+    partitions: Sequence[tuple[float, float]],
+    late: Sequence[tuple[float, float]],
+    h: float,
+) -> int:
     """Steps of the fallback windows ``[start, end]`` (simulated time) that overlap a partition's
-    ``(T0, T1 + PARTITION_RECOVERY_S)`` (in realtime, simulated time = seconds since the plant started)."""
+    ``(T0, T1 + PARTITION_RECOVERY_S)`` or begin inside one of the ``late`` spans of the plant (in
+    realtime, simulated time = seconds since the plant started)."""
     steps = 0
     for start, end in windows:
-        if any(start < t1 + PARTITION_RECOVERY_S and end > t0 for t0, t1 in partitions):
+        partitioned = any(start < t1 + PARTITION_RECOVERY_S and end > t0 for t0, t1 in partitions)
+        if partitioned or any(a <= start <= b for a, b in late):
             steps += round((end - start) / h)
     return steps
+
+
+def late_spans(plant: Mapping[str, Any], params: Params) -> list[tuple[float, float]]:
+    """The plant's deadline-miss episodes as simulated-time spans, each extended by the command
+    timeout and a step (where the fallback they cause begins)."""
+    h, timeout = params.sim.dt, params.sim.command_timeout
+    spans = []
+    for episode in plant.get("deadline_miss_windows") or []:
+        if isinstance(episode, Mapping) and isinstance(episode.get("at_s"), (int, float)):
+            at, misses = float(episode["at_s"]), int(episode.get("misses") or 1)
+            spans.append((at, at + (misses + 1) * h + timeout))
+    return spans
 
 
 def link_verdict(
@@ -46,11 +68,12 @@ def link_verdict(
     ]
     windows = plant.get("fallback_windows") or []
     fallback = int(plant.get("fallback_steps") or 0)
-    outside = max(fallback - excused_steps(windows, partitions, params.sim.dt), 0)
-    share = outside / int(plant["steps_done"])
+    excused = excused_steps(windows, partitions, late_spans(plant, params), params.sim.dt)
+    share = max(fallback - excused, 0) / int(plant["steps_done"])
     verdict: dict[str, Any] = {
         "carried": share <= FALLBACK_SHARE_LIMIT,
-        "fallback_share_outside_partitions": share,
+        # passive steps that neither a partition nor the plant's own deadline misses explain
+        "link_fallback_share": share,
         "fallback_share_limit": FALLBACK_SHARE_LIMIT,
         "fallback_steps": fallback,
         "command_age_p50_ms": plant.get("command_age_p50_ms"),
@@ -74,11 +97,12 @@ def verdict_text(verdict: Mapping[str, Any], faults: Sequence[Mapping[str, Any]]
         for f in faults
         if f.get("fault") in ("rate", "loss")
     )
-    where = " outside the partition" if any(f.get("fault") == "partition" for f in faults) else ""
-    share, timeout = 100 * verdict["fallback_share_outside_partitions"], verdict["command_timeout_ms"]
+    where = "the partition and " if any(f.get("fault") == "partition" for f in faults) else ""
+    share, timeout = 100 * verdict["link_fallback_share"], verdict["command_timeout_ms"]
     return (
-        f"the link did not carry the state and command streams: {share:.1f} % of the steps{where} ran passive "
-        f"(command older than sim.command_timeout = {timeout:g} ms; allowed {100 * FALLBACK_SHARE_LIMIT:g} %), "
+        f"the link did not carry the state and command streams: {share:.1f} % of the steps ran passive outside "
+        f"{where}the plant's own deadline misses (command older than sim.command_timeout = {timeout:g} ms; "
+        f"allowed {100 * FALLBACK_SHARE_LIMIT:g} %), "
         f"command age p50 {_ms(verdict['command_age_p50_ms'])}, "
         f"p99 {_ms(verdict['command_age_p99_ms'])}" + (f" ({link})" if link else "")
     )

@@ -271,11 +271,12 @@ def test_realtime_over_a_link_slower_than_the_streams_says_so(tmp_path: Path) ->
     assert len(warnings) == 1, result.stderr
     line = warnings[0]
     assert line.startswith("run_graph: warning: the link did not carry the state and command streams: ")
-    for fragment in ("ran passive", "command age p50", "p99", "--link-rate 1mbit: tbf dropped"):
+    for fragment in ("ran passive outside the plant's own deadline misses", "command age p50", "p99",
+                     "--link-rate 1mbit: tbf dropped"):  # fmt: skip
         assert fragment in line, line
     summary = _summary(out)
     verdict = summary["two_hosts"]["link_verdict"]
-    assert verdict["carried"] is False and verdict["fallback_share_outside_partitions"] > FALLBACK_SHARE_LIMIT
+    assert verdict["carried"] is False and verdict["link_fallback_share"] > FALLBACK_SHARE_LIMIT
     assert verdict["text"] in summary["run"]["warnings"] and line.endswith(verdict["text"])
     [rate] = summary["two_hosts"]["link_faults"]
     assert rate["fault"] == "rate" and rate["bps"] == 1_000_000 and rate["dropped_packets"] > 0
