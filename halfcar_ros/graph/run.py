@@ -192,7 +192,7 @@ class Run:
         if self.link_schedule is not None:
             try:
                 self.link_schedule.finish(self.injector.origin)
-            except LinkError as exc:
+            except (LinkError, ValueError) as exc:  # ValueError: counters that are not JSON
                 self.failure = self.failure or str(exc)
 
     def remove_link(self) -> None:
