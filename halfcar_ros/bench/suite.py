@@ -1,6 +1,6 @@
 """``make bench``: every speed figure next to a baseline measured in the same run.
 
-    python -m halfcar_ros.bench --out bench [--quick] [--only offline,bag,graph,recorder]
+    python -m halfcar_ros.bench --out bench [--quick] [--only offline,bag,graph,recorder,two_hosts]
 
 Writes ``bench/results.json`` and ``bench/results.md``.  Figures are ratios against a baseline
 run in the same process and minute (a bare plant step, rosbags' reader, the rclpy ping-pong
@@ -27,7 +27,7 @@ from halfcar_ros.core.plant import PlantRunner
 from halfcar_ros.core.roads import make_road
 from halfcar_ros.core.simulation import simulate
 
-SECTIONS = ("offline", "bag", "graph", "recorder", "sweep")
+SECTIONS = ("offline", "bag", "graph", "recorder", "sweep", "two_hosts")
 #: The repository (doc/performance.md and README.md get the figures of a whole run).
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -100,6 +100,14 @@ def bench_recorder(quick: bool) -> dict[str, Any]:
     return run_benchmark(quick=quick)
 
 
+def bench_two_hosts(quick: bool) -> dict[str, Any]:
+    from halfcar_ros.bench.two_hosts import run_benchmark
+    from halfcar_ros.graph.netns import unavailable_reason
+
+    reason = unavailable_reason()
+    return {"skipped": reason} if reason is not None else run_benchmark(quick=quick)
+
+
 def run(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="bench")
@@ -131,6 +139,7 @@ def run(argv: list[str] | None = None) -> int:
         "graph": lambda: bench_graph(args.quick),
         "recorder": lambda: bench_recorder(args.quick),
         "sweep": lambda: bench_sweep(args.quick),
+        "two_hosts": lambda: bench_two_hosts(args.quick),
     }
     started = time.monotonic()
     results["machine"]["load_before"] = load_average()
