@@ -4,6 +4,9 @@ Every node's summary says how many messages it published on each topic (``publis
 recorder's how many it wrote (``messages_by_topic``) and which steps of the every-step topics
 were missing as it wrote them (``step_gaps``: states, road and power rows are k = 0..N).  A topic
 whose publisher was killed (an injected fault) has no count to compare; it is listed as such.
+In a two-host run the messages of the nodes on the other host reach the recorder over the link:
+what is missing of theirs is counted apart (``over_link``), the link's loss rather than the
+recorder's, and the bag is incomplete all the same.
 """
 
 from __future__ import annotations
@@ -22,11 +25,13 @@ def _count(value: object) -> int | None:
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
 
 
-def recording_check(nodes: Mapping[str, Any]) -> dict[str, Any] | None:
+def recording_check(nodes: Mapping[str, Any], remote: frozenset[str] = frozenset()) -> dict[str, Any] | None:
     """``{topic: {published, recorded, missing, gaps}}`` and a verdict, or None without a recorder summary.
 
     ``nodes`` is summary.json's ``nodes``: ``<node>`` for the instance that ran to the end,
-    ``<node>.killed<i>`` for one killed by an injected fault (which wrote no summary).
+    ``<node>.killed<i>`` for one killed by an injected fault (which wrote no summary).  ``remote``:
+    the nodes on the other host of a two-host run; up to what they published of a topic, its missing
+    messages are the link's (``over_link``; ``missing_over_link`` in all).
     """
     recorder = nodes.get(RECORDER)
     if not isinstance(recorder, dict) or not isinstance(recorder.get("messages_by_topic"), dict):
@@ -35,6 +40,7 @@ def recording_check(nodes: Mapping[str, Any]) -> dict[str, Any] | None:
     found = recorder.get("step_gaps")
     gaps: dict[str, Any] = found if isinstance(found, dict) else {}
     published: dict[str, int] = {}
+    from_remote: dict[str, int] = {}
     unknown: set[str] = set()
     for name, node in nodes.items():
         if name == RECORDER or name.startswith(f"{RECORDER}.") or not isinstance(node, dict):
@@ -46,8 +52,10 @@ def recording_check(nodes: Mapping[str, Any]) -> dict[str, Any] | None:
         for topic, n in counts.items():
             if topic in CHECKED and _count(n) is not None:
                 published[topic] = published.get(topic, 0) + int(n)
+                if name.split(".")[0] in remote:
+                    from_remote[topic] = from_remote.get(topic, 0) + int(n)
     topics: dict[str, Any] = {}
-    missing_total = 0
+    missing_total = over_link_total = 0
     for topic in CHECKED:
         if topic not in published and topic not in gaps:
             continue
@@ -65,9 +73,17 @@ def recording_check(nodes: Mapping[str, Any]) -> dict[str, Any] | None:
         entry["gaps"] = topic_gaps.get("gaps", []) if isinstance(topic_gaps.get("gaps"), list) else []
         if not publishers_known:
             entry["note"] = "a publisher was killed (injected fault): its count is unknown"
+        if missing and from_remote.get(topic):
+            entry["over_link"] = min(missing, from_remote[topic])
+            over_link_total += entry["over_link"]
         topics[topic] = entry
         missing_total += missing or 0
-    return {"topics": topics, "missing": missing_total, "complete": missing_total == 0}
+    return {
+        "topics": topics,
+        "missing": missing_total,
+        "missing_over_link": over_link_total,
+        "complete": missing_total == 0,
+    }
 
 
 def _publishers(topic: str) -> set[str]:
@@ -83,11 +99,11 @@ def _publishers(topic: str) -> set[str]:
     }.get(topic, set())
 
 
-def loss_text(check: Mapping[str, Any]) -> str:
-    """One line: which topics lost how many messages, and which steps (when)."""
+def loss_text(check: Mapping[str, Any], over_link: bool = False) -> str:
+    """One line: which topics lost how many messages, and which steps (when); ``over_link``: the link's share."""
     parts = []
     for topic, entry in check["topics"].items():
-        missing = entry.get("missing")
+        missing = entry.get("over_link" if over_link else "missing")
         if not missing:
             continue
         text = f"{topic} {missing}" + (f" of {entry['published']}" if entry.get("published") is not None else "")
@@ -96,6 +112,8 @@ def loss_text(check: Mapping[str, Any]) -> str:
             shown = ", ".join(_gap_text(g) for g in gaps[:3]) + (", ..." if len(gaps) > 3 else "")
             text += f" (steps {shown})"
         parts.append(text)
+    if over_link:
+        return "over the link, the bag lacks messages the other host published: " + "; ".join(parts)
     return "the bag lost messages the nodes published: " + "; ".join(parts)
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -108,6 +108,12 @@ def cpu_text(usage: dict[str, Any]) -> str:
     )
 
 
+def remote_nodes(two_hosts: Mapping[str, Any] | None) -> frozenset[str]:
+    """The nodes of a two-host run on the other side of the link from the recorder (none on one host)."""
+    placement: Mapping[str, Sequence[str]] = (two_hosts or {}).get("placement", {})
+    return frozenset(n for names in placement.values() if "recorder" not in names for n in names)
+
+
 def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> dict[str, Any]:
     """Write and return ``summary.json``.
 
@@ -126,9 +132,11 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
             nodes[key] = node_entry(folder, p, node, warnings)
     params = run.params
     failure = run.failure
-    check = recording_check(nodes) if run.record else None
-    if check is not None and check["missing"] and failure is None:
+    check = recording_check(nodes, remote_nodes(run.two_hosts)) if run.record else None
+    if check is not None and check["missing"] > check["missing_over_link"] and failure is None:
         failure = loss_text(check)
+    elif check is not None and check["missing_over_link"]:
+        warnings.append(loss_text(check, over_link=True) + " (the bag is incomplete: analyze needs --partial)")
     summary: dict[str, Any] = {
         "run": {
             "mode": params.sim.mode,

@@ -280,6 +280,10 @@ def test_realtime_over_a_link_slower_than_the_streams_says_so(tmp_path: Path) ->
     assert verdict["text"] in summary["run"]["warnings"] and line.endswith(verdict["text"])
     [rate] = summary["two_hosts"]["link_faults"]
     assert rate["fault"] == "rate" and rate["bps"] == 1_000_000 and rate["dropped_packets"] > 0
+    recording = summary["run"]["recording"]  # what the bag lacks is the ECU's, carried over the link
+    assert recording["missing"] == recording["missing_over_link"], recording
+    lacks = [w for w in summary["run"]["warnings"] if w.startswith("over the link, the bag lacks")]
+    assert len(lacks) == (1 if recording["missing"] else 0) and recording["complete"] == (not lacks), lacks
     _assert_link_removed(summary)
 
 

@@ -53,3 +53,27 @@ def test_no_recorder_summary_no_check() -> None:
     nodes = _nodes(FULL)
     del nodes["recorder"]
     assert recording_check(nodes) is None
+
+
+def test_two_hosts_the_other_hosts_missing_messages_are_the_links() -> None:
+    """The controller on the other host: its lost commands are counted as the link's; the bag is incomplete."""
+    remote = frozenset({"controller"})
+    check = recording_check(_nodes({**FULL, "/halfcar/command": 97}), remote)
+    assert check is not None and not check["complete"]
+    assert check["missing"] == 3 and check["missing_over_link"] == 3
+    assert check["topics"]["/halfcar/command"]["over_link"] == 3
+    assert loss_text(check, over_link=True) == (
+        "over the link, the bag lacks messages the other host published: /halfcar/command 3 of 100"
+    )
+    # a loss on the recorder's own host is not the link's
+    mixed = recording_check(_nodes({**FULL, "/halfcar/command": 97, "/halfcar/state": 100}), remote)
+    assert mixed is not None and mixed["missing"] == 4 and mixed["missing_over_link"] == 3
+    assert "over_link" not in mixed["topics"]["/halfcar/state"]
+
+
+def test_remote_nodes_are_those_beside_which_the_recorder_is_not() -> None:
+    from halfcar_ros.graph.summary import remote_nodes
+
+    placement = {"rig": ["plant_simulator", "power_monitor", "recorder", "road_profile"], "ecu": ["controller"]}
+    assert remote_nodes({"placement": placement}) == frozenset({"controller"})
+    assert remote_nodes(None) == frozenset()
