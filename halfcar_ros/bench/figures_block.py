@@ -45,27 +45,34 @@ def _goal(met: Any) -> str:
     return "**met**" if met is True else ("not met" if met is False else "")
 
 
+def lockstep_rows(graph: Mapping[str, Any], form: str, recorded: bool) -> list[str]:
+    """The step over the ping-pong and the CPU per step of ``form``'s lockstep runs (goals: unrecorded)."""
+    goals = graph.get("goals", {}) if not recorded else {}
+    lock = _g(graph, "lockstep", f"{form}_recorded" if recorded else form) or {}
+    runs = lock.get("runs") or []
+    what = "recorded" if recorded else "without the recorder"
+    ratio = goals.get(f"lockstep_over_ping_pong[{form}]", {})
+    cpu = goals.get(f"lockstep_cpu_us_per_step[{form}]", {})
+    by_process = ", ".join(f"{k} {v:.0f}" for k, v in (lock.get("cpu_us_per_step_by_process") or {}).items())
+    return [
+        f"| lockstep step, {form} processes, {what} ({len(runs)} runs of {graph['lockstep']['duration_s']:g} s) "
+        f"| {_num(lock.get('ratio_median'), '.2f')}x the ping-pong (runs: "
+        f"{', '.join(_num(r['ratio'], '.2f') for r in runs)}; steps "
+        f"{', '.join(_num(r['step_time_us'], '.0f') for r in runs)} us) | two-process EventsExecutor ping-pong "
+        f"before each run: {', '.join(_num(r['ping_pong_us'], '.0f') for r in runs)} us "
+        f"| {'<= 1.3x: ' + _goal(ratio.get('met')) if not recorded else ''} |",
+        f"| lockstep CPU per step, {form} processes, {what} | {_num(lock.get('cpu_us_per_step_median'), '.0f')} us "
+        f"({by_process}) | the ping-pong's CPU per round trip, both ends: "
+        f"{_num(lock.get('ping_pong_cpu_us_per_round_trip_median'), '.0f')} us "
+        f"| {'<= 400 us: ' + _goal(cpu.get('met')) if not recorded else ''} |",
+    ]
+
+
 def graph_rows(graph: Mapping[str, Any]) -> list[str]:
     rows = []
     goals = graph.get("goals", {})
     for form in ("separate", "composed"):
-        lock = _g(graph, "lockstep", form) or {}
-        ratio = goals.get(f"lockstep_over_ping_pong[{form}]", {})
-        cpu = goals.get(f"lockstep_cpu_us_per_step[{form}]", {})
-        runs = lock.get("runs") or []
-        rows.append(
-            f"| lockstep step, {form} processes ({len(runs)} runs of {graph['lockstep']['duration_s']:g} s, recorded) "
-            f"| {_num(lock.get('ratio_median'), '.2f')}x the ping-pong (runs: "
-            f"{', '.join(_num(r['ratio'], '.2f') for r in runs)}) | two-process EventsExecutor ping-pong before each "
-            f"run: {', '.join(_num(r['ping_pong_us'], '.0f') for r in runs)} us | <= 1.3x: {_goal(ratio.get('met'))} |"
-        )
-        by_process = ", ".join(f"{k} {v:.0f}" for k, v in (lock.get("cpu_us_per_step_by_process") or {}).items())
-        rows.append(
-            f"| lockstep CPU per step, all processes, {form} | {_num(lock.get('cpu_us_per_step_median'), '.0f')} us "
-            f"({by_process}) | the ping-pong's CPU per round trip, both ends: "
-            f"{_num(lock.get('ping_pong_cpu_us_per_round_trip_median'), '.0f')} us "
-            f"| <= 400 us: {_goal(cpu.get('met'))} |"
-        )
+        rows += lockstep_rows(graph, form, recorded=False) + lockstep_rows(graph, form, recorded=True)
     for label, text in (("alone", "alone"), ("two_hogs", "beside two CPU hogs")):
         for form in ("separate", "composed"):
             rt = _g(graph, "realtime", f"{form}_{label}") or {}
@@ -148,7 +155,8 @@ def readme_line(results: Mapping[str, Any], measured_at: str) -> str:
     composed = _g(graph, "realtime", "composed_alone") or {}
     return (
         f"Speed (`make bench` at {measured_at}, [performance](doc/performance.md)): a lockstep step takes "
-        f"{_num(lock.get('ratio_median'), '.2f')}x a bare two-process ping-pong; the realtime graph at 1 kHz, "
+        f"{_num(lock.get('ratio_median'), '.2f')}x a bare two-process ping-pong and "
+        f"{_num(lock.get('cpu_us_per_step_median'), '.0f')} us of CPU; the realtime graph at 1 kHz, "
         f"recorded, uses {_num(rt.get('cores'), '.2f')} cores ({_num(composed.get('cores'), '.2f')} composed in one "
         f"process) with a p99 period error of {_num(rt.get('period_error_p99_ms'), '.3f')} ms."
     )

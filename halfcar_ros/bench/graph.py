@@ -3,25 +3,27 @@
     python -m halfcar_ros.bench.graph [--out DIR] [--realtime-seconds 30] [--quick]
 
 (after ``colcon build`` and ``source install/setup.bash``; ``make bench`` calls :func:`run_benchmark`).
-Every graph run is a recorded ``run_graph`` run, with the nodes as separate processes (the
-default) and composed in one process (``--composed``), so every CPU figure includes the recorder:
+Every graph run is a ``run_graph`` run with the nodes as separate processes (the default) and
+composed in one process (``--composed``):
 
 * **baselines** (:mod:`halfcar_ros.bench.ping_pong`): the two-process and one-process round trip
   with each executor, and the CPU both ends spend per round trip;
-* **lockstep**: :data:`LOCKSTEP_RUNS` runs of each form, each right after a two-process
+* **lockstep**: :data:`LOCKSTEP_RUNS` runs of each form without the recorder (the graph's own
+  nodes, as the ping-pong is two of them) and as many recorded, each right after a two-process
   EventsExecutor ping-pong (this VM's speed drifts within minutes): the step time over that
   ping-pong (the median of the ratios is the figure), the CPU per step of every process and in
   total beside the ping-pong's CPU per round trip;
-* **realtime** at 1 kHz, :data:`REALTIME_RUNS` runs of each form, alone and beside two CPU hogs
+* **realtime** at 1 kHz, recorded, :data:`REALTIME_RUNS` runs of each form, alone and beside two CPU hogs
   (normal-priority busy loops, one per core): the plant's period error and deadline misses, the
   passive-fallback steps, the cores used by all processes (the run with the median miss fraction
   is the figure, every run's is listed); and a few runs with ``--stall-probe``, which say how many
   misses were the machine's.
 
-Goals: lockstep CPU <= 400 us per step over all processes; realtime <= 0.6 cores with
-the recorder; lockstep step <= 1.3 x the two-process EventsExecutor ping-pong; realtime p99 period
-error <= 0.2 ms and misses <= 0.1 %, with and without the hogs.  ROS_DOMAIN_IDs 90..97 are used
-(:data:`DOMAIN_BASE`).
+Goals: lockstep CPU <= 400 us per step over the graph's processes (without the recorder, as
+the figure it improves on); realtime <= 0.6 cores with the recorder; lockstep step <= 1.3 x the
+two-process EventsExecutor ping-pong (without the recorder); realtime p99 period error <= 0.2 ms
+and misses <= 0.1 %, with and without the hogs.  The recorded lockstep figures stand beside them.
+ROS_DOMAIN_IDs 90..97 are used (:data:`DOMAIN_BASE`).
 """
 
 from __future__ import annotations
@@ -74,9 +76,9 @@ def _params_file() -> str:
 
 
 def run_graph(
-    mode: str, duration: float, domain: int, composed: bool = False, stall_probe: bool = False
+    mode: str, duration: float, domain: int, composed: bool = False, stall_probe: bool = False, record: bool = True
 ) -> dict[str, Any]:
-    """One recorded ``run_graph`` run: the plant's summary, with the run's ``cpu`` and ``recording`` and,
+    """One ``run_graph`` run: the plant's summary, with the run's ``cpu`` and ``recording`` and,
     with ``stall_probe``, its ``machine_stalls``."""
     from halfcar_ros.graph.processes import package_lib_dir
 
@@ -87,7 +89,7 @@ def run_graph(
                 str(package_lib_dir() / "run_graph"),
                 "--params", _params_file(), "--controller", "composite", "--mode", mode,
                 "--duration", str(float(duration)), "--out", str(out), "--domain-id", str(domain),
-                "--record", "--quiet", *(["--composed"] if composed else []),
+                "--record" if record else "--no-record", "--quiet", *(["--composed"] if composed else []),
                 *(["--stall-probe"] if stall_probe else []),
             ],
             capture_output=True,
@@ -96,7 +98,7 @@ def run_graph(
         )  # fmt: skip
         if result.returncode != 0:
             raise RuntimeError(f"run_graph {mode} failed: {result.stderr.strip()}")
-        summary = json.loads((out / "logs" / "summary.json").read_text())
+        summary = json.loads((out / "logs" / "summary.json" if record else out / "summary.json").read_text())
     plant: dict[str, Any] = summary["nodes"]["plant_simulator"]
     plant["cpu"] = summary["run"].get("cpu")
     plant["recording_complete"] = (summary["run"].get("recording") or {}).get("complete")
@@ -105,12 +107,12 @@ def run_graph(
     return plant
 
 
-def lockstep(form: str, seconds: float, runs: int, pings: int) -> dict[str, Any]:
+def lockstep(form: str, seconds: float, runs: int, pings: int, record: bool) -> dict[str, Any]:
     """``runs`` lockstep runs of ``form``, each right after a two-process EventsExecutor ping-pong."""
     rows = []
     for _ in range(runs):
         baseline = ping_pong("events", True, DOMAIN_BASE + 6, pings)
-        plant = run_graph("lockstep", seconds, DOMAIN_BASE + 5, composed=form == "composed")
+        plant = run_graph("lockstep", seconds, DOMAIN_BASE + 5, composed=form == "composed", record=record)
         cpu = plant["cpu"] or {}
         rows.append({
             "ping_pong_us": baseline["median_us"],
@@ -209,10 +211,11 @@ def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bo
         f"{'two_processes' if two else 'one_process'}_{kind}": ping_pong(kind, two, DOMAIN_BASE + i, pings)
         for i, (kind, two) in enumerate((k, t) for t in (True, False) for k in ("single", "events"))
     }
-    results["lockstep"] = {
-        "duration_s": lock_s,
-        **{form: lockstep(form, lock_s, 1 if quick else LOCKSTEP_RUNS, pings) for form in FORMS},
-    }
+    results["lockstep"] = {"duration_s": lock_s}
+    for form in FORMS:
+        for record in (False, True):
+            key = f"{form}_recorded" if record else form
+            results["lockstep"][key] = lockstep(form, lock_s, 1 if quick else LOCKSTEP_RUNS, pings, record)
     results["realtime"] = {"duration_s": rt_s, "rate_hz": 1000.0}
     for hogs, label in ((0, "alone"), (2, "two_hogs")):
         for form in FORMS:

@@ -18,7 +18,7 @@ RESULTS = {
             "lockstep": {"duration_s": 5.0, "separate": {"ratio_median": 1.25, "cpu_us_per_step_median": 390.0,
                          "ping_pong_cpu_us_per_round_trip_median": 250.0,
                          "cpu_us_per_step_by_process": {"plant": 120.0},
-                         "runs": [{"ratio": 1.25, "ping_pong_us": 300.0}]}},
+                         "runs": [{"ratio": 1.25, "ping_pong_us": 300.0, "step_time_us": 375.0}]}},
             "realtime": {"duration_s": 30.0, "separate_alone": {"cores": 0.55, "period_error_p99_ms": 0.1,
                          "deadline_miss_fraction_by_run": [0.0005], "cores_by_run": [0.55],
                          "fallback_steps_by_run": [0]}},
@@ -34,7 +34,7 @@ def test_the_block_carries_the_commit_every_figure_its_baseline_and_its_goal() -
     text = figures_block.block(RESULTS, "abc1234")
     assert text.startswith("`make bench` at commit abc1234, 2026-12-16 20:00 UTC")
     assert "| offline closed loop, composite, 1 kHz | 55.0x real time | bare plant RK4 step 120x" in text
-    assert "1.25x the ping-pong" in text and "<= 1.3x: **met**" in text
+    assert "1.25x the ping-pong (runs: 1.25; steps 375 us)" in text and "<= 1.3x: **met**" in text
     assert "390 us (plant 120)" in text and "<= 400 us: **met**" in text
     assert "0.55 cores" in text and "cores <= 0.6: **met**" in text
     line = figures_block.readme_line(RESULTS, "abc1234")
