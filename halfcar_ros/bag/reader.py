@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.lib.stride_tricks import as_strided
 
-from halfcar_ros.bag.mcap_io import (
+from halfcar_ros.bag.mcap_records import (
     MESSAGE_DATA_OFFSET,
     OP_CHANNEL,
     OP_CHUNK,
@@ -41,15 +41,14 @@ from halfcar_ros.bag.mcap_io import (
     Channel,
     McapFormatError,
     Schema,
-    iter_chunk_records,
     parse_channel,
     parse_chunk,
     parse_message,
     parse_message_index,
     parse_metadata,
     parse_schema,
-    scan,
 )
+from halfcar_ros.bag.mcap_scan import iter_chunk_records, scan
 from halfcar_ros.bag.metadata import (
     KEY_PARAMS,
     MCAP_CUSTOM_DATA_RECORD,

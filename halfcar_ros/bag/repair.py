@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from halfcar_ros.bag.mcap_io import (
+from halfcar_ros.bag.mcap_records import (
     MAGIC,
     OP_CHANNEL,
     OP_CHUNK,
@@ -29,16 +29,15 @@ from halfcar_ros.bag.mcap_io import (
     Channel,
     Chunk,
     McapFormatError,
-    McapWriter,
     Schema,
-    iter_chunk_records,
     parse_channel,
     parse_chunk,
     parse_message,
     parse_metadata,
     parse_schema,
-    scan,
 )
+from halfcar_ros.bag.mcap_scan import iter_chunk_records, scan
+from halfcar_ros.bag.mcap_writer import McapWriter
 from halfcar_ros.bag.metadata import (
     MCAP_CUSTOM_DATA_RECORD,
     MCAP_ROSBAG2_RECORD,

@@ -21,7 +21,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from halfcar_ros.bag.mcap_io import MESSAGE_HEADER, OP_MESSAGE, McapWriter, _OpenChannel
+from halfcar_ros.bag.mcap_records import MESSAGE_HEADER, OP_MESSAGE
+from halfcar_ros.bag.mcap_writer import McapWriter, OpenChannel
 from halfcar_ros.bag.metadata import (
     CLOCK_QOS,
     DEFAULT_QOS,
@@ -128,7 +129,7 @@ class BagWriter:
             raise BagError(self.path, f"cannot create {self.file_name}: {exc}") from None
         self._topics: dict[str, TopicInfo] = {}
         self._channel_ids: dict[str, int] = {}
-        self._open_channels: dict[str, _OpenChannel] = {}
+        self._open_channels: dict[str, OpenChannel] = {}
         self._buf = self._mcap.chunk_buffer
         self._chunk_limit = chunk_size
         self._schema_ids: dict[str, int] = {}
@@ -202,7 +203,7 @@ class BagWriter:
 
         ``data`` may come straight from an rclpy raw subscription (bytes); it is stored as is.
         This is the hot path: it packs the MCAP Message record into the open chunk itself (the
-        record layout is :data:`~halfcar_ros.bag.mcap_io.MESSAGE_HEADER`, as in
+        record layout is :data:`~halfcar_ros.bag.mcap_records.MESSAGE_HEADER`, as in
         :meth:`McapWriter.add_message`), then closes the chunk if it is full or due.
         """
         ch = self._open_channels.get(topic)

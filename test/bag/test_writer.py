@@ -18,7 +18,7 @@ from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.typesys import Stores, get_typestore
 
 from halfcar_ros import __version__
-from halfcar_ros.bag.mcap_io import scan
+from halfcar_ros.bag.mcap_scan import scan
 from halfcar_ros.bag.metadata import TYPE_HASHES, QosProfile, run_custom_data
 from halfcar_ros.bag.writer import BagError, BagWriter
 from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, STATE, encode_clock
