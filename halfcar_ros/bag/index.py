@@ -6,8 +6,9 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from halfcar_ros.bag.bag_files import bag_files
 from halfcar_ros.bag.metadata import QosProfile, parse_qos, topics_from_metadata
-from halfcar_ros.bag.reader import bag_files, load_bag
+from halfcar_ros.bag.reader import load_bag
 from halfcar_ros.topics import LAYOUTS, decode_float64_multi_array
 
 

@@ -155,7 +155,7 @@ def published_per_topic(nodes: Mapping[str, Mapping[str, Any]]) -> dict[str, int
 
 def bag_counts(bag: Path) -> dict[str, int]:
     """Messages per topic in the bag, counted by streaming its MCAP file(s)."""
-    from halfcar_ros.bag.reader import iter_raw_messages
+    from halfcar_ros.bag.stream import iter_raw_messages
 
     counts: dict[str, int] = {}
     for topic, _t, _blob in iter_raw_messages(bag):

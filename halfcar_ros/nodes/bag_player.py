@@ -27,7 +27,7 @@ from rclpy.executors import Executor
 
 from halfcar_ros.bag.index import index_bag, sim_time_of
 from halfcar_ros.bag.metadata import CLOCK_QOS
-from halfcar_ros.bag.reader import iter_raw_messages, verify_bag
+from halfcar_ros.bag.stream import iter_raw_messages, verify_bag
 from halfcar_ros.bag.writer import BagError
 from halfcar_ros.core.params import ParamError
 from halfcar_ros.nodes.base import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, HalfcarNode, Pub

@@ -1,7 +1,8 @@
-"""Shared fixtures of the bag tests: a reference data set written with BagWriter."""
+"""Shared fixtures of the bag tests: a reference data set written with BagWriter, a corrupt copy, shuffled times."""
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from halfcar_ros.bag.writer import BagWriter
-from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, encode_clock
+from halfcar_ros.topics import CLOCK_TOPIC, CLOCK_TYPE, FLOAT64_MULTI_ARRAY, LAYOUTS, STATE, encode_clock
 
 #: Floats whose exact bits must survive: signed zeros, extremes, subnormals, inf, NaN.
 SPECIAL = np.array(
@@ -78,3 +79,32 @@ def bits(a: np.ndarray) -> np.ndarray:
 def make_reference():
     """``make_reference(path, n=..., **BagWriter options) -> Reference``."""
     return write_reference
+
+
+def _corrupt_copy(bag: Path, dest: Path) -> Path:
+    """A copy of the one-file bag ``bag`` at ``dest`` with one flipped byte inside a chunk's message data."""
+    shutil.copytree(bag, dest)
+    (mcap,) = dest.glob("*.mcap")
+    data = bytearray(mcap.read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    mcap.write_bytes(bytes(data))
+    return dest
+
+
+@pytest.fixture
+def corrupt_copy():
+    """``corrupt_copy(bag, dest) -> dest``: a copy of a bag with one flipped byte inside a chunk."""
+    return _corrupt_copy
+
+
+@pytest.fixture
+def shuffled_bag(tmp_path: Path) -> tuple[Path, np.ndarray, np.ndarray]:
+    """(path, receive times, rows) of 400 /halfcar/state messages received in shuffled order (overlapping chunks)."""
+    stamps = np.random.default_rng(9).permutation(400) * 1000 + 5
+    rows = np.random.default_rng(400).standard_normal((400, STATE.size))
+    rows[:, 1] = np.arange(400)
+    with BagWriter(tmp_path / "b", chunk_size=3000) as bag:
+        bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY)
+        for t, blob in zip(stamps, STATE.encode_many(rows), strict=True):
+            bag.write(STATE.name, int(t), blob)
+    return tmp_path / "b", stamps, rows

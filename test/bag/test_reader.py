@@ -12,7 +12,7 @@ from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosbags.typesys import Stores, get_typestore
 
 from halfcar_ros.bag.metadata import MESSAGE_DEFINITIONS
-from halfcar_ros.bag.reader import iter_raw_messages, load_bag
+from halfcar_ros.bag.reader import load_bag
 from halfcar_ros.bag.writer import BagError, BagWriter
 from halfcar_ros.topics import (
     CLOCK_TOPIC,
@@ -185,16 +185,6 @@ def test_mcap_written_by_the_mcap_package_loads(tmp_path):
     assert np.array_equal(bag.topics[CLOCK_TOPIC]["t"], np.arange(30) * 0.5)
 
 
-def test_iter_raw_messages_gives_the_bytes_in_time_order(reference):
-    msgs = list(iter_raw_messages(reference.path))
-    assert len(msgs) == len(reference.order)
-    times = [t for _topic, t, _b in msgs]
-    assert times == sorted(times)
-    assert [topic for topic, _t, _b in msgs] == [t for t, _k in reference.order]  # equal stamps: write order
-    state = [b for topic, _t, b in msgs if topic == STATE.name]
-    assert state == STATE.encode_many(reference.rows[STATE.name])
-
-
 def test_string_topics_are_decoded_and_their_definition_is_looked_up(tmp_path):
     """std_msgs/msg/String (``/halfcar/status``): definition and hash from the installed package."""
     std_msgs = pytest.importorskip("std_msgs.msg")
@@ -210,31 +200,6 @@ def test_string_topics_are_decoded_and_their_definition_is_looked_up(tmp_path):
     assert got == texts
 
 
-def test_a_corrupt_chunk_is_an_error_for_the_loader_the_player_and_bag_repair(tmp_path, make_reference):
-    """One flipped byte in a chunk: never numbers read from damaged bytes, and nothing "repaired"."""
-    import shutil
-
-    from halfcar_ros.bag.reader import iter_raw_messages, verify_bag
-    from halfcar_ros.bag.repair import repair_bag
-
-    ref = make_reference(tmp_path / "c", n=40, chunk_size=4096)
-    bad = tmp_path / "bad"
-    shutil.copytree(ref.path, bad)
-    data = bytearray((bad / "c_0.mcap").read_bytes())
-    data[len(data) // 3] ^= 0xFF  # inside a chunk's message data
-    (bad / "c_0.mcap").write_bytes(bytes(data))
-    for read in (load_bag, verify_bag, lambda path: list(iter_raw_messages(path))):
-        with pytest.raises(BagError, match="CRC mismatch"):
-            read(bad)
-    before = {p.name: p.read_bytes() for p in bad.iterdir()}
-    with pytest.raises(BagError, match="corrupt chunk"):
-        repair_bag(bad)
-    assert {p.name: p.read_bytes() for p in bad.iterdir()} == before
-    assert load_bag(ref.path).message_count == len(ref.order)
-    assert verify_bag(ref.path) >= 2
-    assert load_bag(bad, verify_crc=False).message_count == len(ref.order)  # opting out reads the bytes as they are
-
-
 def test_benchmark_runs_and_reports_rates():
     from halfcar_ros.bench.bag import run_benchmark
 
@@ -244,28 +209,21 @@ def test_benchmark_runs_and_reports_rates():
     assert 0 < result["repair_recovered_messages"] <= result["messages"]
 
 
-def test_out_of_order_timestamps_across_overlapping_chunks(tmp_path):
-    """Receive times need not be monotonic: both the loader and the stream come out in log-time order."""
-    from mcap.reader import make_reader
+def test_a_corrupt_chunk_is_an_error_for_the_loader(tmp_path, make_reference, corrupt_copy):
+    """One flipped byte in a chunk: never numbers read from damaged bytes (the player and bag_repair:
+    test_stream.py, test_repair.py)."""
+    ref = make_reference(tmp_path / "c", n=40, chunk_size=4096)
+    bad = corrupt_copy(ref.path, tmp_path / "bad")
+    with pytest.raises(BagError, match="CRC mismatch"):
+        load_bag(bad)
+    assert load_bag(ref.path).message_count == len(ref.order)
+    assert load_bag(bad, verify_crc=False).message_count == len(ref.order)  # opting out reads the bytes as they are
 
-    rng = np.random.default_rng(9)
-    stamps = rng.permutation(400) * 1000 + 5
-    rows = _state_rows(400)
-    with BagWriter(tmp_path / "b", chunk_size=3000) as bag:
-        bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY)
-        for t, blob in zip(stamps, STATE.encode_many(rows), strict=True):
-            bag.write(STATE.name, int(t), blob)
+
+def test_out_of_order_timestamps_across_overlapping_chunks(shuffled_bag):
+    """Receive times need not be monotonic: the loader comes out in log-time order (the stream: test_stream.py)."""
+    path, stamps, rows = shuffled_bag
     order = np.argsort(stamps)
-    loaded = load_bag(tmp_path / "b")
+    loaded = load_bag(path)
     assert np.array_equal(loaded.timestamps[STATE.name], stamps[order])
     assert np.array_equal(loaded.rows[STATE.name], rows[order])
-    streamed = list(iter_raw_messages(tmp_path / "b"))
-    with open(tmp_path / "b" / "b_0.mcap", "rb") as f:
-        reference = [(ch.topic, m.log_time, m.data) for _s, ch, m in make_reader(f).iter_messages(log_time_order=True)]
-    assert streamed == reference
-
-
-def _state_rows(n: int) -> np.ndarray:
-    rows = np.random.default_rng(n).standard_normal((n, STATE.size))
-    rows[:, 1] = np.arange(n)
-    return rows

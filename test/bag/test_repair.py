@@ -205,3 +205,15 @@ def test_cli_reports_and_exit_codes(tmp_path, small_bag, capsys):
     assert done.value.code == 2
     err = capsys.readouterr().err.strip()
     assert "not a bag" in err and len(err.splitlines()) == 1
+
+
+def test_a_corrupt_chunk_in_a_complete_bag_is_refused_and_nothing_changes(tmp_path, make_reference, corrupt_copy):
+    """One flipped byte in a chunk of a finished bag is damage, not a recording cut short: nothing "repaired"."""
+    from halfcar_ros.bag.writer import BagError
+
+    ref = make_reference(tmp_path / "c", n=40, chunk_size=4096)
+    bad = corrupt_copy(ref.path, tmp_path / "bad")
+    before = {p.name: p.read_bytes() for p in bad.iterdir()}
+    with pytest.raises(BagError, match="corrupt chunk"):
+        repair_bag(bad)
+    assert {p.name: p.read_bytes() for p in bad.iterdir()} == before

@@ -24,8 +24,9 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from halfcar_ros.bag.reader import iter_raw_messages, load_bag  # noqa: E402
+from halfcar_ros.bag.reader import load_bag  # noqa: E402
 from halfcar_ros.bag.record import write_run  # noqa: E402
+from halfcar_ros.bag.stream import iter_raw_messages  # noqa: E402
 from halfcar_ros.core.params import load_params, read_params_file  # noqa: E402
 from halfcar_ros.core.simulation import simulate  # noqa: E402
 from halfcar_ros.nodes.parameters import flat_overrides  # noqa: E402
