@@ -33,6 +33,7 @@ from halfcar_ros.core.params import ParamError
 from halfcar_ros.nodes.base import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, HalfcarNode, Pub
 from halfcar_ros.nodes.local_params import PLAYER_PARAMS
 from halfcar_ros.nodes.message_types import message_class
+from halfcar_ros.nodes.play_options import TOPICS_DESCRIPTION, check_topics, read_play_options, select_topics
 from halfcar_ros.nodes.playback_qos import merge_profiles, to_rclpy_qos
 from halfcar_ros.nodes.reports import write_summary
 from halfcar_ros.nodes.ros_args import format_override, help_requested, parse_ros_args, prevalidate
@@ -47,23 +48,6 @@ NODE_NAME = "bag_player"
 MAX_SPEED_DEPTH = 100000
 #: rate 0: serve the executor (other nodes of the process, signals) every this many messages.
 SPIN_EVERY = 64
-TOPICS_DESCRIPTION = "topics to play: a string array [/a,/b] or a comma-separated string; empty: every topic of the bag"
-
-
-def check_topics(value: object, source: str) -> list[str]:
-    """The ``topics`` filter as a list (``[]``: every topic); :class:`ParamError` if it is not topic names."""
-    if value is None:  # rclpy's value of an empty array (-p topics:=[])
-        items = []
-    elif isinstance(value, str):
-        items = [t.strip() for t in value.split(",") if t.strip()]
-    elif isinstance(value, (list, tuple)) and all(isinstance(t, str) for t in value):
-        items = [t.strip() for t in value if t.strip()]
-    else:
-        raise ParamError(source, "topics", f"got {value!r}; allowed: {TOPICS_DESCRIPTION}")
-    bad = [t for t in items if not t.startswith("/")]
-    if bad:
-        raise ParamError(source, "topics", f"got {bad[0]!r}; allowed: absolute topic names (starting with '/')")
-    return list(dict.fromkeys(items))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -83,78 +67,25 @@ class BagPlayerNode(HalfcarNode):
             "topics", "", ParameterDescriptor(name="topics", description=TOPICS_DESCRIPTION, dynamic_typing=True)
         )
         source = self.params.source if kwargs.get("params_source") else f"node '{NODE_NAME}' parameters"
-        local = self.local_params
-        self.filter = check_topics(self.get_parameter("topics").value, source)
-        self.bag_arg = str(local.get("bag") or "")
-        if not self.bag_arg:
-            raise ParamError(source, "bag", "is required: -p bag:=DIR (a rosbag2 directory or an .mcap file)")
-        self.rate = float(local.get("rate", 1.0))  # type: ignore[arg-type]
-        self.start_offset = float(local.get("start_offset", 0.0))  # type: ignore[arg-type]
-        self.clock = bool(local.get("clock", False))
-        self.loop = bool(local.get("loop", False))
-        self.wait_for_subscribers = int(local.get("wait_for_subscribers", 0))  # type: ignore[call-overload]
-        self.wait_timeout = float(local.get("wait_timeout", 30.0))  # type: ignore[arg-type]
-        self.ack_timeout = float(local.get("ack_timeout", 5.0))  # type: ignore[arg-type]
+        self.options = read_play_options(self.local_params, self.get_parameter("topics").value, source)
         try:
-            self.index = index_bag(self.bag_arg)
-            verify_bag(self.bag_arg)  # complete, every chunk's CRC: never play damaged bytes, fail before the start
+            self.index = index_bag(self.options.bag)
+            verify_bag(self.options.bag)  # complete, every chunk's CRC: never play damaged bytes, fail before the start
         except BagError as exc:
             raise ParamError(exc.source, "bag", exc.message) from None
-        known = self.index.topics
-        unknown = [t for t in self.filter if t not in known]
-        if unknown:
-            raise ParamError(
-                source,
-                "topics",
-                f"got {unknown[0]!r}, not a topic of {self.index.path}; its topics: {', '.join(known) or 'none'}",
-            )
-        if self.start_offset > 0 and self.start_offset > self.index.duration_s:
-            raise ParamError(
-                source,
-                "start_offset",
-                f"got {self.start_offset:g} s; the bag {self.index.path} lasts {self.index.duration_s:g} s",
-            )
-        selected = self.filter or list(known)
+        selected = select_topics(self.options, self.index, source)
         self.skipped: dict[str, str] = {}
         self.pubs: dict[str, Pub] = {}
         self.qos_text: dict[str, str] = {}
         self.notes: list[str] = []
         self.raised: list[str] = []  # topics whose depth was raised for rate 0
-        rel = str(local.get("reliability") or "recorded")
-        dur = str(local.get("durability") or "recorded")
-        depth = int(local.get("qos_depth", 0))  # type: ignore[call-overload]
         for name in selected:
-            topic = known[name]
-            try:
-                cls = message_class(topic.msgtype)
-            except (ImportError, AttributeError, ValueError):
-                if self.filter:
-                    raise ParamError(
-                        source, "topics", f"{name}: message type {topic.msgtype!r} is not installed"
-                    ) from None
-                self.skipped[name] = f"type {topic.msgtype} not installed"
-                continue
-            default = CLOCK_QOS if topic.msgtype == CLOCK_TYPE else None
-            fast = min(topic.count, MAX_SPEED_DEPTH) if self.rate == 0.0 else 0
-            offered = to_rclpy_qos(merge_profiles(topic.qos), rel, dur, depth, default, min_depth=fast)
-            self.qos_text[name] = offered.text
-            if offered.note:
-                self.notes.append(f"{name}: {offered.note}")
-            if offered.raised_depth:
-                self.raised.append(name)
-            self.pubs[name] = self._make_pub(cls, name, offered.profile)
+            self._add_topic(name, source)
         self.topics = list(self.pubs)
         self.clock_pub: Pub | None = None
-        self.generate_clock = self.clock and CLOCK_TOPIC not in self.pubs
+        self.generate_clock = self.options.clock and CLOCK_TOPIC not in self.pubs
         if self.generate_clock:
-            from rosgraph_msgs.msg import Clock
-
-            bag_clock = known.get(CLOCK_TOPIC)
-            offered = to_rclpy_qos(
-                merge_profiles(bag_clock.qos) if bag_clock else None, rel, dur, depth, default=CLOCK_QOS
-            )
-            self.qos_text[CLOCK_TOPIC + " (generated)"] = offered.text
-            self.clock_pub = self._make_pub(Clock, CLOCK_TOPIC, offered.profile)
+            self._add_clock()
         self.counts: dict[str, int] = dict.fromkeys(self.topics, 0)
         self.clock_count = 0
         self.passes = 0
@@ -166,6 +97,42 @@ class BagPlayerNode(HalfcarNode):
         self.last_wall: float | None = None
         self.max_lateness_s = 0.0
 
+    def _add_topic(self, name: str, source: str) -> None:
+        """A raw publisher of the bag's topic ``name`` with its recorded QoS merged (or overridden)."""
+        opts = self.options
+        topic = self.index.topics[name]
+        try:
+            cls = message_class(topic.msgtype)
+        except (ImportError, AttributeError, ValueError):
+            if opts.filter:
+                raise ParamError(source, "topics", f"{name}: message type {topic.msgtype!r} is not installed") from None
+            self.skipped[name] = f"type {topic.msgtype} not installed"
+            return
+        default = CLOCK_QOS if topic.msgtype == CLOCK_TYPE else None
+        fast = min(topic.count, MAX_SPEED_DEPTH) if opts.rate == 0.0 else 0
+        offered = to_rclpy_qos(
+            merge_profiles(topic.qos), opts.reliability, opts.durability, opts.qos_depth, default, min_depth=fast
+        )
+        self.qos_text[name] = offered.text
+        if offered.note:
+            self.notes.append(f"{name}: {offered.note}")
+        if offered.raised_depth:
+            self.raised.append(name)
+        self.pubs[name] = self._make_pub(cls, name, offered.profile)
+
+    def _add_clock(self) -> None:
+        """The publisher of the generated ``/clock``, with the bag's /clock QoS if it has one."""
+        from rosgraph_msgs.msg import Clock
+
+        opts = self.options
+        bag_clock = self.index.topics.get(CLOCK_TOPIC)
+        offered = to_rclpy_qos(
+            merge_profiles(bag_clock.qos) if bag_clock else None,
+            opts.reliability, opts.durability, opts.qos_depth, default=CLOCK_QOS,
+        )  # fmt: skip
+        self.qos_text[CLOCK_TOPIC + " (generated)"] = offered.text
+        self.clock_pub = self._make_pub(Clock, CLOCK_TOPIC, offered.profile)
+
     def _make_pub(self, cls: Any, topic: str, qos: Any) -> Pub:
         pub = Pub(self.create_publisher(cls, topic, qos))
         self._pubs.append(pub)  # flushed (acknowledgements awaited) at the end
@@ -174,18 +141,19 @@ class BagPlayerNode(HalfcarNode):
     # -- playing -------------------------------------------------------------------------------
     def messages(self) -> Iterator[tuple[str, int, bytes]]:
         """(topic, log time, CDR bytes) of the played messages, from start + offset, in log-time order."""
-        first_ns = self.index.start_ns + round(self.start_offset * 1e9)
-        for topic, t_ns, blob in iter_raw_messages(self.bag_arg, self.topics):
+        first_ns = self.index.start_ns + round(self.options.start_offset * 1e9)
+        for topic, t_ns, blob in iter_raw_messages(self.options.bag, self.topics):
             if t_ns >= first_ns:
                 yield topic, t_ns, blob
 
     def wait_for_matches(self, executor: Any, should_stop: Callable[[], bool]) -> bool:
         """Wait until every played topic has ``wait_for_subscribers`` matched subscriptions."""
-        need = self.wait_for_subscribers
+        need = self.options.wait_for_subscribers
         if need <= 0 or not self.topics:
             return True
+        timeout = self.options.wait_timeout
         started = time.monotonic()
-        deadline = started + self.wait_timeout
+        deadline = started + timeout
         while not should_stop():
             missing = {t: p.publisher.get_subscription_count() for t, p in self.pubs.items()}
             missing = {t: n for t, n in missing.items() if n < need}
@@ -194,9 +162,7 @@ class BagPlayerNode(HalfcarNode):
                 return True
             if time.monotonic() >= deadline:
                 lacking = ", ".join(f"{t} has {n}" for t, n in missing.items())
-                self.fail(
-                    f"timed out after {self.wait_timeout:g} s waiting for {need} subscriber(s) per topic: {lacking}"
-                )
+                self.fail(f"timed out after {timeout:g} s waiting for {need} subscriber(s) per topic: {lacking}")
                 return False
             spin_some(executor, 0.01)
         return False
@@ -213,7 +179,7 @@ class BagPlayerNode(HalfcarNode):
         clock_pub = self.clock_pub
         pubs = {t: p.publisher for t, p in self.pubs.items()}
         counts = self.counts
-        rate = self.rate
+        rate = self.options.rate
         last_clock = float("-inf")
         while not should_stop():
             wall0: float | None = None
@@ -255,7 +221,7 @@ class BagPlayerNode(HalfcarNode):
             self.passes += 1
             self.span_done_ns += self.span_pass_ns
             self.span_pass_ns = 0
-            if not self.loop or wall0 is None:
+            if not self.options.loop or wall0 is None:
                 break
             last_clock = float("-inf")
         self._end()
@@ -267,14 +233,15 @@ class BagPlayerNode(HalfcarNode):
 
     # -- reporting -----------------------------------------------------------------------------
     def startup_text(self) -> str:
-        speed = "as fast as possible" if self.rate == 0.0 else f"rate {self.rate:g}"
+        opts = self.options
+        speed = "as fast as possible" if opts.rate == 0.0 else f"rate {opts.rate:g}"
         qos = ", ".join(f"{t} [{q}]" for t, q in self.qos_text.items())
         text = (
-            f"start: playing {self.index.path} ({self.index.duration_s:g} s) from offset {self.start_offset:g} s, "
-            f"{speed}{', loop' if self.loop else ''}; topics: {qos or 'none'}"
+            f"start: playing {self.index.path} ({self.index.duration_s:g} s) from offset {opts.start_offset:g} s, "
+            f"{speed}{', loop' if opts.loop else ''}; topics: {qos or 'none'}"
         )
-        if self.wait_for_subscribers:
-            text += f"; waiting for {self.wait_for_subscribers} subscriber(s) per topic"
+        if opts.wait_for_subscribers:
+            text += f"; waiting for {opts.wait_for_subscribers} subscriber(s) per topic"
         if self.notes:
             text += "; QoS substituted: " + "; ".join(self.notes)
         if self.raised:
@@ -324,16 +291,16 @@ class BagPlayerNode(HalfcarNode):
             text += f", achieved rate {s['speed_factor']:.3g}x"
         if s["msgs_per_s"] is not None:
             text += f", {s['msgs_per_s']:.0f} msgs/s"
-        if self.rate > 0:
+        if self.options.rate > 0:
             text += f", max lateness {s['max_lateness_ms']:.3g} ms"
-        if self.loop:
+        if self.options.loop:
             text += f", {s['passes']} passes"
         if "subscriber_wait_s" in s:
             text += f", waited {s['subscriber_wait_s']:.3g} s for subscribers"
         if "ack_wait_s" in s:
             text += f", {s['ack_wait_s']:.3g} s for acknowledgements"
         if s["ack_stalls"]:
-            text += f", {s['ack_stalls']} publisher(s) not acknowledged within {self.ack_timeout:g} s"
+            text += f", {s['ack_stalls']} publisher(s) not acknowledged within {self.options.ack_timeout:g} s"
         if s.get("stopped_by_signal"):
             text += ", stopped by signal"
         if s["error"]:
@@ -387,7 +354,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         if stop.set:
             node.extra["stopped_by_signal"] = True
         acked = time.monotonic()
-        node.flush(node.ack_timeout)
+        node.flush(node.options.ack_timeout)
         node.extra["ack_wait_s"] = round(time.monotonic() - acked, 3)
         code = node.exit_code
         text = node.summary_text()
@@ -410,4 +377,3 @@ def main(argv: Sequence[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
-
