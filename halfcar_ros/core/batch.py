@@ -6,7 +6,7 @@ Each element may differ in anything: vehicle (and payload step), initial state, 
 CSV included), controller (passive, conventional, composite, any regression and gains) and
 timing.  What runs where:
 
-* roads: the scalar core's :meth:`~halfcar_ros.core.roads.RoadProfile.rows`, per scenario (the very
+* roads: the scalar core's :meth:`~halfcar_ros.core.road_profile.RoadProfile.rows`, per scenario (the very
   rows ``simulate`` feeds its plant);
 * plant and controller: the compiled loop of :mod:`halfcar_ros.core.batch_kernel`, one scenario
   after another over the scenario axis, packed from the scalar classes' own constants

@@ -415,7 +415,7 @@ class PlantRunner:
         row = runner.state_row(road_row_k)     # STATE row at t_k (command of the previous step)
         runner.advance(u_cmd_k, road_row_k)    # integrate [t_k, t_(k+1)] with u_cmd_k held
 
-    ``road_row_k`` is the ROAD row of step k (:meth:`halfcar_ros.core.roads.RoadProfile.row`): road
+    ``road_row_k`` is the ROAD row of step k (:meth:`halfcar_ros.core.road_profile.RoadProfile.row`): road
     value and rate at t_k and at t_(k+1).  Inside the step the road is the cubic Hermite polynomial
     through those (exact for a cubic road; error <= h^4 max|z''''|/384 otherwise), sampled at the RK4
     stage times of each of the ``sim.substeps`` substeps.
