@@ -11,21 +11,21 @@ to ``[-u_max, u_max]`` whatever is commanded; a NaN command is refused (``ValueE
 row interpolated inside the step (cubic Hermite).  Its :meth:`~PlantRunner.state_row` at t_k
 reports x(t_k) and, as ``u_f, u_r``, the applied command of the previous step, with the
 accelerations and tyre forces evaluated with it: the timing convention of doc/topics.md.  The
-inner loop is generated Python on plain floats (numpy only at the API edges), because the plant
-step is on the lockstep graph's critical path; ``scripts/bench_plant.py`` prints its cost.
+inner loop is generated Python on plain floats (:mod:`~halfcar_ros.core.plant_codegen`; numpy
+only at the API edges), because the plant step is on the lockstep graph's critical path.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
 
 from halfcar_ros.core.params import Params, VehicleParams
+from halfcar_ros.core.plant_codegen import RowFn, State8, StepFn, make_accelerations, make_row_values, make_stepper
 from halfcar_ros.topics import ROAD
 
 FloatArray = npt.NDArray[np.float64]
@@ -47,16 +47,6 @@ class PlantDivergedError(ValueError):
     RK4 at this step size unstable.  Raised by :meth:`PlantRunner.advance_values`; the step is undone."""
 
 
-# (z_c, vz, phi, vphi, z_f, vf, z_r, vr, u_f, u_r, z_rf, z_rr, v_rf, v_rr) -> (a_zc, a_phi, a_zf, a_zr)
-AccelFn = Callable[
-    [float, float, float, float, float, float, float, float, float, float, float, float, float, float],
-    tuple[float, float, float, float],
-]
-State8 = tuple[float, float, float, float, float, float, float, float]
-StepFn = Callable[[State8, float, float, Sequence[float]], State8]
-RowFn = Callable[[State8, float, float, Sequence[float], int, float, float, float], tuple[float, ...]]
-
-
 @dataclass(frozen=True)
 class PowerTerms:
     """The power flows of MODEL.md section 3 [W]; ``dE/dt = p_act - p_damp - p_tyre_damp + p_road``."""
@@ -70,244 +60,6 @@ class PowerTerms:
     def dE_dt(self) -> float:
         """Right-hand side of the energy balance [W]."""
         return self.p_act - self.p_damp - self.p_tyre_damp + self.p_road
-
-
-def _hermite_coefficients(s: float) -> tuple[float, float, float, float, float, float, float, float]:
-    """Cubic Hermite basis on the unit interval at ``s``: value and d/ds weights of (y0, y1, m0, m1)."""
-    s2 = s * s
-    s3 = s2 * s
-    return (
-        2.0 * s3 - 3.0 * s2 + 1.0,  # h00
-        -2.0 * s3 + 3.0 * s2,  # h01
-        s3 - 2.0 * s2 + s,  # h10
-        s3 - s2,  # h11
-        6.0 * s2 - 6.0 * s,  # h00'
-        -6.0 * s2 + 6.0 * s,  # h01'
-        3.0 * s2 - 4.0 * s + 1.0,  # h10'
-        3.0 * s2 - 2.0 * s,  # h11'
-    )
-
-
-def hermite_road(road_row: Sequence[float], s: float, h: float) -> tuple[float, float, float, float]:
-    """Road4 at the fraction ``s`` in [0, 1] of step k from a ROAD row (values + rates at both ends).
-
-    The cubic Hermite polynomial matches value and rate at t_k and t_k + h; its error is
-    ``f''''(xi)/24 (t - t_k)^2 (t - t_k - h)^2`` in value (at most ``h^4 max|f''''| / 384``, at mid-step).
-    """
-    _, _, zf0, zr0, vf0, vr0, zf1, zr1, vf1, vr1 = (float(v) for v in road_row)
-    h00, h01, h10, h11, d00, d01, d10, d11 = _hermite_coefficients(s)
-    return (
-        h00 * zf0 + h01 * zf1 + h * (h10 * vf0 + h11 * vf1),
-        h00 * zr0 + h01 * zr1 + h * (h10 * vr0 + h11 * vr1),
-        (d00 * zf0 + d01 * zf1) / h + d10 * vf0 + d11 * vf1,
-        (d00 * zr0 + d01 * zr1) / h + d10 * vr0 + d11 * vr1,
-    )
-
-
-_ACCEL_TEMPLATE = """\
-sp = sin({P})
-cp = cos({P})
-df = {Z} + {a} * sp - {F}
-dr = {Z} - {b} * sp - {R}
-cv = cp * {VP}
-dfd = {VZ} + {a} * cv - {VF}
-drd = {VZ} - {b} * cv - {VR}
-gf = {spring_f} + {damper_f} - uf
-gr = {spring_r} + {damper_r} - ur
-{AZ} = -(gf + gr) * {inv_M}
-{AP} = ({b} * gr - {a} * gf) * cp * {inv_I}
-ftf = {k_tf} * ({F} - {RF}) + {c_tf} * ({VF} - {VRF})
-ftr = {k_tr} * ({R} - {RR}) + {c_tr} * ({VR} - {VRR})
-{AF} = (gf - ftf) * {inv_mf}
-{AR} = (gr - ftr) * {inv_mr}
-"""
-
-
-def _accel_source(v: VehicleParams, **names: str) -> str:
-    """Python source of the equations of motion (MODEL.md section 3) for one evaluation.
-
-    This template is the single definition of the plant's accelerations: :func:`_make_accelerations`,
-    :func:`_make_stepper` and :func:`_make_row_values` generate their code from it, with the vehicle constants as
-    literals (``repr`` of a float round-trips exactly) and the linear spring / symmetric damper
-    specialised when the cubic term is 0 / the damper symmetric, so the inner loop does only the
-    arithmetic it needs.  ``gf``, ``gr`` are the net forces of the suspension on the wheel
-    (spring + damper - actuator) [N].
-    """
-
-    def spring(k: float, kn: float, d: str) -> str:
-        return f"{k!r} * {d}" if kn == 0.0 else f"{d} * ({k!r} + {kn!r} * {d} * {d})"
-
-    def damper(c: float, c_comp: float, dd: str) -> str:
-        if not v.damper_asymmetric or c == c_comp:
-            return f"{c!r} * {dd}"
-        return f"({c!r} if {dd} > 0.0 else {c_comp!r}) * {dd}"
-
-    consts = {
-        "a": repr(v.a),
-        "b": repr(v.b),
-        "inv_M": repr(1.0 / v.M),
-        "inv_I": repr(1.0 / v.I),
-        "inv_mf": repr(1.0 / v.m_f),
-        "inv_mr": repr(1.0 / v.m_r),
-        "k_tf": repr(v.k_tf),
-        "k_tr": repr(v.k_tr),
-        "c_tf": repr(v.c_tf),
-        "c_tr": repr(v.c_tr),
-        "spring_f": spring(v.k_f, v.k_nf, "df"),
-        "spring_r": spring(v.k_r, v.k_nr, "dr"),
-        "damper_f": damper(v.c_f, v.c_f_comp, "dfd"),
-        "damper_r": damper(v.c_r, v.c_r_comp, "drd"),
-    }
-    return _ACCEL_TEMPLATE.format(**consts, **names)
-
-
-def _compile(source: str, name: str) -> Callable[..., Any]:
-    namespace: dict[str, Any] = {"sin": math.sin, "cos": math.cos}
-    exec(compile(source, f"<halfcar_ros.core.plant.{name}>", "exec"), namespace)
-    return cast(Callable[..., Any], namespace[name])
-
-
-def _indent(text: str, spaces: int) -> str:
-    pad = " " * spaces
-    return "".join(pad + line + "\n" for line in text.splitlines())
-
-
-def _make_accelerations(v: VehicleParams) -> AccelFn:
-    """``acc(z_c, z_c_dot, phi, phi_dot, z_f, z_f_dot, z_r, z_r_dot, u_f, u_r, z_rf, z_rr, z_rf_dot, z_rr_dot)
-    -> (z_c_ddot, phi_ddot, z_f_ddot, z_r_ddot)``, floats only; the command is used as given."""
-    body = _accel_source(
-        v, Z="zc", VZ="vz", P="ph", VP="vp", F="zf", VF="vf", R="zr", VR="vr",
-        RF="rf", RR="rr", VRF="vrf", VRR="vrr", AZ="az", AP="ap", AF="af", AR="ar",
-    )  # fmt: skip
-    source = (
-        "def accelerations(zc, vz, ph, vp, zf, vf, zr, vr, uf, ur, rf, rr, vrf, vrr):\n"
-        + _indent(body, 4)
-        + "    return (az, ap, af, ar)\n"
-    )
-    return cast(AccelFn, _compile(source, "accelerations"))
-
-
-def _make_row_values(v: VehicleParams) -> RowFn:
-    """``values(x, u_f, u_r, road_row, k, h, command_age, passive_fallback)`` -> the STATE row as a
-    tuple of floats (field order of :data:`halfcar_ros.topics.STATE`), generated from
-    :func:`_accel_source` like the stepper."""
-    body = _accel_source(
-        v, Z="zc", VZ="vz", P="ph", VP="vp", F="zf", VF="vf", R="zr", VR="vr",
-        RF="rf", RR="rr", VRF="vrf", VRR="vrr", AZ="az", AP="ap", AF="af", AR="ar",
-    )  # fmt: skip
-    source = (
-        "def row_values(x, uf, ur, r, k, h, age, fallback):\n"
-        "    zc, vz, ph, vp, zf, vf, zr, vr = x\n"
-        "    rf = r[2]\n    rr = r[3]\n    vrf = r[4]\n    vrr = r[5]\n"
-        + _indent(body, 4)
-        + "    return (k * h, float(k), zc, vz, ph, vp, zf, vf, zr, vr, df, dr, dfd, drd, az, ap, ftf, ftr,\n"
-        "            uf, ur, rf, rr, vrf, vrr, float(age), float(fallback))\n"
-    )
-    return cast(RowFn, _compile(source, "row_values"))
-
-
-def _make_stepper(v: VehicleParams, h: float, substeps: int) -> StepFn:
-    """One plant step of length ``h``: ``substeps`` classical RK4 substeps, road by cubic Hermite.
-
-    ``step(x, u_f, u_r, road)`` with ``road`` the 10 ROAD-row values (``t, k`` then the road at both
-    ends of the step); the command must already be saturated.  The four stages are inlined
-    (generated from :func:`_accel_source`); floats only.
-    """
-    n = substeps
-    dt = h / n
-    half = repr(0.5 * dt)
-    full = repr(dt)
-    sixth = repr(dt / 6.0)
-    stages = []
-    pos = ("zc", "ph", "zf", "zr")
-    vel = ("vz", "vp", "vf", "vr")
-
-    # stage s: positions P{s}_*, velocities V{s}_*, accelerations A{s}_*, road of the stage;
-    # stage 1 reads the state itself (P1zc is zc, ...).
-    def P(stage: int, name: str) -> str:
-        return name if stage == 1 else f"P{stage}{name}"
-
-    def V(stage: int, name: str) -> str:
-        return name if stage == 1 else f"V{stage}{name}"
-
-    for s, (coef, road) in enumerate((("", "0"), (half, "m"), (half, "m"), (full, "1")), start=1):
-        if s > 1:
-            stages.append(
-                "\n".join(
-                    f"{P(s, p)} = {p} + {coef} * {V(s - 1, q)}\n{V(s, q)} = {q} + {coef} * A{s - 1}{q}"
-                    for p, q in zip(pos, vel, strict=True)
-                )
-            )
-        stages.append(
-            _accel_source(
-                v,
-                Z=P(s, "zc"),
-                VZ=V(s, "vz"),
-                P=P(s, "ph"),
-                VP=V(s, "vp"),
-                F=P(s, "zf"),
-                VF=V(s, "vf"),
-                R=P(s, "zr"),
-                VR=V(s, "vr"),
-                RF=f"rf{road}",
-                RR=f"rr{road}",
-                VRF=f"vrf{road}",
-                VRR=f"vrr{road}",
-                AZ=f"A{s}vz",
-                AP=f"A{s}vp",
-                AF=f"A{s}vf",
-                AR=f"A{s}vr",
-            )
-        )
-    update = "\n".join(
-        f"{p} += {sixth} * ({q} + 2.0 * (V2{q} + V3{q}) + V4{q})\n"
-        f"{q} += {sixth} * (A1{q} + 2.0 * (A2{q} + A3{q}) + A4{q})"
-        for p, q in zip(pos, vel, strict=True)
-    )
-    rk4 = "\n".join(stages) + "\n" + update
-    inv_h = repr(1.0 / h)
-    hh = repr(h)
-    eighth_h = repr(0.125 * h)
-    head = (
-        "def step(x, uf, ur, r):\n"
-        "    zc, vz, ph, vp, zf, vf, zr, vr = x\n"
-        "    t_, k_, rf0, rr0, vrf0, vrr0, rf1, rr1, vrf1, vrr1 = r\n"
-    )
-    if n == 1:
-        source = (
-            head
-            + f"    rfm = 0.5 * (rf0 + rf1) + {eighth_h} * (vrf0 - vrf1)\n"
-            + f"    rrm = 0.5 * (rr0 + rr1) + {eighth_h} * (vrr0 - vrr1)\n"
-            + f"    vrfm = 1.5 * (rf1 - rf0) * {inv_h} - 0.25 * (vrf0 + vrf1)\n"
-            + f"    vrrm = 1.5 * (rr1 - rr0) * {inv_h} - 0.25 * (vrr0 + vrr1)\n"
-            + _indent(rk4, 4)
-            + "    return (zc, vz, ph, vp, zf, vf, zr, vr)\n"
-        )
-        return cast(StepFn, _compile(source, "step"))
-    # general substeps: Hermite weights at the stage times j/n and (j + 1/2)/n, evaluated per step
-    fractions = [(j / n, (j + 0.5) / n, (j + 1) / n) for j in range(n)]
-    coeffs = [tuple(_hermite_coefficients(s) for s in trio) for trio in fractions]
-    road_eval = []
-    for tag, idx in (("0", 0), ("m", 1), ("1", 2)):
-        road_eval.append(
-            f"c = C[{idx}]\n"
-            f"rf{tag} = c[0] * RF0 + c[1] * RF1 + {hh} * (c[2] * VF0 + c[3] * VF1)\n"
-            f"rr{tag} = c[0] * RR0 + c[1] * RR1 + {hh} * (c[2] * VR0 + c[3] * VR1)\n"
-            f"vrf{tag} = (c[4] * RF0 + c[5] * RF1) * {inv_h} + c[6] * VF0 + c[7] * VF1\n"
-            f"vrr{tag} = (c[4] * RR0 + c[5] * RR1) * {inv_h} + c[6] * VR0 + c[7] * VR1"
-        )
-    source = (
-        "def make(COEFFS):\n"
-        "    def step(x, uf, ur, r):\n"
-        "        zc, vz, ph, vp, zf, vf, zr, vr = x\n"
-        "        t_, k_, RF0, RR0, VF0, VR0, RF1, RR1, VF1, VR1 = r\n"
-        "        for C in COEFFS:\n"
-        + _indent("\n".join(road_eval), 12)
-        + _indent(rk4, 12)
-        + "        return (zc, vz, ph, vp, zf, vf, zr, vr)\n"
-        "    return step\n"
-    )
-    return cast(StepFn, _compile(source, "make")(coeffs))
 
 
 def _as_floats(values: Sequence[float] | FloatArray, size: int, what: str) -> list[float]:
@@ -326,7 +78,7 @@ class HalfCarPlant:
     def __init__(self, vehicle: VehicleParams) -> None:
         self.vehicle = vehicle
         self.u_max = vehicle.u_max
-        self._acc = _make_accelerations(vehicle)
+        self._acc = make_accelerations(vehicle)
 
     def saturate(self, u: float) -> float:
         """``u`` clipped to ``[-u_max, u_max]`` [N]; NaN raises ``ValueError``."""
@@ -430,15 +182,15 @@ class PlantRunner:
         self.plant = HalfCarPlant(params.vehicle)
         self.h = params.sim.dt
         self.substeps = params.sim.substeps
-        self._step = _make_stepper(params.vehicle, self.h, self.substeps)
-        self._row = _make_row_values(params.vehicle)
+        self._step = make_stepper(params.vehicle, self.h, self.substeps)
+        self._row = make_row_values(params.vehicle)
         self._umax = params.vehicle.u_max
         #: the payload step (MODEL.md section 3a): from step ``payload_step`` on, the loaded equations
         self.payload_step = params.vehicle.payload_step_index(self.h)
         self._loaded: tuple[StepFn, RowFn] | None = None
         if params.vehicle.has_payload_step:
             loaded = params.vehicle.loaded()
-            self._loaded = (_make_stepper(loaded, self.h, self.substeps), _make_row_values(loaded))
+            self._loaded = (make_stepper(loaded, self.h, self.substeps), make_row_values(loaded))
         init = params.initial.as_tuple()
         self._x: State8 = (init[0], init[1], init[2], init[3], init[4], init[5], init[6], init[7])
         self._k = 0

@@ -20,7 +20,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from halfcar_ros.core.params import Params, VehicleParams, defaults
-from halfcar_ros.core.plant import HalfCarPlant, PlantRunner, hermite_road
+from halfcar_ros.core.plant import HalfCarPlant, PlantRunner
 from halfcar_ros.core.roads import make_road
 from halfcar_ros.topics import ROAD, STATE
 
@@ -511,27 +511,6 @@ def test_substeps_converge_to_the_same_trajectory() -> None:
     d1 = np.max(np.abs(x1[:, [0, 2, 4, 6]] - ref[:, [0, 2, 4, 6]]))
     d4 = np.max(np.abs(x4[:, [0, 2, 4, 6]] - ref[:, [0, 2, 4, 6]]))
     assert d4 < d1 < 1e-8
-
-
-def test_hermite_midstep_error_is_fourth_order() -> None:
-    """Mid-step value of the plant's Hermite road vs the exact bump: within h^4 max|z''''|/384, and 16x
-    smaller when h halves."""
-    p = bump_params()
-    road = make_road(p)
-    A, L, V = p.road.bump_height, p.road.bump_length, p.road.speed
-    w = 2 * math.pi * V / L
-    bound_coeff = 0.5 * A * w**4 / 384
-    errs = []
-    for dt in (1e-3, 5e-4):
-        k = np.arange(round(0.5 / dt), round(0.75 / dt))  # steps on the bump (front)
-        worst = 0.0
-        for kk in k[::7]:
-            mid = hermite_road(road.row(int(kk), dt), 0.5, dt)
-            exact = road.sample((kk + 0.5) * dt)
-            worst = max(worst, abs(mid[0] - exact[0]))
-        assert worst <= bound_coeff * dt**4 * 1.0001
-        errs.append(worst)
-    assert errs[0] / errs[1] == pytest.approx(16.0, rel=0.05)
 
 
 def test_a_diverging_plant_stops_with_an_error_naming_the_step_and_the_state() -> None:

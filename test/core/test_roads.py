@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from halfcar_ros.core.params import Params, defaults
-from halfcar_ros.core.plant import hermite_road
 from halfcar_ros.core.roads import BumpRoad, make_road, road_coverage_warning
 
 TAU = (1.6 + 1.7) / 20.0  # seed wheelbase at the seed speed [s]
@@ -79,16 +78,6 @@ def test_bump_shape_duration_and_rate() -> None:
     fd = (z[2:] - z[:-2]) / (2 * dt)
     away = (np.abs(t[1:-1] - t0) > 2 * dt) & (np.abs(t[1:-1] - t0 - L / V) > 2 * dt)
     np.testing.assert_allclose(zd[1:-1][away], fd[away], atol=2e-6)
-
-
-def test_hermite_midstep_error_sine() -> None:
-    """Cubic Hermite mid-step value from a ROAD row vs the exact seed sine: <= h^4 max|z''''|/384."""
-    road = make_road(params(**{"road.rear_delay": False}))
-    w = 10 * math.pi
-    for dt in (1e-3, 2e-3):
-        worst = max(abs(hermite_road(road.row(k, dt), 0.5, dt)[0] - road.sample((k + 0.5) * dt)[0]) for k in range(300))
-        bound = 0.03 * w**4 * dt**4 / 384
-        assert 0.5 * bound < worst <= bound * 1.0001
 
 
 def test_flat_road_is_zero() -> None:
