@@ -52,14 +52,36 @@ def synthetic_rows(
     * composite: ``M_hat = M (1 + e exp(-t))``, ``I_hat = I (1 - e exp(-2 t))`` (``e = estimate_error``);
       conventional: the initial estimates throughout; ``e_1 = s E1_0 exp(-t)``, ``e_3 = s E3_0 exp(-t)``.
     """
-    v = params.vehicle
     n = params.sim.steps
     h = params.sim.dt
     k = np.arange(n + 1, dtype=np.float64)
     t = k * h
-    s = acc_scale
-    adaptive = controller != "passive"
-    st = np.zeros((n + 1, STATE.size))
+    st = _state_rows(params, controller, t, k, acc_scale, power_scale)
+    road = np.zeros((n + 1, ROAD.size))
+    road[:, 0], road[:, 1] = t, k
+    monitor = PowerMonitor(params)
+    power = np.vstack([monitor.update(row) for row in st])
+    assert power.shape[1] == POWER.size
+    cmd = np.zeros((n, COMMAND.size))
+    cmd[:, 0], cmd[:, 1] = t[:-1], k[:-1]
+    cmd[:, 2] = st[1:, STATE.index("u_f")]
+    cmd[:, 3] = st[1:, STATE.index("u_r")]
+    return {
+        ROAD.name: road,
+        STATE.name: st,
+        POWER.name: power,
+        COMMAND.name: cmd,
+        CONTROLLER_STATE.name: _controller_state_rows(params, controller, t[:-1], k[:-1], acc_scale, estimate_error),
+    }
+
+
+def _state_rows(
+    params: Params, controller: str, t: FloatArray, k: FloatArray, s: float, power_scale: float
+) -> FloatArray:
+    """The STATE rows of :func:`synthetic_rows` at times ``t`` (steps ``k``); ``s`` is ``acc_scale``."""
+    v = params.vehicle
+    h = params.sim.dt
+    st = np.zeros((t.size, STATE.size))
 
     def put(name: str, values: FloatArray | float) -> None:
         st[:, STATE.index(name)] = values
@@ -79,47 +101,37 @@ def synthetic_rows(
     put("d_r_dot", power_scale * RATE_REAR * np.sin(np.pi * t))
     put("F_tf", TYRE_F * v.static_tyre_load_front * np.sin(5 * np.pi * t))
     put("F_tr", TYRE_R * v.static_tyre_load_rear * np.sin(5 * np.pi * t))
-    if adaptive:
+    if controller != "passive":
         put("u_f", np.where(t <= SATURATED_UNTIL + 0.5 * h, v.u_max, 0.0))
         put("u_r", U_REAR)
+    return st
 
-    road = np.zeros((n + 1, ROAD.size))
-    road[:, 0], road[:, 1] = t, k
-    monitor = PowerMonitor(params)
-    power = np.vstack([monitor.update(row) for row in st])
-    assert power.shape[1] == POWER.size
 
-    tc = t[:-1]
-    cmd = np.zeros((n, COMMAND.size))
-    cmd[:, 0], cmd[:, 1] = tc, k[:-1]
-    cmd[:, 2] = st[1:, STATE.index("u_f")]
-    cmd[:, 3] = st[1:, STATE.index("u_r")]
-    cs = np.zeros((n, CONTROLLER_STATE.size))
+def _controller_state_rows(
+    params: Params, controller: str, tc: FloatArray, kc: FloatArray, s: float, estimate_error: float
+) -> FloatArray:
+    """The CONTROLLER_STATE rows of :func:`synthetic_rows` at the command times ``tc`` (steps ``kc``)."""
+    v = params.vehicle
+    cs = np.zeros((tc.size, CONTROLLER_STATE.size))
 
     def cput(name: str, values: FloatArray | float) -> None:
         cs[:, CONTROLLER_STATE.index(name)] = values
 
     cput("t", tc)
-    cput("k", k[:-1])
+    cput("k", kc)
     if controller == "composite":
         M_hat = v.M * (1 + estimate_error * np.exp(-tc))
         I_hat = v.I * (1 - estimate_error * np.exp(-2 * tc))
     else:
-        M_hat = np.full(n, params.controller.M_hat_0)
-        I_hat = np.full(n, params.controller.I_hat_0)
+        M_hat = np.full(tc.size, params.controller.M_hat_0)
+        I_hat = np.full(tc.size, params.controller.I_hat_0)
     cput("M_hat", M_hat)
     cput("I_hat", I_hat)
     cput("theta_1_hat", 1.0 / M_hat)
     cput("theta_2_hat", 1.0 / I_hat)
     cput("e_1", s * E1_0 * np.exp(-tc))
     cput("e_3", s * E3_0 * np.exp(-tc))
-    return {
-        ROAD.name: road,
-        STATE.name: st,
-        POWER.name: power,
-        COMMAND.name: cmd,
-        CONTROLLER_STATE.name: cs,
-    }
+    return cs
 
 
 def as_fields(rows: dict[str, FloatArray]) -> dict[str, dict[str, FloatArray]]:
