@@ -133,7 +133,8 @@ def test_lockstep_across_a_2s_partition_completes_equal_to_the_offline_run(tmp_p
 def test_lockstep_partition_longer_than_the_timeout_fails_naming_the_command_and_the_bag_is_valid(
     tmp_path: Path,
 ) -> None:
-    from halfcar_ros.bag.reader import load_bag, verify_bag
+    from halfcar_ros.bag.reader import load_bag
+    from halfcar_ros.bag.stream import verify_bag
 
     out = tmp_path / "long"
     result = _run_graph("--mode", "lockstep", "--duration", "20", "--out", str(out), "--domain-id", "122",
