@@ -11,11 +11,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from halfcar_ros.bag.metadata import load_metadata_text
+from halfcar_ros.bag.metadata import PROVISIONAL_MARK, load_metadata_text
 from halfcar_ros.bag.writer import BagError
-
-#: The first line of a ``metadata.yaml`` written while the recording was still running.
-PROVISIONAL_MARK = "# PROVISIONAL"
 
 
 def bag_files(path: str | os.PathLike[str]) -> tuple[Path, dict[str, Any], list[Path]]:

@@ -23,6 +23,8 @@ ROS_DISTRO = "jazzy"
 MCAP_PROFILE = "ros2"
 SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
+#: The first line of a ``metadata.yaml`` written while the recording was still running.
+PROVISIONAL_MARK = "# PROVISIONAL"
 
 #: RIHS01 type description hashes of the Jazzy interface packages (``share/*/msg/*.json``).
 TYPE_HASHES: dict[str, str] = {

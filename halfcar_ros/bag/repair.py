@@ -14,12 +14,12 @@ import os
 from pathlib import Path
 from typing import Any
 
-from halfcar_ros.bag.bag_files import PROVISIONAL_MARK
 from halfcar_ros.bag.mcap_records import MAGIC
 from halfcar_ros.bag.mcap_writer import McapWriter
 from halfcar_ros.bag.metadata import (
     MCAP_CUSTOM_DATA_RECORD,
     MCAP_ROSBAG2_RECORD,
+    PROVISIONAL_MARK,
     TopicInfo,
     build_metadata,
     dump_metadata,

@@ -30,6 +30,7 @@ from halfcar_ros.bag.metadata import (
     MCAP_PROFILE,
     MCAP_ROSBAG2_RECORD,
     MESSAGE_ENCODING,
+    PROVISIONAL_MARK,
     SCHEMA_ENCODING,
     QosProfile,
     TopicInfo,
@@ -296,7 +297,7 @@ class BagWriter:
         text = dump_metadata(doc)
         if provisional:
             text = (
-                "# PROVISIONAL: written when the recording started; the final version is written at close.\n"
+                f"{PROVISIONAL_MARK}: written when the recording started; the final version is written at close.\n"
                 "# If this line is still here the recording did not finish: run `bag_repair <this bag>`.\n" + text
             )
         write_atomic(self.path / "metadata.yaml", text, fsync=self.fsync)
