@@ -3,7 +3,7 @@
     results = simulate_batch([params_1, params_2, ...])     # one RunResult per scenario, in order
 
 Each element may differ in anything: vehicle (and payload step), initial state, road (any type,
-CSV included), controller (passive, conventional, composite, any regression and gains) and
+CSV included), controller (passive, conventional, composite, skyhook, any regression and gains) and
 timing.  What runs where:
 
 * roads: the scalar core's :meth:`~halfcar_ros.core.roads.RoadProfile.rows`, per scenario (the very
@@ -77,7 +77,7 @@ def _controller_row(p: Params) -> list[float]:
     return [
         float(ALGORITHMS.index(ctl.algorithm)), float(REGRESSIONS.index(ctl.regression)),
         k1, k2, k3, k4, h, ih, hg1, hg2, kap1, kap2, lo1, hi1, lo2, hi2, dec, lam, ctl.T_r,
-        ctl._theta_0[0], ctl._theta_0[1], inv_ab,
+        ctl._theta_0[0], ctl._theta_0[1], inv_ab, ctl.c_sky,
     ]  # fmt: skip
 
 

@@ -201,7 +201,21 @@ def _control(s: F64, c: F64, v: F64, z: F64, out: F64) -> tuple[float, float]:
     theta1 = z[0]
     theta2 = z[1]
     P1 = P2 = W1 = W2 = 0.0
-    if mode != 0.0:
+    if mode == 3.0:  # skyhook
+        c_sky = c[22]
+        vp = math.cos(ph) * phd
+        uf = -c_sky * (zcd + a * vp)
+        ur = -c_sky * (zcd - b * vp)
+        sat = 0.0
+        if not -umax <= uf <= umax:
+            sat = 1.0
+            uf = umax if uf > umax else (-umax if uf < -umax else 0.0)
+        if not -umax <= ur <= umax:
+            sat = 1.0
+            ur = umax if ur > umax else (-umax if ur < -umax else 0.0)
+        u1 = uf + ur
+        u2 = a * uf - b * ur
+    elif mode != 0.0:
         u1a = uf + ur
         u2a = a * uf - b * ur
         p1 = u1a - Fz

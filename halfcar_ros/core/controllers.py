@@ -1,7 +1,8 @@
-"""Controllers of the half-car: passive, conventional and composite adaptive backstepping.
+"""Controllers of the half-car: passive, conventional and composite adaptive backstepping, and skyhook.
 
 MODEL.md sections 5 and 6 (seed eqs. 14-28, 41-51, 90), in the sampled-data form of MODEL.md
-section 11; the gains and the regression default are chosen in MODEL.md section 12.
+section 11; the gains and the regression default are chosen in MODEL.md section 12.  Skyhook
+(MODEL.md section 6a) is the classic baseline suspension papers are compared against.
 
 Use ``make_controller(params)`` and call ``Controller.step(state_row)`` once per step with the
 ``/halfcar/state`` row of step k (layout ``topics.STATE``).  It returns the command for step k,
@@ -23,7 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from halfcar_ros.core.params import ALGORITHMS, REGRESSIONS, Params
+from halfcar_ros.core.params import ALGORITHMS, LIVE_PARAMETERS, REGRESSIONS, Params
 from halfcar_ros.topics import CONTROLLER_STATE, STATE, FloatArray
 
 #: The leading STATE fields, in the order :meth:`Controller.step` unpacks them.
@@ -45,7 +46,9 @@ if CONTROLLER_STATE.fields[: len(_CS_ORDER)] != _CS_ORDER:  # pragma: no cover -
     raise ImportError("topics.CONTROLLER_STATE changed; update controllers._CS_ORDER")
 _CS_PAD = (0.0,) * (CONTROLLER_STATE.size - len(_CS_ORDER))  # fields added later are published as 0
 
-_PASSIVE, _CONVENTIONAL, _COMPOSITE = (ALGORITHMS.index(a) for a in ("passive", "conventional", "composite"))
+_PASSIVE, _CONVENTIONAL, _COMPOSITE, _SKYHOOK = (
+    ALGORITHMS.index(a) for a in ("passive", "conventional", "composite", "skyhook")
+)
 _INCREMENT, _FILTERED, _ACCELEROMETER = (REGRESSIONS.index(r) for r in ("increment", "filtered", "accelerometer"))
 
 
@@ -80,7 +83,7 @@ def backstepping(
 
 
 class Controller:
-    """Passive, conventional or composite adaptive backstepping controller (MODEL.md sections 6, 11).
+    """Passive, conventional or composite adaptive backstepping, or skyhook controller (MODEL.md sections 6, 6a, 11).
 
     State between steps: the reference's start (set by the first row), the estimates, the
     regression integrals and the previous sample (for the increment/filtered regressions).
@@ -92,41 +95,67 @@ class Controller:
     def __init__(self, params: Params) -> None:
         c = params.controller
         v = params.vehicle
-        self.params = params
         self.algorithm = c.algorithm
         self.regression = c.regression
         self._mode = ALGORITHMS.index(c.algorithm)
         self._reg = REGRESSIONS.index(c.regression)
         self.h = params.sim.dt
-        self.k_1, self.k_2, self.k_3, self.k_4 = c.k_1, c.k_2, c.k_3, c.k_4
-        self.gamma_1, self.gamma_2 = c.gamma_1, c.gamma_2
-        self.kappa_1, self.kappa_2 = c.kappa_1, c.kappa_2
-        self.T_r = c.T_r
         #: Bounds of theta_1 = 1/M [1/kg] and theta_2 = 1/I [1/(kg m^2)].
         self.theta_1_bounds = (1.0 / c.M_max, 1.0 / c.M_min)
         self.theta_2_bounds = (1.0 / c.I_max, 1.0 / c.I_min)
         self._theta_0 = (1.0 / c.M_hat_0, 1.0 / c.I_hat_0)
-        #: Per-step decay of P, Q (forgetting) and the filtered regression's pole.
-        self.decay = math.exp(-c.forgetting * self.h)
         self.filter_pole = math.exp(-self.h / c.filter_tau)
         # the known model and the constants of the hot path, unpacked in one go by step()
         self._model = (
             v.k_f, v.k_r, v.k_nf, v.k_nr, v.c_f, v.c_r, v.c_f_comp, v.c_r_comp, v.damper_asymmetric,
             v.a, v.b, 1.0 / (v.a + v.b), v.u_max,
         )  # fmt: skip
+        self._ref: tuple[float, float, float, float, float] | None = None
+        self._tune(params)
+        self.reset()
+
+    def _tune(self, params: Params) -> None:
+        """Take the gains, T_r and c_sky of ``params`` (the values :data:`LIVE_PARAMETERS` names)."""
+        c = params.controller
+        self.params = params
+        self.k_1, self.k_2, self.k_3, self.k_4 = c.k_1, c.k_2, c.k_3, c.k_4
+        self.gamma_1, self.gamma_2 = c.gamma_1, c.gamma_2
+        self.kappa_1, self.kappa_2 = c.kappa_1, c.kappa_2
+        self.T_r = c.T_r
+        self.c_sky = c.c_sky
+        #: Per-step decay of P, Q (forgetting).
+        self.decay = math.exp(-c.forgetting * self.h)
         self._gains = (
             c.k_1, c.k_2, c.k_3, c.k_4, self.h, 1.0 / self.h,
             self.h * c.gamma_1, self.h * c.gamma_2, c.kappa_1, c.kappa_2,
             *self.theta_1_bounds, *self.theta_2_bounds, self.decay, self.filter_pole,
         )  # fmt: skip
-        self.reset()
+
+    def retune(self, params: Params) -> None:
+        """Continue the run with the gains, T_r and c_sky of ``params`` (a live change between two steps).
+
+        Everything else must be the run's: ValueError names what differs.  The estimates, the
+        regression data and the reference's start (t_0 and the state there) are kept; a new T_r
+        re-times the reference from that start, as if the run had begun with it.
+        """
+        current = self.params.flat()
+        differing = [n for n, value in params.flat().items() if n not in LIVE_PARAMETERS and value != current[n]]
+        if differing:
+            raise ValueError(f"retune: only {', '.join(LIVE_PARAMETERS)} may change; {', '.join(differing)} differ")
+        old_T, new_T = self.T_r, params.controller.T_r
+        if self._ref is not None and new_T != old_T:
+            t_0, z_0, c_z, phi_0, c_phi = self._ref
+            # c = 3 q(0) + q_dot(0) T_r (trajectory.reference): the same start velocities over the new T_r
+            self._ref = (t_0, z_0, 3.0 * z_0 + (c_z - 3.0 * z_0) / old_T * new_T,
+                         phi_0, 3.0 * phi_0 + (c_phi - 3.0 * phi_0) / old_T * new_T)  # fmt: skip
+        self._tune(params)
 
     def reset(self) -> None:
         """Forget everything: the next ``step`` starts a new reference from its row."""
         self.theta_1_hat, self.theta_2_hat = self._theta_0
         self.P_1 = self.Q_1 = self.P_2 = self.Q_2 = 0.0
         self._pf_1 = self._yf_1 = self._pf_2 = self._yf_2 = 0.0
-        self._ref: tuple[float, float, float, float, float] | None = None  # t_0, z_c(0), c_z, phi(0), c_phi
+        self._ref = None  # t_0, z_c(0), c_z, phi(0), c_phi
         # z_c_dot, phi_dot, F_z, F_phi and k of the previous row (increment and filtered regressions)
         self._prev: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, -2.0)
 
@@ -213,7 +242,23 @@ class Controller:
         theta1 = self.theta_1_hat
         theta2 = self.theta_2_hat
         P1 = P2 = W1 = W2 = 0.0
-        if mode != _PASSIVE:
+        if mode == _SKYHOOK:
+            # ideal skyhook per corner: u = -c_sky (vertical velocity of the body over the axle,
+            # z_c_dot + a cos(phi) phi_dot in front), saturated (eq. 11); MODEL section 6a
+            c_sky = self.c_sky
+            vp = math.cos(ph) * phd
+            uf = -c_sky * (zcd + a * vp)
+            ur = -c_sky * (zcd - b * vp)
+            sat = 0.0
+            if not -umax <= uf <= umax:
+                sat = 1.0
+                uf = umax if uf > umax else (-umax if uf < -umax else 0.0)
+            if not -umax <= ur <= umax:
+                sat = 1.0
+                ur = umax if ur > umax else (-umax if ur < -umax else 0.0)
+            u1 = uf + ur
+            u2 = a * uf - b * ur
+        elif mode != _PASSIVE:
             u1a = uf + ur
             u2a = a * uf - b * ur
             p1 = u1a - Fz  # p just before t_k: applied input of the previous step, force at t_k
@@ -305,5 +350,5 @@ class Controller:
 
 
 def make_controller(params: Params) -> Controller:
-    """The controller selected by ``params.controller.algorithm`` (passive, conventional, composite)."""
+    """The controller selected by ``params.controller.algorithm`` (passive, conventional, composite, skyhook)."""
     return Controller(params)

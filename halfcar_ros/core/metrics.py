@@ -22,7 +22,7 @@ from typing import TypedDict
 import numpy as np
 from scipy import signal
 
-from halfcar_ros.core.params import Params, VehicleParams
+from halfcar_ros.core.params import ADAPTIVE_ALGORITHMS, Params, VehicleParams
 from halfcar_ros.core.power import damper_force_array, power_arrays
 from halfcar_ros.topics import CONTROLLER_STATE, POWER, STATE, FloatArray
 
@@ -312,12 +312,16 @@ def _convergence_time(t: FloatArray, rel_err: FloatArray, band: float = 0.02) ->
     return math.nan if last == rel_err.size - 1 else float(t[last + 1])
 
 
-def run_metrics(topics: Mapping[str, Mapping[str, FloatArray]], params: Params) -> dict[str, Metric]:
+def run_metrics(
+    topics: Mapping[str, Mapping[str, FloatArray]], params: Params, estimates: bool | None = None
+) -> dict[str, Metric]:
     """Every metric of MODEL sections 7 and 9 (and the section 3 energy balance) of one run.
 
     ``topics`` maps topic names to ``{field: (n,) array}``; ``/halfcar/state`` is required,
     ``/halfcar/controller_state`` is used when present (tracking errors, estimates) and
     ``/halfcar/power``, when present, is compared with the energy recomputed from the state.
+    ``estimates``: whether its ``M_hat``, ``I_hat`` are estimates (default: the law of
+    ``controller.algorithm`` is adaptive; an external controller's are, where it publishes them).
     """
     if STATE.name not in topics:
         raise ValueError(f"run has no {STATE.name} topic")
@@ -401,7 +405,7 @@ def run_metrics(topics: Mapping[str, Mapping[str, FloatArray]], params: Params) 
     # controller: tracking errors and estimates
     cs_topic = topics.get(CONTROLLER_STATE.name)
     cs = {k: np.asarray(a, dtype=np.float64) for k, a in cs_topic.items()} if cs_topic else {}
-    adaptive = params.controller.algorithm != "passive"
+    adaptive = params.controller.algorithm in ADAPTIVE_ALGORITHMS if estimates is None else estimates
     for field, label, unit in (("e_1", "heave", "m"), ("e_3", "pitch", "rad")):
         e = cs.get(field, np.empty(0))
         out[f"tracking_error_{label}_peak"] = _m(peak(e), unit, f"peak |{field}| ({label} tracking error)")

@@ -49,7 +49,12 @@ NODE_NAMES: tuple[str, ...] = (
 
 ROAD_TYPES: tuple[str, ...] = ("sine", "bump", "iso8608", "csv", "flat")
 ISO_CLASSES: tuple[str, ...] = ("A", "B", "C", "D", "E", "F", "G", "H")
-ALGORITHMS: tuple[str, ...] = ("passive", "conventional", "composite")
+#: The built-in control laws: the seed paper's three, and skyhook (the classic baseline of suspension papers).
+ALGORITHMS: tuple[str, ...] = ("passive", "conventional", "composite", "skyhook")
+#: The laws the seed paper's claims are about (the demo's and a sweep's default set).
+PAPER_ALGORITHMS: tuple[str, ...] = ("passive", "conventional", "composite")
+#: The laws that estimate M and I.
+ADAPTIVE_ALGORITHMS: tuple[str, ...] = ("conventional", "composite")
 REGRESSIONS: tuple[str, ...] = ("increment", "filtered", "accelerometer")
 MODES: tuple[str, ...] = ("lockstep", "realtime")
 CSV_ABSCISSAE: tuple[str, ...] = ("time", "distance")
@@ -70,7 +75,9 @@ class ParamSpec:
     """One parameter: dotted name, default (whose Python type is the ROS type), unit, meaning, allowed values.
 
     ``low``/``high`` bound numeric values (``low_open``/``high_open`` make a bound exclusive);
-    ``choices`` lists the allowed strings; ``read_only`` parameters cannot change during a run.
+    ``choices`` lists the allowed strings; ``read_only`` parameters cannot change during a run (the
+    others are the controller's gains, settable on the controller node during a realtime run:
+    :data:`LIVE_PARAMETERS`).
     """
 
     name: str
@@ -278,36 +285,42 @@ SCHEMA: tuple[ParamSpec, ...] = (
         10.0,
         "1/s",
         "heave position-error gain: alpha = z_d_dot - k_1 tanh(e_1) (m/s per unit tanh; 1/s for small e_1)",
+        read_only=False,
     ),
     _positive(
         "controller.k_2",
         10.0,
         "m/s^2",
         "heave velocity-error gain: demanded acceleration -k_2 tanh(e_2) (1/s for small e_2)",
+        read_only=False,
     ),
     _positive(
         "controller.k_3",
         10.0,
         "1/s",
         "pitch angle-error gain: alpha = phi_d_dot - k_3 tanh(e_3) (rad/s per unit tanh; 1/s for small e_3)",
+        read_only=False,
     ),
     _positive(
         "controller.k_4",
         10.0,
         "rad/s^2",
         "pitch rate-error gain: demanded acceleration -k_4 tanh(e_4) (1/s for small e_4)",
+        read_only=False,
     ),
     _nonneg(
         "controller.gamma_1",
         1.0e-5,
         "s^2/(kg^2 m^2)",
         "adaptation gain of theta_1 = 1/M (theta_1_hat_dot = gamma_1 (p_1 e_2 - kappa_1 W_1)); both adaptive laws",
+        read_only=False,
     ),
     _nonneg(
         "controller.gamma_2",
         1.0e-5,
         "s^2/(kg^2 m^4)",
         "adaptation gain of theta_2 = 1/I (theta_2_hat_dot = gamma_2 (p_2 e_4 - kappa_2 W_2)); both adaptive laws",
+        read_only=False,
     ),
     _nonneg(
         "controller.kappa_1",
@@ -315,18 +328,21 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "",
         "composite weight of the prediction error W_1 = P_1 theta_1_hat - Q_1, heave (dimensionless; "
         "estimate converges at the rate gamma_1 kappa_1 P_1)",
+        read_only=False,
     ),
     _nonneg(
         "controller.kappa_2",
         500.0,
         "",
         "composite weight of the prediction error W_2 = P_2 theta_2_hat - Q_2, pitch (dimensionless)",
+        read_only=False,
     ),
     _nonneg(
         "controller.forgetting",
         0.1,
         "1/s",
         "forgetting rate l of the regression integrals P, Q (P_dot = -l P + p^2; 0 = the seed's pure integral)",
+        read_only=False,
     ),
     ParamSpec(
         "controller.regression",
@@ -348,6 +364,15 @@ SCHEMA: tuple[ParamSpec, ...] = (
         1.5,
         "s",
         "time after the first control step at which the quartic reference (heave and pitch) reaches rest",
+        read_only=False,
+    ),
+    _nonneg(
+        "controller.c_sky",
+        3000.0,
+        "N s/m",
+        "skyhook: damping coefficient between each body corner and the sky, u = -c_sky (body velocity over the "
+        "axle), per corner",
+        read_only=False,
     ),
     # timing
     _positive("sim.rate_hz", 1000.0, "Hz", "plant and controller rate (fixed step h = 1/rate)", high=100000.0),
@@ -368,6 +393,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
 )
 
 SPECS: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA}
+#: The parameters a realtime run may change while it runs (``ros2 param set /controller NAME VALUE``):
+#: the controller's gains and its reference time.  Every other parameter is fixed for a run.
+LIVE_PARAMETERS: tuple[str, ...] = tuple(spec.name for spec in SCHEMA if not spec.read_only)
 
 
 # --------------------------------------------------------------------------------------------
@@ -501,6 +529,7 @@ class ControllerParams:
     M_hat_0: float
     I_hat_0: float
     T_r: float
+    c_sky: float
 
 
 @dataclass(frozen=True)
@@ -669,6 +698,27 @@ def _check_runnable(p: Params, source: str) -> None:
         )
 
 
+def live_change(params: Params, changes: Mapping[str, object], source: str) -> Params:
+    """``params`` with some :data:`LIVE_PARAMETERS` changed, validated exactly as a params file is.
+
+    :class:`ParamError` (one line: the parameter, the value, what is allowed) for an unknown name,
+    one fixed for the run, or a value the params file could not hold either; ``params`` is not
+    changed.  ``source`` names who asked in the error (e.g. ``ros2 param set``).
+    """
+    for name, value in changes.items():
+        spec = SPECS.get(name)
+        if spec is None:
+            hint = closest_name(name, list(LIVE_PARAMETERS))
+            raise ParamError(source, name, "unknown parameter" + (f"; did you mean '{hint}'?" if hint else ""))
+        if spec.read_only:
+            live = ", ".join(LIVE_PARAMETERS)
+            raise ParamError(source, name, f"fixed for the run (give it in the params file); settable live: {live}")
+        spec.check(value, source)
+    flat: dict[str, object] = dict(params.flat())
+    flat.update(changes)
+    return replace(params_from_mapping(flat, source), source=params.source)
+
+
 def read_params_sections(path: str | Path) -> dict[str, dict[str, object]]:
     """The sections of a ROS 2 params file, each flattened to ``{dotted name: value}`` (unvalidated values).
 
@@ -786,7 +836,8 @@ def markdown_table() -> str:
             else str(spec.default)
         )
         allowed = spec.allowed().replace(f" [{spec.unit}]", "") if spec.unit else spec.allowed()
-        rows.append(f"| `{spec.name}` | {spec.unit} | {default} | {allowed} | {spec.description} |")
+        live = "; **live**: settable during a realtime run" if not spec.read_only else ""
+        rows.append(f"| `{spec.name}` | {spec.unit} | {default} | {allowed} | {spec.description}{live} |")
     return "\n".join(rows)
 
 

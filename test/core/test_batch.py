@@ -21,7 +21,7 @@ def _random_scenarios(rng: np.random.Generator, csv: Path, count: int) -> list[P
         road = str(rng.choice(["sine", "bump", "iso8608", "csv", "flat"]))
         values: dict[str, object] = {
             "road.type": road,
-            "controller.algorithm": str(rng.choice(["passive", "conventional", "composite"])),
+            "controller.algorithm": str(rng.choice(["passive", "conventional", "composite", "skyhook"])),
             "controller.regression": str(rng.choice(["increment", "filtered", "accelerometer"])),
             "sim.duration": float(rng.choice([0.4, 0.6])),
             "sim.substeps": int(rng.choice([1, 1, 2])),
@@ -54,7 +54,7 @@ def test_every_scenario_of_a_random_batch_equals_the_scalar_core(tmp_path: Path)
     csv.write_text("t,z\n" + "\n".join(f"{a:.3f},{0.02 * np.sin(9 * a) * a:.6f}" for a in t) + "\n")
     params = _random_scenarios(np.random.default_rng(16), csv, 24)
     assert {p.road.type for p in params} == {"sine", "bump", "iso8608", "csv", "flat"}
-    assert {p.controller.algorithm for p in params} == {"passive", "conventional", "composite"}
+    assert {p.controller.algorithm for p in params} == {"passive", "conventional", "composite", "skyhook"}
     runs = run_batch(params)
     worst = 0.0
     for p, run in zip(params, runs, strict=True):
