@@ -23,7 +23,7 @@ from pathlib import Path
 
 from halfcar_ros import __version__
 from halfcar_ros.cli.common import OneLineParser, UsageError, run_main
-from halfcar_ros.core.params import ALGORITHMS, MODES, Params, dump_params_yaml, load_params
+from halfcar_ros.core.params import ALGORITHMS, MODES, PAPER_ALGORITHMS, Params, dump_params_yaml, load_params
 
 SCENARIOS = {"seed": "halfcar.yaml", "bump": "bump.yaml", "iso_c": "iso_c.yaml"}
 MARKER = ".halfcar_demo"
@@ -78,7 +78,11 @@ def run(argv: list[str] | None = None) -> int:
     parser.add_argument("--mode", default="lockstep", help=f"timing mode: {', '.join(MODES)}")
     parser.add_argument("--backend", default="graph", choices=("graph", "offline"))
     parser.add_argument("--out", default="runs/demo")
-    parser.add_argument("--controllers", default=",".join(ALGORITHMS))
+    parser.add_argument(
+        "--controllers",
+        default=",".join(PAPER_ALGORITHMS),
+        help=f"comma-separated laws (default: the seed paper's, {','.join(PAPER_ALGORITHMS)}; also skyhook)",
+    )
     parser.add_argument("--no-figures", action="store_true", help="skip the figures (faster)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's sim.duration)")
     args = parser.parse_args(argv)

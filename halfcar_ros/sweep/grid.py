@@ -42,6 +42,7 @@ import yaml
 
 from halfcar_ros.core.params import (
     ALGORITHMS,
+    PAPER_ALGORITHMS,
     SPECS,
     ParamError,
     Params,
@@ -199,7 +200,7 @@ def load_grid(path: str | Path) -> Grid:
     if not isinstance(document.get("base"), str):
         raise ParamError(source, "", "'base:' must name the params file (relative to the grid file)")
     base_path = (file.resolve().parent / document["base"]).resolve()
-    controllers = document.get("controllers") or list(ALGORITHMS)
+    controllers = document.get("controllers") or list(PAPER_ALGORITHMS)
     if not isinstance(controllers, list) or any(c not in ALGORITHMS for c in controllers) or not controllers:
         raise ParamError(source, "", f"'controllers:' must list some of {', '.join(ALGORITHMS)}, got {controllers!r}")
     fixed = {str(k): check_value(str(k), v, source) for k, v in _mapping(document, "fixed", source).items()}
