@@ -9,6 +9,7 @@ doc/recording-and-analysis.md.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -42,6 +43,9 @@ KEY_PARAMS = "halfcar_ros.params"
 KEY_CONTROLLER = "halfcar_ros.controller"
 KEY_MODE = "halfcar_ros.mode"
 KEY_ROAD = "halfcar_ros.road"
+#: JSON list of the nodes the recorder saw publishing /halfcar/command, ``[{"node", "namespace"}]``
+#: (the run's controller, whoever it was; absent from bags of older versions and offline bags)
+KEY_COMMAND_PUBLISHERS = "halfcar_ros.command_publishers"
 
 #: Name of the MCAP Metadata record that carries ``custom_data`` from the start of a recording
 #: (so that ``bag_repair`` can restore it even when ``metadata.yaml`` is lost).
@@ -248,6 +252,24 @@ def topics_from_metadata(info: Mapping[str, Any]) -> list[TopicInfo]:
             )
         )
     return out
+
+
+def publishers_text(publishers: Sequence[Mapping[str, str]]) -> str:
+    """The ``KEY_COMMAND_PUBLISHERS`` value: ``[{"node": name, "namespace": ns}, ...]`` as JSON."""
+    return json.dumps([{"node": str(p["node"]), "namespace": str(p.get("namespace", "/"))} for p in publishers])
+
+
+def parse_publishers(text: str | None) -> list[dict[str, str]] | None:
+    """The nodes of a ``KEY_COMMAND_PUBLISHERS`` value; None where the bag has none (or it is not such a list)."""
+    if text is None:
+        return None
+    try:
+        items = json.loads(text)
+    except ValueError:
+        return None
+    if not isinstance(items, list) or not all(isinstance(i, dict) and isinstance(i.get("node"), str) for i in items):
+        return None
+    return [{"node": i["node"], "namespace": str(i.get("namespace") or "/")} for i in items]
 
 
 def run_custom_data(

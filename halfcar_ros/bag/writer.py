@@ -247,6 +247,15 @@ class BagWriter:
         if self._metadata_dirty:
             self._write_metadata(provisional=True)
 
+    def update_custom_data(self, values: Mapping[str, str]) -> None:
+        """Add or replace ``custom_data`` entries during the recording: a new MCAP Metadata record
+        (the last one wins, also for ``bag_repair``) and metadata.yaml at the next flush."""
+        if self.closed:
+            raise BagError(self.path, "bag is closed")
+        self.custom_data.update({str(k): str(v) for k, v in values.items()})
+        self._mcap.add_metadata(MCAP_CUSTOM_DATA_RECORD, self.custom_data)
+        self._metadata_dirty = True
+
     @property
     def message_count(self) -> int:
         """Messages written so far (flushed or pending)."""

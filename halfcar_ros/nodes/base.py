@@ -322,8 +322,13 @@ class HalfcarNode(Node):
         pub = Pub(self.create_publisher(String, PARAMETERS_TOPIC, latched_qos()))
         self._pubs.append(pub)  # the end of the run waits for its acknowledgement too
         # "role": the node's kind, whatever its name was remapped to (-r __node:=...)
-        body = {"node": self.get_name(), "role": self.NODE_NAME, "params_yaml": dump_params_yaml(self.params)}
+        body = {"node": self.get_name(), "role": self.NODE_NAME, "params_yaml": dump_params_yaml(self.params),
+                **self.announcement()}  # fmt: skip
         pub.publish(String(data=json.dumps(body)))
+
+    def announcement(self) -> dict[str, Any]:
+        """More fields of this node's ``PARAMETERS_TOPIC`` message (the controller: which law it runs)."""
+        return {}
 
     def status(self, event: str, **fields: Any) -> None:
         """Publish one status event on ``/halfcar/status`` and append it to the node's events file."""

@@ -1,6 +1,6 @@
-"""controller node: the composite / conventional adaptive backstepping law, or passive.
+"""controller node: the composite / conventional adaptive backstepping law, skyhook, or passive.
 
-``ros2 run halfcar_ros controller --ros-args --params-file config/halfcar.yaml -p algorithm:=composite``
+``ros2 run halfcar_ros controller --ros-args --params-file config/halfcar.yaml -p controller.algorithm:=composite``
 
 Answers ``/halfcar/state`` k with ``/halfcar/command`` k (``t, k, u_f, u_r``, computed from state k)
 and ``/halfcar/controller_state`` k (estimates, errors, references; in bursts of :data:`CS_BATCH`), from the core
@@ -16,7 +16,9 @@ No command is computed for the final state (k = N), as in the offline loop; the 
 A realtime controller also ends when the plant's state publisher has gone, or when no state has
 come for :data:`END_GRACE_S` past the time the run's last step was due (the plant steps on the
 wall clock): over a link that loses or delays packets, state N and the plant's leaving can both
-be lost, and the plant's lease runs out only after 20 s.
+be lost, and the plant's lease runs out only after 20 s.  In realtime its gains and T_r may be
+changed while it runs (``ros2 param set``; :mod:`~halfcar_ros.nodes.live_params`): a change takes
+effect from the next state it answers.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from rclpy.subscription import Subscription
 
 from halfcar_ros.core.controllers import make_controller
 from halfcar_ros.nodes.base import HalfcarNode
+from halfcar_ros.nodes.live_params import LiveParameters
 from halfcar_ros.nodes.qos import latest_only_qos
 from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE
@@ -66,6 +69,7 @@ class ControllerNode(HalfcarNode):
         self.last_k = -1
         self.plant_seen = False
         self.last_state_at: float | None = None
+        self.live = LiveParameters(self, self.controller.retune)
 
     def state_qos(self) -> Any:
         return self.qos if self.lockstep else latest_only_qos()
@@ -105,6 +109,8 @@ class ControllerNode(HalfcarNode):
         if k >= self.n_steps:
             self.finish()
             return
+        if self.live.pending is not None:
+            self.live.apply(row[0], k)  # at the step boundary: this command is the first with the change
         started = time.perf_counter()
         u_f, u_r, cs_row = self.controller.step_values(row)
         stepped = time.perf_counter()
@@ -144,6 +150,10 @@ class ControllerNode(HalfcarNode):
                 self.finish()
 
     # -- reporting ---------------------------------------------------------------------------
+    def announcement(self) -> dict[str, Any]:
+        # the controller's own identity (analysis names the run by it): this package's built-in law
+        return {"controller": self.params.controller.algorithm, "builtin": True}
+
     def startup_text(self) -> str:
         c = self.params.controller
         return (
@@ -160,6 +170,7 @@ class ControllerNode(HalfcarNode):
         out["publish_us_mean"] = 1e6 * self.publish_s / self.steps_done if self.steps_done else 0.0
         out["M_hat"] = float(self.controller.M_hat)
         out["I_hat"] = float(self.controller.I_hat)
+        out["parameter_changes"] = list(self.live.applied)
         return out
 
     def summary_keys(self) -> tuple[str, ...]:

@@ -6,7 +6,7 @@ validates a node's command line before it starts the node, and the node declares
 
 from __future__ import annotations
 
-from halfcar_ros.core.params import ALGORITHMS, SCHEMA, ParamSpec, ParamValue
+from halfcar_ros.core.params import LIVE_PARAMETERS, SCHEMA, ParamSpec, ParamValue
 from halfcar_ros.nodes.reader_order import READER_ORDER_TIMEOUT_S
 
 #: SCHED_FIFO priorities in realtime mode where permitted (``sched_fifo_priority`` -1, "auto"): the
@@ -37,16 +37,11 @@ def fifo_spec(node: str) -> ParamSpec:
     )
 
 
-CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
-    fifo_spec("controller"),
-    ParamSpec(
-        "algorithm",
-        "",
-        "",
-        "alias of controller.algorithm that wins when set; empty: use controller.algorithm",
-        choices=ALGORITHMS,
-    ),
-)
+CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (fifo_spec("controller"),)
+
+#: The nodes whose SCHEMA parameters of :data:`~halfcar_ros.core.params.LIVE_PARAMETERS` are settable
+#: during a realtime run (``ros2 param set``); on every other node every parameter is read-only.
+LIVE_BY_NODE: dict[str, tuple[str, ...]] = {"controller": LIVE_PARAMETERS}
 
 #: The /halfcar/state subscribers of the graph's own, which the plant waits for before step 0
 #: (controller, power_monitor); run_graph adds the recorder.
@@ -146,8 +141,24 @@ def check_local(spec: ParamSpec, value: object, source: str) -> ParamValue:
     return spec.check(value, source)
 
 
-def apply_aliases(values: dict[str, object], local: dict[str, ParamValue] | dict[str, object]) -> None:
-    """The controller's ``algorithm`` alias, when set, wins over ``controller.algorithm``."""
-    algorithm = local.get("algorithm")
-    if isinstance(algorithm, str) and algorithm:
-        values["controller.algorithm"] = algorithm
+def _default_text(spec: ParamSpec) -> str:
+    value = spec.default
+    if isinstance(value, str):
+        return f"`'{value}'`"
+    if isinstance(value, bool):
+        return str(value).lower()
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def node_local_markdown() -> str:
+    """The node-local table of doc/parameters.md: node, parameter, unit, default, allowed values, meaning."""
+    rows = ["| node | parameter | unit | default | allowed | meaning |", "|---|---|---|---|---|---|"]
+    for node, specs in NODE_LOCAL.items():
+        for spec in specs:
+            allowed = spec.allowed().replace(f" [{spec.unit}]", "") if spec.unit else spec.allowed()
+            if spec.kind is str and spec.choices is None:
+                allowed = "a string (empty: unset)"
+            rows.append(
+                f"| `{node}` | `{spec.name}` | {spec.unit} | {_default_text(spec)} | {allowed} | {spec.description} |"
+            )
+    return "\n".join(rows)

@@ -3,7 +3,9 @@
 Every node declares every parameter of :data:`halfcar_ros.core.params.SCHEMA` plus its own
 (:mod:`halfcar_ros.nodes.local_params`) with a ``ParameterDescriptor``: the description with the
 unit and what is allowed, a ``FloatingPointRange``/``IntegerRange`` where the schema has bounds,
-``read_only``.  ``ros2 param describe`` shows them.
+``read_only``.  ``ros2 param describe`` shows them.  Only the controller's live parameters
+(:data:`~halfcar_ros.nodes.local_params.LIVE_BY_NODE`) are declared writable; whether a change is
+taken is the node's business (:mod:`halfcar_ros.nodes.live_params`: realtime only, validated).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from halfcar_ros.core.params import SCHEMA, Params, ParamSpec, ParamValue, params_from_mapping
-from halfcar_ros.nodes.local_params import NODE_LOCAL, apply_aliases, check_local, node_specs
+from halfcar_ros.nodes.local_params import LIVE_BY_NODE, NODE_LOCAL, check_local, node_specs
 
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
@@ -27,19 +29,23 @@ _TYPES = {
 }
 
 
-def descriptor_for(spec: ParamSpec) -> ParameterDescriptor:
-    """The rclpy ``ParameterDescriptor`` of a parameter (unit, allowed values, ranges)."""
+def descriptor_for(spec: ParamSpec, writable: bool = False) -> ParameterDescriptor:
+    """The rclpy ``ParameterDescriptor`` of a parameter (unit, allowed values, ranges); read-only unless
+    ``writable`` (a live parameter of the node that declares it: its range is in the description, and a
+    value out of it is refused by the params file's own check, :mod:`~halfcar_ros.nodes.live_params`)."""
     unit = f" [{spec.unit}]" if spec.unit else ""
+    live = "; settable during a realtime run" if writable else ""
     desc = ParameterDescriptor(
         name=spec.name,
         type=_TYPES[spec.kind],
-        description=f"{spec.description}{unit}; allowed: {spec.allowed()}",
-        read_only=spec.read_only,
+        description=f"{spec.description}{unit}; allowed: {spec.allowed()}{live}",
+        read_only=not writable,
     )
     if spec.choices is not None:
         desc.additional_constraints = "one of: " + ", ".join(repr(c) for c in spec.choices)
-    if spec.kind is float and (spec.low is not None or spec.high is not None):
-        # ROS ranges are closed; open bounds (e.g. "> 0") are enforced by the core check.
+    if spec.kind is float and (spec.low is not None or spec.high is not None) and not writable:
+        # ROS ranges are closed; open bounds (e.g. "> 0") are enforced by the core check.  A writable
+        # one has none: rclpy would refuse a value out of it before the node's own check, in its words
         big = sys.float_info.max
         desc.floating_point_range = [
             FloatingPointRange(
@@ -61,8 +67,9 @@ def descriptor_for(spec: ParamSpec) -> ParameterDescriptor:
 
 def declare_parameters(node: Node, node_name: str) -> None:
     """Declare every parameter of ``node_name`` on the rclpy ``node`` with its descriptor."""
+    live = LIVE_BY_NODE.get(node_name, ())
     for spec in node_specs(node_name):
-        node.declare_parameter(spec.name, spec.default, descriptor_for(spec))
+        node.declare_parameter(spec.name, spec.default, descriptor_for(spec, spec.name in live))
 
 
 def params_from_node(
@@ -73,7 +80,6 @@ def params_from_node(
     local: dict[str, ParamValue] = {}
     for spec in NODE_LOCAL.get(node_name, ()):
         local[spec.name] = check_local(spec, node.get_parameter(spec.name).value, source)
-    apply_aliases(values, local)
     return params_from_mapping(values, source, base_dir=base_dir), local
 
 

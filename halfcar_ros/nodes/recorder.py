@@ -11,8 +11,10 @@ message) and written as received, CDR bytes untouched, stamped with the receive 
 reception; the step index of the every-step topics is checked as they are written
 (:mod:`~halfcar_ros.bag.continuity`: ``step_gaps`` in the summary).  The open chunk is flushed
 every ``flush_interval``, so a SIGKILL loses at most that much (``bag_repair``); SIGINT / SIGTERM
-record what is still queued and close the bag.  ``output`` must not exist.  The format and every
-parameter: doc/recording-and-analysis.md and doc/parameters.md.
+record what is still queued and close the bag.  ``custom_data`` names the nodes seen publishing
+``/halfcar/command`` too (:mod:`~halfcar_ros.nodes.command_publishers`), updated as they appear.
+``output`` must not exist.  The format and every parameter: doc/recording-and-analysis.md and
+doc/parameters.md.
 """
 
 from __future__ import annotations
@@ -25,11 +27,12 @@ from pathlib import Path
 from typing import Any
 
 from halfcar_ros.bag.continuity import StepContinuity
+from halfcar_ros.bag.metadata import KEY_COMMAND_PUBLISHERS, QosProfile, publishers_text, run_custom_data
 from halfcar_ros.bag.metadata import Duration as QosDuration
-from halfcar_ros.bag.metadata import QosProfile, run_custom_data
 from halfcar_ros.bag.writer import BagError, BagWriter
 from halfcar_ros.core.params import ParamError, dump_params_yaml
 from halfcar_ros.nodes.base import HalfcarNode
+from halfcar_ros.nodes.command_publishers import PublisherLog
 from halfcar_ros.nodes.message_types import message_class
 from halfcar_ros.nodes.polling import take_messages
 from halfcar_ros.nodes.qos import latched_qos, qos_for
@@ -102,8 +105,10 @@ class RecorderNode(HalfcarNode):
         self.flush_interval = float(local.get("flush_interval", 1.0))
         p = self.params
         custom = run_custom_data(
-            params_yaml=dump_params_yaml(p), controller=p.controller.algorithm, mode=p.sim.mode, road=p.road.type
+            params_yaml=dump_params_yaml(p), controller=p.controller.algorithm, mode=p.sim.mode, road=p.road.type,
+            extra={KEY_COMMAND_PUBLISHERS: publishers_text([])},
         )
+        self.command_publishers = PublisherLog(self)
         try:
             self.bag: BagWriter | None = BagWriter(
                 output,
@@ -231,6 +236,7 @@ class RecorderNode(HalfcarNode):
         """Subscribe to every wanted topic that has appeared in the graph since the last poll."""
         if self.bag is None:
             return
+        self.note_command_publishers()
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in self._pending or not self.wants(topic) or not types:
                 continue  # (open_gates subscribes the pending ones)
@@ -303,6 +309,11 @@ class RecorderNode(HalfcarNode):
         self.bag.add_topic(topic, self._types[topic], qos=offered or None)
         self._added.add(topic)
 
+    def note_command_publishers(self) -> None:
+        """Into the bag's custom_data: every node seen publishing /halfcar/command (the run's controller)."""
+        if self.bag is not None and self.command_publishers.poll():
+            self.bag.update_custom_data({KEY_COMMAND_PUBLISHERS: publishers_text(self.command_publishers.seen)})
+
     # -- durability and end --------------------------------------------------------------------
     def poll(self) -> None:
         if self.bag is not None:
@@ -340,6 +351,7 @@ class RecorderNode(HalfcarNode):
 
     def finish(self) -> None:
         super().finish()
+        self.note_command_publishers()
         self.drain()
         self.close_bag()
 

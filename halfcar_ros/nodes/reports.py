@@ -28,6 +28,9 @@ FALLBACK_START = "fallback_start"
 FALLBACK_END = "fallback_end"
 ERROR = "error"
 RECORDING = "recording"  # the recorder has created its bag and subscribed
+#: a live parameter change took effect (``name``, ``old``, ``new``, and ``t``, ``k`` of the first
+#: command computed with it); the recorder records it with the run
+PARAMETER_CHANGED = "parameter_changed"
 
 
 def summary_dir() -> Path | None:

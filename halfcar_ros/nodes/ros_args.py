@@ -22,7 +22,7 @@ from halfcar_ros.core.params import (
     params_from_mapping,
     read_params_sections,
 )
-from halfcar_ros.nodes.local_params import apply_aliases, check_local, local_specs
+from halfcar_ros.nodes.local_params import check_local, local_specs
 
 COMMAND_LINE = "<command line>"
 COMMAND_LINE_P = "<command line -p>"
@@ -164,5 +164,4 @@ def prevalidate(
     if csv is not None and csv[1] != COMMAND_LINE_P:
         base_dir = Path(csv[1]).resolve().parent
     source = ros_args.params_files[-1] if ros_args.params_files else (COMMAND_LINE_P if merged else "<defaults>")
-    apply_aliases(flat, local)
     return params_from_mapping(flat, source, base_dir=base_dir), local

@@ -320,3 +320,34 @@ def test_summary_crc_follows_the_spec(reference):
     assert data[footer] == 0x02 and data[-8:] == b"\x89MCAP0\r\n"
     summary_start, _offsets_start, crc = struct.unpack_from("<QQI", data, footer + 9)
     assert crc == zlib.crc32(data[summary_start : footer + 9 + 16])
+
+
+def test_custom_data_updated_during_a_recording_is_in_the_bag_and_survives_a_crash(tmp_path):
+    """The recorder adds the publishers of /halfcar/command as it sees them: the last value is in the
+    closed bag (metadata.yaml and the MCAP record, read by rosbags and our reader) and, after a
+    SIGKILL-like end, in the bag bag_repair rebuilds."""
+    from halfcar_ros.bag.reader import load_bag
+    from halfcar_ros.bag.repair import repair_bag
+
+    for closed in (True, False):
+        path = tmp_path / ("closed" if closed else "crashed")
+        bag = BagWriter(path, custom_data=run_custom_data(controller="passive", extra={"who": "[]"}))
+        bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY)
+        bag.write(STATE.name, 1, STATE.encode(np.zeros(STATE.size)))
+        bag.update_custom_data({"who": '["a"]'})
+        bag.write(STATE.name, 2, STATE.encode(np.zeros(STATE.size)))
+        bag.update_custom_data({"who": '["a", "b"]'})
+        if closed:
+            bag.close()
+            with Rosbag2Reader(path) as reader:
+                assert reader.storage.metadata.custom["who"] == '["a", "b"]'
+        else:
+            bag.flush()
+            bag.abandon()
+            (path / "metadata.yaml").unlink()  # as if the recorder died before its first metadata rewrite
+            repair_bag(path)
+        loaded = load_bag(path)
+        assert loaded.custom_data["who"] == '["a", "b"]' and loaded.custom_data["halfcar_ros.controller"] == "passive"
+        assert loaded.topics[STATE.name]["k"].size == 2
+    with pytest.raises(BagError, match="closed"):
+        bag.update_custom_data({"who": "x"})

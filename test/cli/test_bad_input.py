@@ -301,13 +301,13 @@ CASES: dict[str, Case] = {
     "controller_unknown_algorithm": Case(
         "controller",
         [*_node(), "-p", "controller.algorithm:=adaptive"],
-        ["'controller.algorithm'", "'adaptive'", "allowed: one of passive, conventional, composite"],
+        ["'controller.algorithm'", "'adaptive'", "allowed: one of passive, conventional, composite, skyhook"],
         {"params.yaml": section("sim:\n  rate_hz: 1000.0")},
     ),
     "controller_empty_value": Case(
         "controller",
-        [*_node(), "-p", "algorithm:="],
-        ["<command line>", "'algorithm:='", "a value after :="],
+        [*_node(), "-p", "controller.algorithm:="],
+        ["<command line>", "'controller.algorithm:='", "a value after :="],
         {"params.yaml": section("sim:\n  rate_hz: 1000.0")},
     ),
     "plant_simulator_argument_of_its_own": Case(

@@ -73,7 +73,8 @@ def test_every_node_rejects_each_bad_value_with_exit_2_and_one_line(bad_files: d
 @pytest.mark.parametrize(
     ("node", "args", "pattern"),
     [
-        ("controller", ["-p", "algorithm:=compsite"], r"parameter 'algorithm'.*allowed: one of passive"),
+        ("controller", ["-p", "controller.algorithm:=compsite"], r"'controller.algorithm'.*allowed: one of passive"),
+        ("controller", ["-p", "algorithm:=composite"], r"'algorithm': unknown parameter; did you mean 'controller.al"),
         ("plant_simulator", ["-p", "sim.duration:=3"], r"parameter 'sim.duration'.*write 3.0"),
         ("road_profile", ["-p", "road.speeed:=20.0"], r"unknown parameter; did you mean 'road.speed'"),
         ("plant_simulator", ["-p", "clock_publish_every:=0"], r"parameter 'clock_publish_every'.*allowed: an integer"),

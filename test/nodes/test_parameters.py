@@ -19,3 +19,8 @@ def test_descriptors_carry_units_ranges_and_read_only() -> None:
     road = descriptor_for(SPECS["road.type"])
     assert "sine" in road.additional_constraints
     assert all(descriptor_for(spec).description for spec in SCHEMA)
+    # a live parameter is writable only where its node declares it so, and then its range is the core check's
+    gain = SPECS["controller.k_1"]
+    assert descriptor_for(gain).read_only and descriptor_for(gain).floating_point_range
+    live = descriptor_for(gain, writable=True)
+    assert not live.read_only and not live.floating_point_range and "realtime" in live.description

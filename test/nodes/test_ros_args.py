@@ -22,12 +22,12 @@ def test_parse_ros_args_finds_files_and_overrides() -> None:
             "-p",
             "sim.duration:=2.0",
             "-p",
-            "controller:algorithm:=passive",
+            "controller:controller.algorithm:=passive",
         ]
     )
     assert args.params_files == ["a.yaml"]
     assert args.overrides == {"sim.duration": 2.0}
-    assert args.node_overrides == {"controller": {"algorithm": "passive"}}
+    assert args.node_overrides == {"controller": {"controller.algorithm": "passive"}}
 
 
 @pytest.mark.parametrize(
@@ -56,8 +56,12 @@ def test_node_section_wins_over_plain_p_and_node_p_wins_over_the_file(tmp_path: 
     assert prevalidate("controller", own)[0].controller.algorithm == "conventional"
 
 
-def test_algorithm_alias_and_node_local_parameters() -> None:
-    params, local = prevalidate("controller", RosArgs([CONFIG], {}, {"controller": {"algorithm": "passive"}}))
-    assert params.controller.algorithm == "passive" and local["algorithm"] == "passive"
+def test_one_name_per_setting_and_node_local_parameters() -> None:
+    """The law is controller.algorithm only (no alias); node-local names belong to their node."""
+    own = RosArgs([CONFIG], {}, {"controller": {"controller.algorithm": "passive"}})
+    params, local = prevalidate("controller", own)
+    assert params.controller.algorithm == "passive" and "algorithm" not in local
+    with pytest.raises(ParamError, match=r"unknown parameter; did you mean 'controller\.algorithm'"):
+        prevalidate("controller", RosArgs([CONFIG], {}, {"controller": {"algorithm": "passive"}}))
     with pytest.raises(ParamError, match="unknown parameter"):
-        prevalidate("road_profile", RosArgs([CONFIG], {"algorithm": "passive"}))
+        prevalidate("road_profile", RosArgs([CONFIG], {"sched_fifo_prio": 3}))
