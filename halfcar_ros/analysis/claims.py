@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 from halfcar_ros.analysis.runs import Run
 from halfcar_ros.core.metrics import Metric
+from halfcar_ros.core.params import PAPER_ALGORITHMS
 
 #: Relative margin by which "lower" must be lower.
 MARGIN = 0.01
@@ -152,10 +153,18 @@ def group_scenarios(runs: Sequence[Run]) -> list[list[Run]]:
 
 
 def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]:
-    """The five claims in one scenario (``runs`` of one group; ``metrics`` by run name)."""
+    """The five claims in one scenario (``runs`` of one group; ``metrics`` by run name).
+
+    The claims are about the seed paper's laws (passive, conventional, composite).  Any other run
+    (skyhook, an external controller, an unknown one) is shown beside them in every table, under
+    its run name, and never judged.
+    """
     by_controller: dict[str, Run] = {}
     duplicates: list[str] = []
+    shown = {run.name: run for run in runs if run.controller not in PAPER_ALGORITHMS}
     for run in runs:
+        if run.name in shown:
+            continue
         if run.controller in by_controller:
             duplicates.append(run.name)
         else:
@@ -168,11 +177,13 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
             )
 
     def m(controller: str, name: str) -> float:
-        run = by_controller.get(controller)
+        run = by_controller.get(controller) or shown.get(controller)
         return _value(metrics[run.name], name) if run is not None else math.nan
 
     def row(claim: Claim, quantity: str, unit: str, name: str, controllers: Sequence[str]) -> None:
-        claim.rows.append((quantity, unit, {c: m(c, name) for c in controllers if c in by_controller}))
+        claim.rows.append(
+            (quantity, unit, {c: m(c, name) for c in [*controllers, *shown] if c in by_controller or c in shown})
+        )
 
     def compare(claim: Claim, quantity: str, unit: str, name: str, a: str, b: str) -> None:
         va, vb = m(a, name), m(b, name)
@@ -295,6 +306,10 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
                 )
             )
     decide(estimates, ["composite"])
+    if shown:
+        beside = ", ".join(f"{name} (controller {run.controller})" for name, run in shown.items())
+        for claim in claims:
+            claim.notes.append(f"shown beside them, not judged: {beside}; the claims are about the seed paper's laws")
     return claims
 
 
@@ -322,7 +337,9 @@ def render_markdown(scenarios: Sequence[tuple[str, Sequence[Run], Sequence[Claim
                 lines.append(f"- [{'x' if ok else ' '}] {text}")
             if claim.checks:
                 lines.append("")
-            controllers = [c for c in ("passive", "conventional", "composite") if any(c in r[2] for r in claim.rows)]
+            present = [c for _quantity, _unit, values in claim.rows for c in values]
+            controllers = [c for c in PAPER_ALGORITHMS if c in present]
+            controllers += [c for c in dict.fromkeys(present) if c not in PAPER_ALGORITHMS]
             if claim.rows and controllers:
                 lines.append("| quantity | unit | " + " | ".join(controllers) + " |")
                 lines.append("|---|---|" + "---|" * len(controllers))

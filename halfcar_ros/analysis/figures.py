@@ -1,8 +1,9 @@
 """The paper's figures (Figs. 2-16 of the seed) with every run overlaid, plus energy and estimates.
 
 Each figure is a PNG of one or two stacked panels sharing the time axis.  Colours follow the
-controller (passive grey, conventional orange, composite blue; other runs take the next colours),
-limits are dashed black lines.  Power and energies are computed from the state with
+controller (passive grey, conventional orange, composite blue; other runs, skyhook and external
+controllers among them, take the next colours), limits are dashed black lines, payload steps and
+live parameter changes vertical lines.  Power and energies are computed from the state with
 :func:`halfcar_ros.core.power.power_arrays` (the same formulas as the recorded ``/halfcar/power``).
 """
 
@@ -21,6 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import numpy.typing as npt
 
+from halfcar_ros.analysis.live_changes import mark_changes
 from halfcar_ros.analysis.runs import Run
 from halfcar_ros.core.metrics import energy_balance
 from halfcar_ros.core.power import power_arrays
@@ -72,10 +74,11 @@ def _cs(name: str, scale: float = 1.0) -> Series:
 
 
 def _adaptive_cs(name: str) -> Series:
+    """A controller-state field of runs that estimate: the adaptive laws, and any external controller publishing it."""
     inner = _cs(name)
 
     def get(run: Run) -> tuple[Array, Array] | None:
-        return None if run.controller == "passive" else inner(run)
+        return None if run.controller in ("passive", "skyhook") else inner(run)
 
     return get
 
@@ -262,6 +265,7 @@ def _figure(path: Path, title: str, panels: Sequence[Panel], runs: Sequence[Run]
     drew_any = False
     for i_panel, (ax, panel) in enumerate(zip(axes[:, 0], panels, strict=True)):
         _mark_payload_steps(ax, runs, i_panel == 0)
+        mark_changes(ax, runs, i_panel == 0)
         limits_drawn: set[float] = set()
         drew = False
         plotted: list[Run] = []

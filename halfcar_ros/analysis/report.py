@@ -100,15 +100,16 @@ def metrics_markdown(runs: Sequence[Run], metrics: dict[str, dict[str, Metric]])
     return "\n".join(lines) + "\n"
 
 
-_RANK = {"passive": 0, "conventional": 1, "composite": 2}
+_RANK = {"passive": 0, "conventional": 1, "composite": 2, "skyhook": 3}
 
 
 def ordered(runs: Sequence[Run]) -> list[Run]:
-    """Runs grouped by scenario (in order of first appearance), passive, conventional, composite within each."""
+    """Runs grouped by scenario (in order of first appearance): passive, conventional, composite, skyhook,
+    then the others (external controllers, unknown ones) within each."""
     first: dict[str, int] = {}
     for run in runs:
         first.setdefault(scenario_key(run), len(first))
-    return sorted(runs, key=lambda r: (first[scenario_key(r)], _RANK.get(r.controller, 3)))
+    return sorted(runs, key=lambda r: (first[scenario_key(r)], _RANK.get(r.controller, len(_RANK))))
 
 
 def analyze_runs(
@@ -129,7 +130,8 @@ def analyze_runs(
     metrics: dict[str, dict[str, Metric]] = {}
     for run in runs:
         say(f"metrics: {run.name}")
-        metrics[run.name] = run_metrics(run.topics, run.params)
+        # an external controller's M_hat, I_hat (where it publishes them) are its estimates
+        metrics[run.name] = run_metrics(run.topics, run.params, estimates=None if run.builtin else True)
     scenarios: list[tuple[str, list[Run], list[Claim]]] = []
     for group in group_scenarios(runs):
         scenarios.append((scenario_label(group), group, evaluate(group, metrics)))
@@ -150,6 +152,8 @@ def analyze_runs(
             run.name: {
                 "source": run.source,
                 "controller": run.controller,
+                # one of halfcar_ros's laws (else an external controller, or unknown: never judged by a claim)
+                "builtin": run.builtin,
                 "mode": run.mode,
                 "version": run.version,
                 "scenario": scenario_of[run.name],
@@ -158,6 +162,7 @@ def analyze_runs(
                 "notes": list(run.notes),
                 # realtime: why its metrics are not its controller's ([] for a clean run)
                 "degraded": list(run.degraded),
+                "parameter_changes": list(run.parameter_changes),
                 "metrics": {
                     name: {"value": _json_value(m["value"]), "unit": m["unit"], "description": m["description"]}
                     for name, m in metrics[run.name].items()

@@ -1,5 +1,9 @@
 """A run to analyse: its topics as arrays, its parameters, controller and where it came from.
 
+The controller's label is decided by :mod:`halfcar_ros.analysis.identity` from what the bag says
+(the controller's own announcement, else the recorded publishers of ``/halfcar/command``); live
+parameter changes are read from the recorded ``/halfcar/status`` events.
+
 Runs come from bags (:func:`load_run`, through :func:`halfcar_ros.bag.reader.load_bag`) or from
 memory (:func:`run_from_fields`, e.g. an offline :class:`~halfcar_ros.core.simulation.RunResult`
 or a synthetic run in a test).  Parameters are the nodes' own, as each announced them on
@@ -22,8 +26,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from halfcar_ros.analysis.identity import Announcement, identify, is_builtin
+from halfcar_ros.analysis.live_changes import change_note, parameter_changes
+from halfcar_ros.bag.metadata import KEY_COMMAND_PUBLISHERS, parse_publishers
 from halfcar_ros.core.params import ParamError, Params, defaults, load_params
-from halfcar_ros.topics import CLOCK_TYPE, FLOAT64_MULTI_ARRAY, PARAMETERS_TOPIC
+from halfcar_ros.topics import CLOCK_TYPE, FLOAT64_MULTI_ARRAY, PARAMETERS_TOPIC, STATUS_TOPIC
 
 Fields = dict[str, npt.NDArray[np.float64]]
 
@@ -48,6 +55,13 @@ class Run:
     notes: list[str] = field(default_factory=list)
     #: realtime: why the run is not a run of its controller (:func:`~halfcar_ros.analysis.run_checks.degradation`)
     degraded: list[str] = field(default_factory=list)
+    #: live parameter changes during the run (``parameter_changed`` events: name, old, new, t, k, node)
+    parameter_changes: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def builtin(self) -> bool:
+        """Whether the run's controller is one of this package's laws (the claims are about those)."""
+        return is_builtin(self.controller)
 
     def has(self, topic: str) -> bool:
         return topic in self.topics and bool(self.topics[topic]) and next(iter(self.topics[topic].values())).size > 0
@@ -119,14 +133,26 @@ def load_run(path: str | os.PathLike[str]) -> Run:
     else:
         params = defaults()
         notes.append("the bag carries no parameters: analysed with the defaults")
-    announced = _announced_params(bag.topics.get(PARAMETERS_TOPIC, {}).get("data", ()), str(path), notes)
+    announcements = _announcements(bag.topics.get(PARAMETERS_TOPIC, {}).get("data", ()), str(path), notes)
+    who = identify(
+        announcements,
+        parse_publishers(custom.get(KEY_COMMAND_PUBLISHERS)),
+        _first(custom, _MODE_KEYS),
+        _first(custom, _CONTROLLER_KEYS),
+    )
+    notes.extend(who.notes)
+    announced = {a.role: a.params for a in announcements if a.params is not None and a.role != "controller"}
+    if who.announcement is not None and who.announcement.params is not None:
+        announced["controller"] = who.announcement.params
     if announced:
         params = _params_of_the_nodes(announced, params if text else None, notes)
-        controller = params.controller.algorithm
-    else:
-        controller = _first(custom, _CONTROLLER_KEYS) or params.controller.algorithm
-        if controller != params.controller.algorithm and controller in ("passive", "conventional", "composite"):
-            params = params.with_values(runnable=False, **{"controller.algorithm": controller})
+    if who.builtin and who.label != params.controller.algorithm:
+        params = params.with_values(runnable=False, **{"controller.algorithm": who.label})
+    if not who.builtin:
+        notes.append(
+            f"{who.label} is not one of halfcar_ros's laws: every metric is computed, no claim is decided on it; "
+            "its controller.* parameters are not known (those shown are the params file's)"
+        )
     # Numeric topics only (Float64MultiArray layouts and /clock); text topics such as /halfcar/status
     # are events, not signals.
     topics: dict[str, Fields] = {
@@ -134,33 +160,44 @@ def load_run(path: str | os.PathLike[str]) -> Run:
         for topic, fields in bag.topics.items()
         if bag.msgtypes.get(topic) in (FLOAT64_MULTI_ARRAY, CLOCK_TYPE)
     }
+    changes = parameter_changes(bag.topics.get(STATUS_TOPIC, {}).get("data", ()))
+    notes.extend(change_note(change) for change in changes)
     return Run(
-        name=controller,
+        name=who.label,
         source=str(path),
         params=params,
         topics=topics,
-        controller=controller,
+        controller=who.label,
         mode=_first(custom, _MODE_KEYS),
         version=_first(custom, _VERSION_KEYS),
         notes=notes,
+        parameter_changes=changes,
     )
 
 
-def _announced_params(messages: Any, source: str, notes: list[str]) -> dict[str, Params]:
-    """``{node: Params}`` from the bag's ``PARAMETERS_TOPIC`` messages (the last one of each node)."""
-    out: dict[str, Params] = {}
+def _announcements(messages: Any, source: str, notes: list[str]) -> list[Announcement]:
+    """The bag's ``PARAMETERS_TOPIC`` messages, each a node's :class:`Announcement` (in order).
+
+    A graph node's carries its parameters (``params_yaml``); an external controller's may carry
+    only its identity (``role: controller``, ``controller``: a label).
+    """
+    out: list[Announcement] = []
     for i, text in enumerate(messages):
         try:
             body = json.loads(str(text))
-            node, yaml_text = str(body["node"]), str(body["params_yaml"])
+            node = str(body["node"])
             role = str(body.get("role") or node)
-            node_params, node_notes = params_from_yaml_text(yaml_text, f"{source} ({PARAMETERS_TOPIC}, {node})")
+            node_params: Params | None = None
+            if "params_yaml" in body or role != "controller":
+                node_params, node_notes = params_from_yaml_text(
+                    str(body["params_yaml"]), f"{source} ({PARAMETERS_TOPIC}, {node})"
+                )
+                notes.extend(note for note in node_notes if note not in notes)
         except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ParamError is a ValueError
             detail = f": {exc}" if isinstance(exc, ParamError) else ""
             notes.append(f"{PARAMETERS_TOPIC} message {i} is not a node's parameters; ignored{detail}")
             continue
-        out[role] = node_params
-        notes.extend(note for note in node_notes if note not in notes)
+        out.append(Announcement(node, role, body, node_params))
     return out
 
 

@@ -69,7 +69,10 @@ def test_a_bag_without_parameters_is_analysed_with_defaults_and_says_so(tmp_path
         main([str(bag), "--out", str(tmp_path / "out"), "--no-figures", "--quiet"])
     assert exit_info.value.code == 0
     doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
-    assert any("defaults" in note for note in doc["runs"]["passive"]["notes"])
+    # nothing in the bag says who controlled it (custom_data's "passive" is only a recorder's file): unknown
+    assert list(doc["runs"]) == ["unknown"] and doc["runs"]["unknown"]["builtin"] is False
+    notes = doc["runs"]["unknown"]["notes"]
+    assert any("defaults" in note for note in notes) and any("controller unknown" in note for note in notes)
 
 
 def test_an_incomplete_run_is_refused_unless_partial_and_then_marked(tmp_path: Path, runs, capsys) -> None:
@@ -94,8 +97,8 @@ def test_an_incomplete_run_is_refused_unless_partial_and_then_marked(tmp_path: P
         main([str(bag), "--out", str(tmp_path / "out"), "--no-figures", "--quiet", "--partial"])
     assert exit_info.value.code == 0
     assert "warning" in capsys.readouterr().err
-    notes = json.loads((tmp_path / "out" / "metrics.json").read_text())["runs"]["composite"]["notes"]
-    assert any(note.startswith("INCOMPLETE RUN") for note in notes), notes
+    (only,) = json.loads((tmp_path / "out" / "metrics.json").read_text())["runs"].values()
+    assert any(note.startswith("INCOMPLETE RUN") for note in only["notes"]), only["notes"]
 
     rogue = {topic: rows.copy() for topic, rows in result.topics.items()}
     rogue[STATE.name][100:112, 2:] = np.nan  # 12 states of someone else's, full of NaN
@@ -135,7 +138,8 @@ def test_run_graph_warnings_beside_a_bag_become_notes_of_the_run(tmp_path: Path,
     with pytest.raises(SystemExit) as exit_info:
         main([str(bag), "--out", str(tmp_path / "out"), "--no-figures", "--quiet"])
     assert exit_info.value.code == 0
-    notes = json.loads((tmp_path / "out" / "metrics.json").read_text())["runs"]["passive"]["notes"]
+    (only,) = json.loads((tmp_path / "out" / "metrics.json").read_text())["runs"].values()
+    notes = only["notes"]
     assert f"run_graph warned: {warning}" in notes
     assert (
         "realtime timing (run_graph): plant deadline misses 12 of 4000 ticks (0.300 %) in 2 episodes, period error "

@@ -66,7 +66,8 @@ def test_truth_from_the_plant_and_the_control_law_from_the_controller(tmp_path: 
 
 def test_a_bag_without_the_nodes_parameters_is_analysed_with_the_recorders(tmp_path: Path) -> None:
     run = load_run(_bag(tmp_path / "b", {}))
-    assert run.params.flat() == defaults().flat() and run.controller == "composite"
+    assert run.params.flat() == defaults().flat()
+    assert run.controller == "unknown"  # the recorder's "composite" is what it was told, not who controlled
     assert not any("ran with" in note for note in run.notes)
 
 
