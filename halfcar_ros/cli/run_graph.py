@@ -1,6 +1,7 @@
 """run_graph: run the node graph, every node its own process, exactly as ``ros2 run`` starts it.
 
 ``run_graph --params config/halfcar.yaml --controller composite --mode lockstep --duration 5 --out DIR``
+``run_graph --params config/halfcar.yaml --controller external:my_controller --out DIR`` (your own controller)
 
 Plan (:mod:`halfcar_ros.graph.plan`: every input checked, one line and exit 2 on bad input, before
 any process starts), run (:mod:`halfcar_ros.graph.run`: launch, supervise, stop), report
@@ -16,6 +17,7 @@ import argparse
 from halfcar_ros.cli.common import OneLineParser, run_main
 from halfcar_ros.core.params import ALGORITHMS, MODES
 from halfcar_ros.graph.dds_env import DISCOVERY_CHOICES
+from halfcar_ros.graph.external import controller_option
 from halfcar_ros.graph.plan import make_plan
 from halfcar_ros.graph.run import Run
 
@@ -25,7 +27,14 @@ def build_parser() -> argparse.ArgumentParser:
         prog="run_graph", description="Run the halfcar_ros node graph, one process per node, as ros2 run starts them."
     )
     parser.add_argument("--params", required=True, help="ROS 2 params file (e.g. config/halfcar.yaml)")
-    parser.add_argument("--controller", choices=ALGORITHMS, help="controller.algorithm (default: the params file's)")
+    parser.add_argument(
+        "--controller",
+        type=controller_option,
+        metavar="{" + ",".join(ALGORITHMS) + ",external[:NAME]}",
+        help="controller.algorithm (default: the params file's); external: start no controller and wait (at most "
+        "--timeout) for your own, the node NAME if given, to match /halfcar/state and /halfcar/command "
+        "(doc/external-controller.md)",
+    )
     parser.add_argument("--mode", choices=MODES, help="sim.mode (default: the params file's)")
     parser.add_argument("--duration", type=float, help="sim.duration [s] (default: the params file's)")
     parser.add_argument("--out", required=True, help="output folder (must not exist)")
@@ -84,7 +93,11 @@ def build_parser() -> argparse.ArgumentParser:
         "misses coincided with a machine stall (summary.json: machine_stalls)",
     )
     add_two_host_options(parser)
-    parser.add_argument("--timeout", type=float, help="wall-clock limit of the whole run [s]")
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        help="wall-clock limit of the whole run [s] (external controller: of the wait for it, then of the run)",
+    )
     parser.add_argument(
         "--composed",
         action="store_true",

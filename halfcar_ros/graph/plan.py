@@ -17,6 +17,7 @@ from halfcar_ros.core.params import ParamError, Params
 from halfcar_ros.core.roads import make_road, road_coverage_warning
 from halfcar_ros.graph import stall_probe
 from halfcar_ros.graph.dds_env import DEFAULT_DISCOVERY
+from halfcar_ros.graph.external import split_controller
 from halfcar_ros.graph.faults import Fault, parse_fault
 from halfcar_ros.graph.link_schedule import LinkFaultPlan, parse_link_faults
 from halfcar_ros.graph.netns import unavailable_reason
@@ -29,6 +30,7 @@ NODES: tuple[str, ...] = ("power_monitor", "controller", "road_profile", "plant_
 RECORDER = "recorder"
 #: ``--composed``: the one process that runs the four nodes (``nodes/graph_container.py``).
 CONTAINER = "graph_container"
+CONTROLLER = "controller"
 #: Largest ROS_DOMAIN_ID: Fast DDS's port formula (7400 + 250 * id + offsets) must stay below 65536.
 MAX_DOMAIN_ID = 232
 
@@ -58,12 +60,19 @@ class RunPlan:
     two_hosts: bool = False
     discovery: str = DEFAULT_DISCOVERY
     link_faults: LinkFaultPlan = field(default_factory=LinkFaultPlan)
+    #: ``--controller external[:NAME]``: NAME ("" for any node); None: the graph's own controller
+    external: str | None = None
+
+    @property
+    def nodes(self) -> tuple[str, ...]:
+        """The graph's nodes run_graph starts, in start order (the recorder aside): no controller if external."""
+        return tuple(n for n in NODES if n != CONTROLLER or self.external is None)
 
     def processes(self) -> list[tuple[str, tuple[str, ...]]]:
         """The graph's processes in start order, each with the nodes it runs."""
         if self.composed:
             return [(CONTAINER, NODES)]
-        return [(name, (name,)) for name in NODES]
+        return [(name, (name,)) for name in self.nodes]
 
     def node_args(self, node: str) -> list[str]:
         """``-p node:name:=value`` for every override of ``node``: rcl lets a node's own section of the
@@ -101,6 +110,7 @@ def default_domain_id() -> int:
 
 def split_overrides(args: argparse.Namespace) -> tuple[dict[str, object], dict[str, dict[str, object]]]:
     """``-p NAME:=VALUE`` (every node) and ``-p NODE:NAME:=VALUE`` (one node), with the options that set parameters."""
+    law, external = split_controller(args.controller) if args.controller else (None, None)
     overrides: dict[str, object] = {}
     node_overrides: dict[str, dict[str, object]] = {}
     for item in args.param:
@@ -111,31 +121,42 @@ def split_overrides(args: argparse.Namespace) -> tuple[dict[str, object], dict[s
         if colon:
             if node not in (*NODES, RECORDER) or not local_name:
                 raise UsageError(f"-p {item}: NODE:NAME:=VALUE needs NODE one of {', '.join((*NODES, RECORDER))}")
+            if node == CONTROLLER and external is not None:
+                raise UsageError(
+                    f"-p {item}: the controller is external (--controller {args.controller}); set it there"
+                )
             node_overrides.setdefault(node, {})[local_name] = parse_value(text)
             continue
         overrides[name] = parse_value(text)
-    if args.controller:
-        overrides["controller.algorithm"] = args.controller
-        node_overrides.setdefault("controller", {})["algorithm"] = args.controller  # wins over a file's alias
+    if law is not None:
+        overrides["controller.algorithm"] = law
+        # as the controller's own -p: wins over the file's controller section
+        node_overrides.setdefault(CONTROLLER, {})["controller.algorithm"] = law
     if args.mode:
         overrides["sim.mode"] = args.mode
     if args.duration is not None:
         overrides["sim.duration"] = float(args.duration)
     if args.fifo_priority is not None:
-        for name in ("plant_simulator", "controller"):
+        for name in ("plant_simulator", CONTROLLER) if external is None else ("plant_simulator",):
             node_overrides.setdefault(name, {})["sched_fifo_priority"] = args.fifo_priority
     return overrides, node_overrides
 
 
 def effective_params(
-    params_file: Path, overrides: dict[str, object], node_overrides: dict[str, dict[str, object]], record: bool
+    params_file: Path,
+    overrides: dict[str, object],
+    node_overrides: dict[str, dict[str, object]],
+    record: bool,
+    nodes: tuple[str, ...] = NODES,
 ) -> Params:
     """The run's parameters (the plant's view, with the controller's law), after validating every node's view."""
     views: dict[str, Params] = {}
-    for name in (*NODES, RECORDER) if record else NODES:
+    for name in (*nodes, RECORDER) if record else nodes:
         ros_args = RosArgs([str(params_file)], {}, {name: {**overrides, **node_overrides.get(name, {})}})
         views[name] = prevalidate(name, ros_args)[0]
-    algorithm = views["controller"].controller.algorithm  # the law the controller node will run
+    if CONTROLLER not in views:  # an external controller: its law is its own
+        return views["plant_simulator"]
+    algorithm = views[CONTROLLER].controller.algorithm  # the law the controller node will run
     return views["plant_simulator"].with_values(runnable=True, **{"controller.algorithm": algorithm})
 
 
@@ -191,8 +212,15 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     params_file = Path(args.params).resolve()
     record = args.record if args.record is not None else installed(RECORDER)
     overrides, node_overrides = split_overrides(args)
+    external = split_controller(args.controller)[1] if args.controller else None
+    for option, why in (("composed", "the container runs the graph's own controller"),
+                        ("two_hosts", "the second host runs the graph's own controller")):  # fmt: skip
+        if external is not None and getattr(args, option, False):
+            flag = "--" + option.replace("_", "-")
+            raise UsageError(f"{flag} with --controller {args.controller}: {why}; leave out {flag}")
+    nodes = tuple(n for n in NODES if n != CONTROLLER or external is None)
     try:
-        params = effective_params(params_file, overrides, node_overrides, record)
+        params = effective_params(params_file, overrides, node_overrides, record, nodes)
         road_warning = road_coverage_warning(make_road(params), params)  # reads and checks a CSV road file
     except ParamError as exc:
         raise ParamError(exc.source.replace(str(params_file), args.params), exc.param, exc.message) from None
@@ -200,14 +228,14 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         raise UsageError("--stall-probe: allowed in realtime runs only (a lockstep run has no deadlines)")
     out = Path(args.out)
     check_out(out)
-    allowed_kill = (RECORDER,) if args.composed else (*NODES, RECORDER)
+    allowed_kill = (RECORDER,) if args.composed else (*nodes, RECORDER)
     faults = [parse_fault("kill", t, allowed_kill) for t in args.kill] + [
-        parse_fault("restart", t, () if args.composed else NODES) for t in args.restart
+        parse_fault("restart", t, () if args.composed else nodes) for t in args.restart
     ]
     domain_id = args.domain_id if args.domain_id is not None else default_domain_id()
     if not 0 <= domain_id <= MAX_DOMAIN_ID:
         raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..{MAX_DOMAIN_ID}")
-    names = (CONTAINER,) if args.composed else NODES
+    names = (CONTAINER,) if args.composed else nodes
     names = (*names, RECORDER) if record else names
     own = GRAPH_STATE_SUBSCRIBERS
     return RunPlan(
@@ -229,4 +257,5 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         two_hosts=args.two_hosts,
         discovery=args.discovery or DEFAULT_DISCOVERY,
         link_faults=link_faults,
+        external=external,
     )

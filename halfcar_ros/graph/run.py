@@ -2,6 +2,8 @@
 
 Order: [recorder, until it records], [stall probes], power_monitor, controller, road_profile,
 plant_simulator (the plant waits for its subscribers, so the order does not matter for the data).
+With an external controller (:mod:`halfcar_ros.graph.external`) there is no controller to start:
+the plant is started once the user's controller matches, and the run's --timeout counts from then.
 The run ends when the plant has finished and the others have stopped by themselves; whatever is
 left is stopped with SIGINT (SIGTERM, SIGKILL after grace periods), the recorder last.  A node
 that fails ends the run (exit 1, its error line).  SIGINT, SIGTERM and SIGHUP of ``run_graph``
@@ -27,6 +29,7 @@ from typing import Any
 
 from halfcar_ros.cli.common import UsageError
 from halfcar_ros.core.params import dump_params_yaml
+from halfcar_ros.graph.external import ExternalController, say_contract
 from halfcar_ros.graph.faults import FaultInjector
 from halfcar_ros.graph.link_capacity import link_verdict
 from halfcar_ros.graph.link_schedule import LinkSchedule
@@ -111,6 +114,10 @@ class Run:
         self.placement: TwoHosts | None = None
         self.link_schedule: LinkSchedule | None = None
         self.link_removed: list[str] = []
+        self.external: ExternalController | None = None
+        if plan.external is not None:
+            ignore = (*plan.nodes, RECORDER)
+            self.external = ExternalController(plan.external, plan.params.sim.mode, ignore, self.log_dir, self.env)
 
     def _make_log_dir(self) -> Path:
         """DIR itself, or (recording: the recorder creates DIR) a temporary folder moved to DIR/logs at the end."""
@@ -171,12 +178,18 @@ class Run:
                 return failure
         if self.plan.stall_probe:
             start_stall_probes(self.log_dir, self.env, self.probes)
+        started = self.started
         for name, hosts in self.plan.processes():
+            if "plant_simulator" in hosts and self.external is not None:
+                failure = self.await_external(interrupted)
+                if failure is not None:
+                    return failure
+                started = time.monotonic()  # the run's --timeout counts from the controller's match
             self.start(name, hosts=hosts)
         graph = [p for p in self.procs if p is not self.recorder]
         observers = [self.recorder] if self.recorder is not None else []
         return supervise(
-            graph, self.log_dir, progress, self.started, self.plan.timeout_s, interrupted, self.injector, observers
+            graph, self.log_dir, progress, started, self.plan.timeout_s, interrupted, self.injector, observers
         )
 
     def open_link(self) -> None:
@@ -218,10 +231,19 @@ class Run:
         return {**self.placement.describe(), "link_faults": entries, "link_verdict": verdict,
                 "namespaces_removed": self.link_removed}  # fmt: skip
 
+    def await_external(self, interrupted: StopSignals) -> str | None:
+        """Say the contract, start the watch, wait (at most --timeout) for the user's controller to match."""
+        assert self.external is not None
+        say_contract(self.plan.domain_id, self.plan.params_file)
+        self.external.start()
+        return self.external.wait(time.monotonic() + self.plan.timeout_s, interrupted, self.plan.quiet)
+
     def stop_all(self) -> None:
         """The graph, then the probes, then the recorder (which then closes its bag)."""
         stop([p for p in self.procs if p is not self.recorder])
         stop_stall_probes(self.probes)
+        if self.external is not None:
+            self.external.stop()
         recorder = self.recorder
         if recorder is not None:
             stop([recorder])
@@ -271,6 +293,7 @@ class Run:
             notices=notices,
             stall_probes=[final_dir / path.name for _, path in self.probes] if plan.stall_probe else None,
             two_hosts=two_hosts,
+            external=self.external.record if self.external is not None else None,
         )
         summary = write_run_summary(final_dir, record, self.procs)
         self.failure = summary["run"]["error"]  # a bag that lost messages fails the run too
@@ -295,8 +318,9 @@ class Run:
     def say_start(self) -> None:
         plan, p = self.plan, self.plan.params
         if not plan.quiet:
+            controller = self.external.label if self.external is not None else p.controller.algorithm
             print(
-                f"[run_graph] {p.sim.mode}, controller {p.controller.algorithm}, {p.sim.duration:g} s at "
+                f"[run_graph] {p.sim.mode}, controller {controller}, {p.sim.duration:g} s at "
                 f"{p.sim.rate_hz:g} Hz, ROS_DOMAIN_ID={plan.domain_id}, record {'on' if plan.record else 'off'}, "
                 f"out {plan.out}",
                 flush=True,

@@ -31,6 +31,8 @@ class RunRecord:
     notices: list[str] = field(default_factory=list)
     stall_probes: list[Path] | None = None
     two_hosts: dict[str, Any] | None = None
+    #: ``--controller external``: the watch's record (label, expected name, the nodes on /halfcar/command)
+    external: dict[str, Any] | None = None
 
 
 def node_entry(folder: Path, p: Proc, node: str, warnings: list[str]) -> dict[str, Any]:
@@ -140,7 +142,7 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
     summary: dict[str, Any] = {
         "run": {
             "mode": params.sim.mode,
-            "controller": params.controller.algorithm,
+            "controller": params.controller.algorithm if run.external is None else run.external["label"],
             "duration_s": params.sim.duration,
             "rate_hz": params.sim.rate_hz,
             "steps": params.sim.steps,
@@ -158,6 +160,9 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
             "recording": check,
             # every process's CPU over the plant's loop time (cpu_usage)
             "cpu": cpu_usage(nodes),
+            # --controller external: every node seen publishing /halfcar/command (name, namespace,
+            # whether it announced parameters on /halfcar/parameters); null for the graph's own controller
+            "external_controller": run.external,
         },
         "nodes": nodes,
     }
