@@ -74,6 +74,7 @@
       M_hat_0: 1000.0
       I_hat_0: 500.0
       T_r: 1.5
+      c_sky: 3000.0
     sim:
       rate_hz: 1000.0
       substeps: 1

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from halfcar_ros.core.params import markdown_table
+from halfcar_ros.nodes.local_params import node_local_markdown
 from halfcar_ros.topics import LAYOUTS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,6 +44,10 @@ def anchors(path: Path) -> set[str]:
 
 def test_parameter_table_is_generated_from_the_schema() -> None:
     assert markdown_table() in text(DOC / "parameters.md"), "run scripts/update_docs.py"
+
+
+def test_node_local_table_is_generated_from_the_nodes_table() -> None:
+    assert node_local_markdown() in text(DOC / "parameters.md"), "run scripts/update_docs.py"
 
 
 def test_every_topic_field_is_documented() -> None:

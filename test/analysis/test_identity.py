@@ -124,3 +124,36 @@ def test_an_external_run_is_shown_beside_the_built_in_ones_and_never_judged() ->
         assert any("not judged: external:sky" in note for note in b.notes)
     only_theirs = evaluate(runs[2:], {"external:sky": metrics["external:sky"]})
     assert all(claim.verdict == UNDECIDED for claim in only_theirs)
+
+
+def test_an_external_controllers_own_controller_state_gives_its_estimate_metrics(tmp_path: Path) -> None:
+    """doc/external-controller.md: any fields, t and k first; M_hat and I_hat make the estimate metrics."""
+    from halfcar_ros.topics import TopicLayout
+
+    path = _bag(tmp_path / "b", [PLANT], ["my_ctrl"])
+    mine = TopicLayout("/halfcar/controller_state", ("t", "k", "M_hat", "I_hat"), "an external controller's")
+    (tmp_path / "c").mkdir()
+    run = load_run(path)
+    states = run.topics["/halfcar/state"]
+    n = states["t"].size - 1
+    rows = np.column_stack([states["t"][:n], states["k"][:n], np.full(n, 1111.0), np.full(n, 575.0)])
+    custom = run_custom_data(dump_params_yaml(defaults()), "composite", "lockstep", "sine",
+                             extra={KEY_COMMAND_PUBLISHERS: publishers_text([{"node": "my_ctrl"}])})  # fmt: skip
+    with BagWriter(tmp_path / "c" / "bag", custom_data=custom) as bag:
+        bag.add_topic(PARAMETERS_TOPIC, STRING_TYPE)
+        bag.write(PARAMETERS_TOPIC, 1, _string_cdr(json.dumps(PLANT)))
+        for topic in ("/halfcar/state", "/halfcar/road", "/halfcar/power"):
+            layout = LAYOUTS[topic]
+            bag.add_topic(topic, "std_msgs/msg/Float64MultiArray")
+            table = np.column_stack([run.topics[topic][f] for f in layout.fields])
+            for i, blob in enumerate(layout.encode_many(table)):
+                bag.write(topic, 100 + i, blob)
+        bag.add_topic(mine.name, "std_msgs/msg/Float64MultiArray")
+        for i, blob in enumerate(mine.encode_many(rows)):
+            bag.write(mine.name, 100 + i, blob)
+    theirs = load_run(tmp_path / "c" / "bag")
+    assert theirs.controller == "external:my_ctrl"
+    m = run_metrics(theirs.topics, theirs.params, estimates=True)
+    assert m["estimate_M_final"]["value"] == 1111.0
+    assert m["estimate_I_rel_error"]["value"] == (575.0 - 580.0) / 580.0
+    assert np.isnan(m["tracking_error_heave_rms"]["value"])  # no e_1 published: n/a
