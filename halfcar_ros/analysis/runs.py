@@ -149,9 +149,10 @@ def load_run(path: str | os.PathLike[str]) -> Run:
     if who.builtin and who.label != params.controller.algorithm:
         params = params.with_values(runnable=False, **{"controller.algorithm": who.label})
     if not who.builtin:
+        own = who.announcement is not None and who.announcement.params is not None
         notes.append(
-            f"{who.label} is not one of halfcar_ros's laws: every metric is computed, no claim is decided on it; "
-            "its controller.* parameters are not known (those shown are the params file's)"
+            f"{who.label} is not one of halfcar_ros's laws: every metric is computed, no claim is decided on it"
+            + ("" if own else "; its controller.* parameters are not known (those shown are the params file's)")
         )
     # Numeric topics only (Float64MultiArray layouts and /clock); text topics such as /halfcar/status
     # are events, not signals.

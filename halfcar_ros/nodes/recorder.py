@@ -224,6 +224,7 @@ class RecorderNode(HalfcarNode):
                 f"no publisher of {', '.join(waiting)} after match_timeout = {self.match_timeout:g} s; "
                 f"subscribing {STATE.name} anyway (the bag will lack what they publish before they match)",
             )
+        self.note_command_publishers()  # the controller is there now: the plant starts once this subscribes
         self._subscribe(STATE.name, KNOWN_TYPES[STATE.name], qos_for(self.mode))
         self.extra["state_subscribed_after_s"] = round(waited, 3)
 

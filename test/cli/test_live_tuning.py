@@ -1,10 +1,9 @@
 """Live tuning in a realtime run of the whole graph: a change of k_1 at t = 2 s, as ``ros2 param set`` makes it.
 
 This process joins the run's domain with a node of its own (an extra /halfcar/state subscriber, so
-the plant waits for it): when the states reach t = 2 s it calls the controller's SetParameters
-service twice with rclpy's parameter client, first with a value the params file would refuse, then
-with k_1 = 12.  The bag, the controller's summary and ``analyze`` must show the one change, and
-nothing of the refused one.
+the plant waits for it) and calls the controller's SetParameters service with rclpy's parameter
+client: at t = 1 s with a value the params file would refuse, at t = 2 s with k_1 = 12.  The bag,
+the controller's summary and ``analyze`` must show the one change, and nothing of the refused one.
 """
 
 from __future__ import annotations
@@ -65,21 +64,21 @@ def test_a_live_change_of_k1_at_2s_is_in_the_bag_and_in_the_analysis_and_a_refus
     try:
         graph = subprocess.Popen(
             [str(package_lib_dir() / "run_graph"), "--params", str(CONFIG), "--controller", "composite",
-             "--mode", "realtime", "--duration", "3", "--out", str(out), "--domain-id", str(DOMAIN),
+             "--mode", "realtime", "--duration", "4", "--out", str(out), "--domain-id", str(DOMAIN),
              "--extra-subscribers", "1", "--quiet"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         deadline = time.monotonic() + 240
-        pending: list[tuple[str, Any]] = []
+        plan = [("refused", 1.0, -1.0), ("taken", 2.0, 12.0)]  # (what, at t [s], k_1)
+        futures: dict[str, Any] = {}
         while graph.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.01)
-            if latest["t"] >= 2.0 and not results and not pending:
-                pending.append(("refused", client.set_parameters([Parameter("controller.k_1", value=-1.0)])))
-            if pending and pending[-1][1].done():
-                name, future = pending.pop()
-                results[name] = future.result().results[0]
-                if name == "refused":
-                    pending.append(("taken", client.set_parameters([Parameter("controller.k_1", value=12.0)])))
+            for what, at, value in plan:
+                if what not in futures and latest["t"] >= at:
+                    futures[what] = client.set_parameters([Parameter("controller.k_1", value=value)])
+            for what, future in futures.items():
+                if what not in results and future.done():
+                    results[what] = future.result().results[0]
         stdout, stderr = graph.communicate(timeout=60)
     finally:
         node.destroy_node()
@@ -95,7 +94,7 @@ def test_a_live_change_of_k1_at_2s_is_in_the_bag_and_in_the_analysis_and_a_refus
     (change,) = changes
     assert (change["node"], change["name"]) == ("controller", "controller.k_1")
     assert (change["old"], change["new"]) == (10.0, 12.0)
-    assert 2.0 <= change["t"] < 3.0 and change["k"] == round(change["t"] * 1000)
+    assert 2.0 <= change["t"] < 4.0 and change["k"] == round(change["t"] * 1000)
     summary = json.loads((out / "logs" / "summary.json").read_text())
     recorded = [{key: change[key] for key in ("name", "old", "new", "t", "k")}]
     assert summary["nodes"]["controller"]["parameter_changes"] == recorded

@@ -86,6 +86,8 @@ def test_lockstep_refuses_every_change_with_the_reason(context: Any) -> None:
             assert not result.successful and result.reason == LOCKSTEP_REASON
         assert rig.get("controller.k_1") == 10.0
         assert rig.controller.params.controller.k_1 == 10.0 and rig.controller.live.pending is None
+        # one name per setting: the law is controller.algorithm only
+        assert rig.controller.has_parameter("controller.algorithm") and not rig.controller.has_parameter("algorithm")
     finally:
         rig.close()
 
