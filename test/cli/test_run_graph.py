@@ -179,7 +179,7 @@ def test_bad_params_file_is_one_line_and_exit_2_before_any_node_starts(tmp_path:
         ["--timeout", "-5"],
         ["--timeout", "nan"],
         ["--extra-subscribers", "-4"],
-        ["-p", "controller:algorithm:="],  # rcl would reject an empty value in the node, after the start
+        ["-p", "controller:controller.algorithm:="],  # rcl would reject an empty value in the node, after the start
         ["-p", "recorder:compression:=gzip"],  # the recorder's own parameters are checked before it starts
         ["-p", "recorder:flush_intervall:=1.0"],
     ],
