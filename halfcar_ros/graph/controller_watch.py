@@ -6,8 +6,8 @@ what it writes, as it reads the nodes (:mod:`halfcar_ros.nodes.reports`): events
 
 Every :data:`POLL_S` it looks at the graph: the publishers of ``/halfcar/command`` and the
 subscribers of ``/halfcar/state`` that are not run_graph's own nodes (``--ignore``, each with its
-``<node>_poll`` helper).  A publisher matches when its QoS is compatible with the plant's command
-reader, a subscriber when the plant's state writer can serve it (:func:`mismatch`, on the QoS
+``<node>_poll`` helper).  A publisher matches when its QoS is compatible with the recorder's command
+reader (and the lockstep plant's), a subscriber when the plant's state writer can serve it (:func:`mismatch`, on the QoS
 ``ros2 topic info -v`` shows).  Once a matching publisher (the node NAME, if given) and a
 matching subscriber are there it reports ``external_matched``; until then, each change of what it
 sees is one ``external_waiting`` event with a sentence for the user (e.g. a QoS mismatch and its
@@ -78,7 +78,9 @@ class Watch:
             ok = reason is None
             self.publishers[who] = self.publishers.get(who, False) or ok
             if not ok:
-                reasons.append(f"{_fq(who)} publishes {COMMAND.name} with a QoS the plant's reader rejects: {reason}")
+                reasons.append(
+                    f"{_fq(who)} publishes {COMMAND.name} with a QoS the recorder's reader rejects: {reason}"
+                )
             elif not self.name or who[0] == self.name:
                 commanding.append(who)
             else:
