@@ -77,14 +77,17 @@ def graph_rows(graph: Mapping[str, Any]) -> list[str]:
         for form in ("separate", "composed"):
             rt = _g(graph, "realtime", f"{form}_{label}") or {}
             key = f"[{form},{label}]"
-            met = [goals.get(f"realtime_{name}{key}", {}).get("met") for name in ("cores", "p99_ms", "miss_fraction")]
+            names = ("cores", "p99_ms", "miss_fraction", "fallback_fraction", "incomplete_bags")
+            met = [goals.get(f"realtime_{name}{key}", {}).get("met") for name in names]
             misses = ", ".join(_num(100 * m, ".3f") for m in rt.get("deadline_miss_fraction_by_run") or [])
+            complete = rt.get("recording_complete_by_run") or []
             rows.append(
                 f"| realtime 1 kHz, {form} processes, {text} ({len(rt.get('cores_by_run') or [])} runs of "
                 f"{graph['realtime']['duration_s']:g} s, recorded) | {_num(rt.get('cores'), '.2f')} cores; "
-                f"period error p99 {_num(rt.get('period_error_p99_ms'), '.3f')} ms; misses {misses} %; fallback steps "
-                f"{rt.get('fallback_steps_by_run')} | | cores <= 0.6: {_goal(met[0])}; p99 <= 0.2 ms: {_goal(met[1])}; "
-                f"misses <= 0.1 %: {_goal(met[2])} |"
+                f"period error p99 {_num(rt.get('period_error_p99_ms'), '.3f')} ms; misses {misses} %; passive steps "
+                f"{rt.get('fallback_steps_by_run')}; bags complete {sum(bool(c) for c in complete)} of {len(complete)} "
+                f"| | cores <= 0.6: {_goal(met[0])}; p99 <= 0.2 ms: {_goal(met[1])}; misses <= 0.1 %: {_goal(met[2])}; "
+                f"passive <= 0.5 %: {_goal(met[3])}; no message lost: {_goal(met[4])} |"
             )
     return rows
 

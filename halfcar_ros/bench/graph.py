@@ -54,6 +54,8 @@ GOALS = {
     "lockstep_over_ping_pong_max": 1.3,
     "realtime_p99_ms_max": 0.2,
     "realtime_miss_fraction_max": 0.001,
+    "realtime_fallback_fraction_max": 0.005,
+    "realtime_incomplete_bags_max": 0,
 }
 _ROOT = Path(__file__).resolve().parent
 REALTIME_KEYS = (
@@ -150,6 +152,7 @@ def realtime(form: str, seconds: float, runs: int, hogs: int) -> dict[str, Any]:
     median = found[int(np.argsort(misses)[len(misses) // 2])]
     out: dict[str, Any] = {key: median.get(key) for key in REALTIME_KEYS}
     out["cores"] = (median.get("cpu") or {}).get("cores")
+    out["fallback_fraction"] = _fraction(median.get("fallback_steps"), median.get("ticks"))
     out["cores_by_run"] = [(r.get("cpu") or {}).get("cores") for r in found]
     out["cpu_s_by_process"] = (median.get("cpu") or {}).get("by_process")
     out["deadline_miss_fraction_by_run"] = misses
@@ -157,6 +160,11 @@ def realtime(form: str, seconds: float, runs: int, hogs: int) -> dict[str, Any]:
     out["fallback_steps_by_run"] = [r.get("fallback_steps") for r in found]
     out["recording_complete_by_run"] = [r.get("recording_complete") for r in found]
     return out
+
+
+def _fraction(part: Any, whole: Any) -> float | None:
+    """``part / whole``, or None when either is missing (a run that wrote no summary)."""
+    return None if part is None or not whole else float(part) / float(whole)
 
 
 def stall_probed(seconds: float, runs: int) -> dict[str, Any]:
@@ -188,7 +196,8 @@ def verdicts(results: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for form in FORMS:
         out[f"lockstep_cpu_us_per_step[{form}]"] = (
-            lock[form]["cpu_us_per_step_median"], GOALS["lockstep_cpu_us_per_step_max"]
+            lock[form]["cpu_us_per_step_median"],
+            GOALS["lockstep_cpu_us_per_step_max"],
         )
         out[f"lockstep_over_ping_pong[{form}]"] = (lock[form]["ratio_median"], GOALS["lockstep_over_ping_pong_max"])
         for hogs in ("alone", "two_hogs"):
@@ -196,7 +205,17 @@ def verdicts(results: dict[str, Any]) -> dict[str, Any]:
             out[f"realtime_cores[{form},{hogs}]"] = (run["cores"], GOALS["realtime_cores_max"])
             out[f"realtime_p99_ms[{form},{hogs}]"] = (run["period_error_p99_ms"], GOALS["realtime_p99_ms_max"])
             out[f"realtime_miss_fraction[{form},{hogs}]"] = (
-                run["deadline_miss_fraction"], GOALS["realtime_miss_fraction_max"]
+                run["deadline_miss_fraction"],
+                GOALS["realtime_miss_fraction_max"],
+            )
+            out[f"realtime_fallback_fraction[{form},{hogs}]"] = (
+                run.get("fallback_fraction"),
+                GOALS["realtime_fallback_fraction_max"],
+            )
+            complete = run.get("recording_complete_by_run") or [None]
+            out[f"realtime_incomplete_bags[{form},{hogs}]"] = (
+                sum(c is not True for c in complete),
+                GOALS["realtime_incomplete_bags_max"],
             )
     return {name: {"value": v, "max": bound, "met": v is not None and v <= bound} for name, (v, bound) in out.items()}
 

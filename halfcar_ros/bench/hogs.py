@@ -33,9 +33,7 @@ class Hogs:
     def start(self) -> None:
         for _ in range(self.n):
             self.procs.append(
-                subprocess.Popen(
-                    [sys.executable, "-c", HOG], start_new_session=True, preexec_fn=stop_with_parent
-                )
+                subprocess.Popen([sys.executable, "-c", HOG], start_new_session=True, preexec_fn=stop_with_parent)
             )
 
     def stop(self) -> None:

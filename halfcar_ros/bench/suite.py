@@ -68,6 +68,7 @@ def bench_offline(params: Params, repeat: int = 3) -> dict[str, Any]:
     }
     for algorithm in ("passive", "conventional", "composite"):
         p = params.with_values(runnable=True, **{"controller.algorithm": algorithm})
+
         def closed_loop(p: Params = p) -> float:
             return float(simulate(p).wall_time_s)
 

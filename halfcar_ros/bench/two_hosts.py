@@ -137,9 +137,7 @@ def ping_main(ecu_namespace: str, kind: str, pings: int, discovery: str) -> int:
     ecu_env = two_host_env(os.environ, int(os.environ["ROS_DOMAIN_ID"]), ADDRESSES["rig"], discovery)
 
     def launch_in_ecu(command: list[str], _env: dict[str, str]) -> subprocess.Popen[bytes]:
-        return subprocess.Popen(
-            ["ip", "netns", "exec", ecu_namespace, *command], env=ecu_env, cwd=str(_PACKAGE_PARENT)
-        )
+        return subprocess.Popen(["ip", "netns", "exec", ecu_namespace, *command], env=ecu_env, cwd=str(_PACKAGE_PARENT))
 
     result = ping_pong(kind, True, int(os.environ["ROS_DOMAIN_ID"]), pings, discovery=DISCOVERY_RANGE,
                        launch_ponger=launch_in_ecu)  # fmt: skip

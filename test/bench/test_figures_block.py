@@ -21,10 +21,11 @@ RESULTS = {
                          "runs": [{"ratio": 1.25, "ping_pong_us": 300.0, "step_time_us": 375.0}]}},
             "realtime": {"duration_s": 30.0, "separate_alone": {"cores": 0.55, "period_error_p99_ms": 0.1,
                          "deadline_miss_fraction_by_run": [0.0005], "cores_by_run": [0.55],
-                         "fallback_steps_by_run": [0]}},
+                         "fallback_steps_by_run": [3], "recording_complete_by_run": [True]}},
             "goals": {"lockstep_over_ping_pong[separate]": {"met": True},
                       "lockstep_cpu_us_per_step[separate]": {"met": True},
-                      "realtime_cores[separate,alone]": {"met": True}},
+                      "realtime_cores[separate,alone]": {"met": True},
+                      "realtime_fallback_fraction[separate,alone]": {"met": False}},
         },
     },
 }  # fmt: skip
@@ -37,6 +38,7 @@ def test_the_block_carries_the_commit_every_figure_its_baseline_and_its_goal() -
     assert "1.25x the ping-pong (runs: 1.25; steps 375 us)" in text and "<= 1.3x: **met**" in text
     assert "390 us (plant 120)" in text and "<= 400 us: **met**" in text
     assert "0.55 cores" in text and "cores <= 0.6: **met**" in text
+    assert "passive steps [3]; bags complete 1 of 1" in text and "passive <= 0.5 %: not met" in text
     line = figures_block.readme_line(RESULTS, "abc1234")
     assert "at abc1234" in line and "1.25x" in line and "0.55 cores" in line
 
