@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Regenerate the parameter tables of doc/parameters.md: the schema's (halfcar_ros/core/params.py) and the
+"""Regenerate the parameter tables of doc/parameters.md: the schema's (halfcar_ros/core/param_schema.py) and the
 node-local one (halfcar_ros/nodes/local_params.py).
 
     .venv/bin/python scripts/update_docs.py          # rewrite doc/parameters.md in place
