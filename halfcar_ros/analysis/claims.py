@@ -152,55 +152,53 @@ def group_scenarios(runs: Sequence[Run]) -> list[list[Run]]:
     return list(groups.values())
 
 
-def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]:
-    """The five claims in one scenario (``runs`` of one group; ``metrics`` by run name).
+class _Scenario:
+    """The runs of one scenario as the claims read them: the first run of each paper law, the others shown."""
 
-    The claims are about the seed paper's laws (passive, conventional, composite).  Any other run
-    (skyhook, an external controller, an unknown one) is shown beside them in every table, under
-    its run name, and never judged.
-    """
-    by_controller: dict[str, Run] = {}
-    duplicates: list[str] = []
-    shown = {run.name: run for run in runs if run.controller not in PAPER_ALGORITHMS}
-    for run in runs:
-        if run.name in shown:
-            continue
-        if run.controller in by_controller:
-            duplicates.append(run.name)
-        else:
-            by_controller[run.controller] = run
-    claims = [Claim(key, statement, rule) for key, statement, rule in STATEMENTS]
-    if duplicates:
-        for claim in claims:
-            claim.notes.append(
-                f"several runs of one controller; compared the first of each, not {', '.join(duplicates)}"
-            )
+    def __init__(self, runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> None:
+        self.metrics = metrics
+        self.by_controller: dict[str, Run] = {}
+        self.duplicates: list[str] = []
+        self.shown = {run.name: run for run in runs if run.controller not in PAPER_ALGORITHMS}
+        for run in runs:
+            if run.name in self.shown:
+                continue
+            if run.controller in self.by_controller:
+                self.duplicates.append(run.name)
+            else:
+                self.by_controller[run.controller] = run
+        self.adaptive = [c for c in ("conventional", "composite") if c in self.by_controller]
+        self.everyone = [c for c in ("passive", "conventional", "composite") if c in self.by_controller]
 
-    def m(controller: str, name: str) -> float:
-        run = by_controller.get(controller) or shown.get(controller)
-        return _value(metrics[run.name], name) if run is not None else math.nan
+    def m(self, controller: str, name: str) -> float:
+        """Metric ``name`` of the run of ``controller`` (a paper law, or a shown run's name); nan if none."""
+        run = self.by_controller.get(controller) or self.shown.get(controller)
+        return _value(self.metrics[run.name], name) if run is not None else math.nan
 
-    def row(claim: Claim, quantity: str, unit: str, name: str, controllers: Sequence[str]) -> None:
-        claim.rows.append(
-            (quantity, unit, {c: m(c, name) for c in [*controllers, *shown] if c in by_controller or c in shown})
-        )
+    def row(self, claim: Claim, quantity: str, unit: str, name: str, controllers: Sequence[str]) -> None:
+        """A table row of ``claim``: ``name`` for ``controllers`` that ran and every shown run."""
+        present = [c for c in [*controllers, *self.shown] if c in self.by_controller or c in self.shown]
+        claim.rows.append((quantity, unit, {c: self.m(c, name) for c in present}))
 
-    def compare(claim: Claim, quantity: str, unit: str, name: str, a: str, b: str) -> None:
-        va, vb = m(a, name), m(b, name)
+    def compare(self, claim: Claim, quantity: str, unit: str, name: str, a: str, b: str) -> None:
+        """A check of ``claim``: ``a``'s ``name`` lower than ``b``'s by the margin."""
+        va, vb = self.m(a, name), self.m(b, name)
         ok = _lower(va, vb)
         claim.margins.append((vb - va) / abs(vb) - MARGIN if vb != 0 else math.nan)
         u = f" {unit}" if unit else ""
         change = f" ({(va - vb) / abs(vb):+.1%})" if math.isfinite(va) and math.isfinite(vb) and vb != 0 else ""
         claim.checks.append((f"{quantity}: {a} {_fmt(va)}{u} {'<' if ok else 'not <'} {b} {_fmt(vb)}{u}{change}", ok))
 
-    def decide(claim: Claim, needed: Sequence[str]) -> None:
-        missing = [c for c in needed if c not in by_controller]
+    def decide(self, claim: Claim, needed: Sequence[str]) -> None:
+        """The verdict: not decided if a needed run is missing or a run involved is degraded, else by the checks."""
+        missing = [c for c in needed if c not in self.by_controller]
         if missing:
             claim.verdict = UNDECIDED
             claim.notes.append(f"needs a {' and a '.join(missing)} run in this scenario")
             return
         involved = {c for c in needed} | {c for _quantity, _unit, values in claim.rows for c in values}
-        degraded = [by_controller[c] for c in sorted(involved) if c in by_controller and by_controller[c].degraded]
+        ran = self.by_controller
+        degraded = [ran[c] for c in sorted(involved) if c in ran and ran[c].degraded]
         if degraded:
             claim.verdict = UNDECIDED
             for run in degraded:
@@ -208,27 +206,53 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
             return
         claim.verdict = HOLDS if claim.checks and all(ok for _, ok in claim.checks) else FAILS
 
-    adaptive = [c for c in ("conventional", "composite") if c in by_controller]
-    everyone = [c for c in ("passive", "conventional", "composite") if c in by_controller]
 
+def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]:
+    """The five claims in one scenario (``runs`` of one group; ``metrics`` by run name).
+
+    The claims are about the seed paper's laws (passive, conventional, composite).  Any other run
+    (skyhook, an external controller, an unknown one) is shown beside them in every table, under
+    its run name, and never judged.
+    """
+    s = _Scenario(runs, metrics)
+    claims = [Claim(key, statement, rule) for key, statement, rule in STATEMENTS]
+    if s.duplicates:
+        for claim in claims:
+            claim.notes.append(
+                f"several runs of one controller; compared the first of each, not {', '.join(s.duplicates)}"
+            )
     ride, smooth, holding, power, estimates = claims
-    # 1. ride comfort and pitch vs passive
+    _judge_ride(s, ride)
+    _judge_smooth(s, smooth)
+    _judge_road_holding(s, holding)
+    _judge_power(s, power)
+    _judge_estimates(s, estimates)
+    if s.shown:
+        beside = ", ".join(f"{name} (controller {run.controller})" for name, run in s.shown.items())
+        for claim in claims:
+            claim.notes.append(f"shown beside them, not judged: {beside}; the claims are about the seed paper's laws")
+    return claims
+
+
+def _judge_ride(s: _Scenario, ride: Claim) -> None:
+    """Claim 1: ride comfort and pitch of each adaptive law against passive."""
     ride_metrics = (
         ("a_w heave", "m/s^2", "body_acc_weighted_rms"),
         ("RMS pitch acceleration", "rad/s^2", "pitch_acc_rms"),
         ("RMS pitch angle", "rad", "pitch_rms"),
     )
     for quantity, unit, name in ride_metrics:
-        row(ride, quantity, unit, name, everyone)
-    row(ride, "RMS heave acceleration", "m/s^2", "body_acc_rms", everyone)
-    if "passive" in by_controller:
-        for c in adaptive:
+        s.row(ride, quantity, unit, name, s.everyone)
+    s.row(ride, "RMS heave acceleration", "m/s^2", "body_acc_rms", s.everyone)
+    if "passive" in s.by_controller:
+        for c in s.adaptive:
             for quantity, unit, name in ride_metrics:
-                compare(ride, quantity, unit, name, c, "passive")
-    decide(ride, ["passive"] + ([] if adaptive else ["conventional or composite"]))
+                s.compare(ride, quantity, unit, name, c, "passive")
+    s.decide(ride, ["passive"] + ([] if s.adaptive else ["conventional or composite"]))
 
-    # 2. composite smoother, lower peaks than conventional
-    pair = [c for c in ("conventional", "composite") if c in by_controller]
+
+def _judge_smooth(s: _Scenario, smooth: Claim) -> None:
+    """Claim 2: composite smoother, with lower peaks, than conventional."""
     smooth_metrics = (
         ("peak heave acceleration", "m/s^2", "body_acc_peak"),
         ("peak pitch acceleration", "rad/s^2", "pitch_acc_peak"),
@@ -236,7 +260,7 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
         ("RMS pitch jerk", "rad/s^3", "pitch_jerk_rms"),
     )
     for quantity, unit, name in smooth_metrics:
-        row(smooth, quantity, unit, name, pair)
+        s.row(smooth, quantity, unit, name, s.adaptive)
     for quantity, unit, name in (
         ("RMS heave acceleration for t >= T_r (info)", "m/s^2", "body_acc_rms_after_ref"),
         ("RMS pitch acceleration for t >= T_r (info)", "rad/s^2", "pitch_acc_rms_after_ref"),
@@ -245,39 +269,45 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
         ("peak u_f (info)", "N", "u_peak_front"),
         ("peak u_r (info)", "N", "u_peak_rear"),
     ):
-        row(smooth, quantity, unit, name, pair)
+        s.row(smooth, quantity, unit, name, s.adaptive)
     for quantity, unit, name in smooth_metrics:
-        compare(smooth, quantity, unit, name, "composite", "conventional")
-    decide(smooth, ["conventional", "composite"])
+        s.compare(smooth, quantity, unit, name, "composite", "conventional")
+    s.decide(smooth, ["conventional", "composite"])
 
-    # 3. road holding
-    for c in adaptive:
+
+def _judge_road_holding(s: _Scenario, holding: Claim) -> None:
+    """Claim 3: both adaptive laws keep the peak tyre-load ratio below 1 at both axles."""
+    for c in s.adaptive:
         for axle in ("front", "rear"):
-            v = m(c, f"tyre_load_ratio_peak_{axle}")
+            v = s.m(c, f"tyre_load_ratio_peak_{axle}")
             ok = bool(v < 1.0)
             holding.margins.append(1.0 - v)
             holding.checks.append((f"{c} {axle} peak |F_t|/F_0 = {_fmt(v)} {'<' if ok else 'not <'} 1", ok))
     for axle in ("front", "rear"):
-        row(holding, f"peak tyre-load ratio, {axle}", "", f"tyre_load_ratio_peak_{axle}", everyone)
+        s.row(holding, f"peak tyre-load ratio, {axle}", "", f"tyre_load_ratio_peak_{axle}", s.everyone)
     for axle in ("front", "rear"):
-        row(holding, f"peak travel / limit, {axle} (info)", "", f"travel_peak_ratio_{axle}", everyone)
-    decide(holding, [] if adaptive else ["conventional or composite"])
-    if len(adaptive) < 2 and adaptive:
-        holding.notes.append(f"only {adaptive[0]} was run; the claim is about both adaptive laws")
+        s.row(holding, f"peak travel / limit, {axle} (info)", "", f"travel_peak_ratio_{axle}", s.everyone)
+    s.decide(holding, [] if s.adaptive else ["conventional or composite"])
+    if len(s.adaptive) < 2 and s.adaptive:
+        holding.notes.append(f"only {s.adaptive[0]} was run; the claim is about both adaptive laws")
         if holding.verdict == HOLDS:
             holding.verdict = UNDECIDED
 
-    # 4. power
-    row(power, "consumed actuator energy", "J", "energy_act_consumed", everyone)
-    row(power, "net actuator energy (info)", "J", "energy_act_net", everyone)
-    row(power, "regenerable actuator energy (info)", "J", "energy_act_regen", everyone)
-    row(power, "int (u_f^2 + u_r^2) dt (info)", "N^2 s", "u_sq_integral", everyone)
-    row(power, "seed formula avg power, front (info)", "W", "power_paper_avg_front", everyone)
-    row(power, "seed formula avg power, rear (info)", "W", "power_paper_avg_rear", everyone)
-    compare(power, "consumed actuator energy", "J", "energy_act_consumed", "composite", "conventional")
-    decide(power, ["conventional", "composite"])
 
-    # 5. estimates converge
+def _judge_power(s: _Scenario, power: Claim) -> None:
+    """Claim 4: composite consumes less actuator energy than conventional."""
+    s.row(power, "consumed actuator energy", "J", "energy_act_consumed", s.everyone)
+    s.row(power, "net actuator energy (info)", "J", "energy_act_net", s.everyone)
+    s.row(power, "regenerable actuator energy (info)", "J", "energy_act_regen", s.everyone)
+    s.row(power, "int (u_f^2 + u_r^2) dt (info)", "N^2 s", "u_sq_integral", s.everyone)
+    s.row(power, "seed formula avg power, front (info)", "W", "power_paper_avg_front", s.everyone)
+    s.row(power, "seed formula avg power, rear (info)", "W", "power_paper_avg_rear", s.everyone)
+    s.compare(power, "consumed actuator energy", "J", "energy_act_consumed", "composite", "conventional")
+    s.decide(power, ["conventional", "composite"])
+
+
+def _judge_estimates(s: _Scenario, estimates: Claim) -> None:
+    """Claim 5: the composite law's final mass and inertia estimates lie within ESTIMATE_BAND of the truth."""
     for quantity, unit, name in (
         ("final M_hat", "kg", "estimate_M_final"),
         ("final I_hat", "kg m^2", "estimate_I_final"),
@@ -286,16 +316,15 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
         ("time to stay within 2 % (M)", "s", "estimate_M_converge_time"),
         ("time to stay within 2 % (I)", "s", "estimate_I_converge_time"),
     ):
-        row(estimates, quantity, unit, name, pair)
-    if "composite" in by_controller:
-        run = by_controller["composite"]
-        veh = run.params.vehicle
+        s.row(estimates, quantity, unit, name, s.adaptive)
+    if "composite" in s.by_controller:
+        veh = s.by_controller["composite"].params.vehicle
         truth = f"truth: M = {veh.M + veh.payload_dM:g} kg, I = {veh.I + veh.payload_dI:g} kg m^2"
         if veh.has_payload_step:
             truth += f" (after the payload step at {veh.payload_t:g} s; before it {veh.M:g} kg, {veh.I:g} kg m^2)"
         estimates.notes.append(truth)
         for label in ("M", "I"):
-            err = m("composite", f"estimate_{label}_rel_error")
+            err = s.m("composite", f"estimate_{label}_rel_error")
             ok = bool(abs(err) <= ESTIMATE_BAND)
             estimates.margins.append(ESTIMATE_BAND - abs(err))
             estimates.checks.append(
@@ -305,12 +334,7 @@ def evaluate(runs: Sequence[Run], metrics: Mapping[str, Metrics]) -> list[Claim]
                     ok,
                 )
             )
-    decide(estimates, ["composite"])
-    if shown:
-        beside = ", ".join(f"{name} (controller {run.controller})" for name, run in shown.items())
-        for claim in claims:
-            claim.notes.append(f"shown beside them, not judged: {beside}; the claims are about the seed paper's laws")
-    return claims
+    s.decide(estimates, ["composite"])
 
 
 def render_markdown(scenarios: Sequence[tuple[str, Sequence[Run], Sequence[Claim]]]) -> str:
