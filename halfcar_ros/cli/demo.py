@@ -72,7 +72,7 @@ def stage(text: str, started: float) -> None:
     print(f"[demo {time.monotonic() - started:6.1f} s] {text}", flush=True)
 
 
-def run(argv: list[str] | None = None) -> int:
+def build_parser() -> OneLineParser:
     parser = OneLineParser(prog="demo", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="seed", help=f"{', '.join(SCENARIOS)} or a params file")
     parser.add_argument("--mode", default="lockstep", help=f"timing mode: {', '.join(MODES)}")
@@ -85,7 +85,11 @@ def run(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-figures", action="store_true", help="skip the figures (faster)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's sim.duration)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def check_args(args: argparse.Namespace) -> tuple[list[str], Path, Params]:
+    """The controllers, the params file and its parameters, all validated before anything runs."""
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be positive, got {args.duration}")
     if args.mode not in MODES:
@@ -96,8 +100,42 @@ def run(argv: list[str] | None = None) -> int:
             raise UsageError(f"controller '{c}': allowed: {', '.join(ALGORITHMS)}")
     params_file = resolve_scenario(args.scenario)
     overrides = {"sim.duration": float(args.duration)} if args.duration is not None else {}
-    params = load_params(params_file, overrides=overrides)  # validate before anything runs
+    return controllers, params_file, load_params(params_file, overrides=overrides)
+
+
+def run_command(args: argparse.Namespace, params_file: Path, params: Params, controller: str, bag: Path) -> list[str]:
+    """The run_graph (or, offline, simulate) command that records ``controller``'s run into ``bag``."""
     extra = ["--duration", f"{params.sim.duration!r}"]
+    if args.backend == "graph":
+        return [
+            *executable("run_graph"),
+            "--params",
+            str(params_file),
+            "--controller",
+            controller,
+            "--mode",
+            args.mode,
+            "--out",
+            str(bag),
+            # realtime: which deadline misses were the machine's (analyze notes them per run)
+            *(["--stall-probe"] if args.mode == "realtime" else []),
+            *extra,
+        ]
+    return [
+        *executable("simulate"),
+        "--params",
+        str(params_file),
+        "--controller",
+        controller,
+        "--out",
+        str(bag),
+        *extra,
+    ]
+
+
+def run(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    controllers, params_file, params = check_args(args)
     out = Path(args.out)
     prepare_output(out)
     started = time.monotonic()
@@ -110,32 +148,7 @@ def run(argv: list[str] | None = None) -> int:
     for i, controller in enumerate(controllers, 1):
         bag = out / controller
         stage(f"run {i}/{len(controllers)}: {controller}", started)
-        if args.backend == "graph":
-            command = [
-                *executable("run_graph"),
-                "--params",
-                str(params_file),
-                "--controller",
-                controller,
-                "--mode",
-                args.mode,
-                "--out",
-                str(bag),
-                # realtime: which deadline misses were the machine's (analyze notes them per run)
-                *(["--stall-probe"] if args.mode == "realtime" else []),
-                *extra,
-            ]
-        else:
-            command = [
-                *executable("simulate"),
-                "--params",
-                str(params_file),
-                "--controller",
-                controller,
-                "--out",
-                str(bag),
-                *extra,
-            ]
+        command = run_command(args, params_file, params, controller, bag)
         result = subprocess.run(command, text=True)  # its progress (simulated time / duration) shows through
         if result.returncode != 0:
             raise SystemExit(f"demo: run '{controller}' failed (exit {result.returncode}); see the message above")
