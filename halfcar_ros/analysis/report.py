@@ -112,6 +112,9 @@ def ordered(runs: Sequence[Run]) -> list[Run]:
     return sorted(runs, key=lambda r: (first[scenario_key(r)], _RANK.get(r.controller, len(_RANK))))
 
 
+Scenarios = list[tuple[str, list[Run], list[Claim]]]
+
+
 def analyze_runs(
     runs: Sequence[Run],
     out_dir: Path,
@@ -132,44 +135,13 @@ def analyze_runs(
         say(f"metrics: {run.name}")
         # an external controller's M_hat, I_hat (where it publishes them) are its estimates
         metrics[run.name] = run_metrics(run.topics, run.params, estimates=None if run.builtin else True)
-    scenarios: list[tuple[str, list[Run], list[Claim]]] = []
+    scenarios: Scenarios = []
     for group in group_scenarios(runs):
         scenarios.append((scenario_label(group), group, evaluate(group, metrics)))
-    scenario_of = {run.name: label for label, group, _ in scenarios for run in group}
-    written_figures: list[str] = []
-    if figures:
-        from halfcar_ros.analysis.fallback import write_fallback_figures
-        from halfcar_ros.analysis.figures import write_figures
-
-        # one set of figures per scenario (runs of different scenarios are not overlaid)
-        for i, (_, group, _) in enumerate(scenarios, 1):
-            prefix = f"scenario{i}_" if len(scenarios) > 1 else ""
-            written_figures += [p.name for p in write_figures(group, out_dir, say, prefix)]
-            written_figures += [p.name for p in write_fallback_figures(group, out_dir, prefix)]
+    written_figures = _write_figures(scenarios, out_dir, say) if figures else []
     doc: dict[str, object] = {
         "halfcar_ros_version": __version__,
-        "runs": {
-            run.name: {
-                "source": run.source,
-                "controller": run.controller,
-                # one of halfcar_ros's laws (else an external controller, or unknown: never judged by a claim)
-                "builtin": run.builtin,
-                "mode": run.mode,
-                "version": run.version,
-                "scenario": scenario_of[run.name],
-                "road": {k.split(".", 1)[1]: v for k, v in run.params.flat().items() if k.startswith("road.")},
-                "params": run.params.flat(),
-                "notes": list(run.notes),
-                # realtime: why its metrics are not its controller's ([] for a clean run)
-                "degraded": list(run.degraded),
-                "parameter_changes": list(run.parameter_changes),
-                "metrics": {
-                    name: {"value": _json_value(m["value"]), "unit": m["unit"], "description": m["description"]}
-                    for name, m in metrics[run.name].items()
-                },
-            }
-            for run in runs
-        },
+        "runs": _runs_document(runs, metrics, scenarios),
         "claims": [
             {"scenario": label, "runs": [r.name for r in group], "claims": [c.as_dict() for c in claims]}
             for label, group, claims in scenarios
@@ -181,3 +153,45 @@ def analyze_runs(
     (out_dir / "metrics.md").write_text(metrics_markdown(runs, metrics), encoding="utf-8")
     (out_dir / "claims.md").write_text(render_markdown(scenarios), encoding="utf-8")
     return doc
+
+
+def _write_figures(scenarios: Scenarios, out_dir: Path, say: Callable[[str], None]) -> list[str]:
+    """One set of figures per scenario (runs of different scenarios are not overlaid); their file names."""
+    from halfcar_ros.analysis.fallback import write_fallback_figures
+    from halfcar_ros.analysis.figures import write_figures
+
+    written: list[str] = []
+    for i, (_, group, _) in enumerate(scenarios, 1):
+        prefix = f"scenario{i}_" if len(scenarios) > 1 else ""
+        written += [p.name for p in write_figures(group, out_dir, say, prefix)]
+        written += [p.name for p in write_fallback_figures(group, out_dir, prefix)]
+    return written
+
+
+def _runs_document(
+    runs: Sequence[Run], metrics: dict[str, dict[str, Metric]], scenarios: Scenarios
+) -> dict[str, object]:
+    """The ``runs`` part of metrics.json: per run its labels, scenario, parameters, notes and metrics."""
+    scenario_of = {run.name: label for label, group, _ in scenarios for run in group}
+    return {
+        run.name: {
+            "source": run.source,
+            "controller": run.controller,
+            # one of halfcar_ros's laws (else an external controller, or unknown: never judged by a claim)
+            "builtin": run.builtin,
+            "mode": run.mode,
+            "version": run.version,
+            "scenario": scenario_of[run.name],
+            "road": {k.split(".", 1)[1]: v for k, v in run.params.flat().items() if k.startswith("road.")},
+            "params": run.params.flat(),
+            "notes": list(run.notes),
+            # realtime: why its metrics are not its controller's ([] for a clean run)
+            "degraded": list(run.degraded),
+            "parameter_changes": list(run.parameter_changes),
+            "metrics": {
+                name: {"value": _json_value(m["value"]), "unit": m["unit"], "description": m["description"]}
+                for name, m in metrics[run.name].items()
+            },
+        }
+        for run in runs
+    }
