@@ -133,11 +133,6 @@ def run_inprocess(
     """
     import rclpy
 
-    from halfcar_ros.nodes.controller import ControllerNode
-    from halfcar_ros.nodes.plant_simulator import PlantSimulatorNode
-    from halfcar_ros.nodes.power_monitor import PowerMonitorNode
-    from halfcar_ros.nodes.road_profile import RoadProfileNode
-
     args = ["--ros-args", "--params-file", params_file]
     for name, value in (overrides or {}).items():
         args += ["-p", f"{name}:={format_override(value)}"]
@@ -146,25 +141,13 @@ def run_inprocess(
     collector: Collector | None = None
     executor = None
     try:
-        for cls in (RoadProfileNode, PowerMonitorNode, ControllerNode, PlantSimulatorNode):
-            nodes.append(cls(context=context, params_source=params_file))
-        mode = nodes[0].mode
+        _add_graph_nodes(nodes, context, params_file)
         if collect:
-            collector = Collector(context, mode)
+            collector = Collector(context, nodes[0].mode)
         executor = make_executor(context)
         for node in nodes:
             executor.add_node(node)
-        composed = Composed(context, executor, nodes)
-        started = time.monotonic()
-        while not all(node.done for node in nodes):
-            composed.step()
-            if collector is not None:
-                collector.take()
-            if time.monotonic() - started > timeout_s:
-                for node in nodes:
-                    if not node.done:
-                        node.fail(f"in-process run did not finish within {timeout_s:g} s")
-        wall = time.monotonic() - started
+        wall = _run_to_end(Composed(context, executor, nodes), nodes, collector, timeout_s)
         if collector is not None:
             collector.drain(published_counts(nodes))
         return InprocessResult(
@@ -182,3 +165,28 @@ def run_inprocess(
         if collector is not None:
             collector.node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def _add_graph_nodes(nodes: list[Any], context: Any, params_file: str) -> None:
+    """Create the four graph nodes into ``nodes``, one by one (so the caller destroys any made before a failure)."""
+    from halfcar_ros.nodes.controller import ControllerNode
+    from halfcar_ros.nodes.plant_simulator import PlantSimulatorNode
+    from halfcar_ros.nodes.power_monitor import PowerMonitorNode
+    from halfcar_ros.nodes.road_profile import RoadProfileNode
+
+    for cls in (RoadProfileNode, PowerMonitorNode, ControllerNode, PlantSimulatorNode):
+        nodes.append(cls(context=context, params_source=params_file))
+
+
+def _run_to_end(composed: Composed, nodes: Sequence[Any], collector: Collector | None, timeout_s: float) -> float:
+    """Step every node until all are done (failing those still running after ``timeout_s``); the wall time [s]."""
+    started = time.monotonic()
+    while not all(node.done for node in nodes):
+        composed.step()
+        if collector is not None:
+            collector.take()
+        if time.monotonic() - started > timeout_s:
+            for node in nodes:
+                if not node.done:
+                    node.fail(f"in-process run did not finish within {timeout_s:g} s")
+    return time.monotonic() - started
