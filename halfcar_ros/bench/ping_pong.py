@@ -111,8 +111,6 @@ def ping_pong(
     import rclpy
     from std_msgs.msg import Float64MultiArray
 
-    from halfcar_ros.topics import STATE
-
     proc = None
     context = _init(domain, discovery if two_processes else "OFF")
     node = rclpy.create_node("bench_ping", context=context)
@@ -131,45 +129,9 @@ def ping_pong(
     sub = node.create_subscription(Float64MultiArray, PONG_TOPIC, got.append, _qos(), raw=True)
     executor.add_node(node)
     try:
-        deadline = time.monotonic() + 60
-        while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        if pub.get_subscription_count() < 1:
-            raise RuntimeError("ping-pong: the ponger did not appear")
-        row = np.zeros(STATE.size)
-        rtts: list[float] = []
-        cpu_from = pong_from = 0.0
-        for i in range(WARMUP + pings):
-            if i == WARMUP:
-                cpu_from = time.process_time()
-                pong_from = process_cpu_s(proc.pid) if proc is not None else 0.0
-            row[1] = float(i)
-            blob = STATE.encode(row)
-            got.clear()
-            t0 = time.perf_counter()
-            pub.publish(blob)
-            limit = t0 + 2.0
-            while not got and time.perf_counter() < limit:
-                executor.spin_once(timeout_sec=0.5)
-            if not got:
-                raise RuntimeError(f"ping-pong: no answer to ping {i}")
-            if i >= WARMUP:
-                rtts.append(time.perf_counter() - t0)
-        cpu = time.process_time() - cpu_from  # this process (in one process: both ends)
-        if proc is not None:
-            cpu += process_cpu_s(proc.pid) - pong_from
-        us = np.asarray(rtts) * 1e6
-        result = {
-            "median_us": float(np.median(us)),
-            "p99_us": float(np.percentile(us, 99)),
-            "mean_us": float(us.mean()),
-            # CPU of both ends per round trip (the ponger's at /proc's 10 ms resolution)
-            "cpu_us_per_round_trip": 1e6 * cpu / pings,
-            "sched_policy": float(os.sched_getscheduler(0)),
-        }
-        if proc is not None:
-            result["ponger_sched_policy"] = float(os.sched_getscheduler(proc.pid))
-        return result
+        _wait_for_ponger(executor, pub, sub)
+        rtts, cpu = _round_trips(executor, pub, got, pings, proc)
+        return _result(rtts, cpu, pings, proc)
     finally:
         if before_teardown is not None:
             before_teardown()
@@ -181,6 +143,62 @@ def ping_pong(
         if pong_node is not None:
             pong_node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def _wait_for_ponger(executor: Any, pub: Any, sub: Any) -> None:
+    """Spin until the ponger's reader and writer are matched (at most 60 s; RuntimeError if it never appears)."""
+    deadline = time.monotonic() + 60
+    while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    if pub.get_subscription_count() < 1:
+        raise RuntimeError("ping-pong: the ponger did not appear")
+
+
+def _round_trips(
+    executor: Any, pub: Any, got: list[bytes], pings: int, proc: subprocess.Popen[bytes] | None
+) -> tuple[list[float], float]:
+    """``WARMUP`` then ``pings`` sequential ping-pongs: the measured round trips [s] and the CPU of both ends [s]."""
+    from halfcar_ros.topics import STATE
+
+    row = np.zeros(STATE.size)
+    rtts: list[float] = []
+    cpu_from = pong_from = 0.0
+    for i in range(WARMUP + pings):
+        if i == WARMUP:
+            cpu_from = time.process_time()
+            pong_from = process_cpu_s(proc.pid) if proc is not None else 0.0
+        row[1] = float(i)
+        blob = STATE.encode(row)
+        got.clear()
+        t0 = time.perf_counter()
+        pub.publish(blob)
+        limit = t0 + 2.0
+        while not got and time.perf_counter() < limit:
+            executor.spin_once(timeout_sec=0.5)
+        if not got:
+            raise RuntimeError(f"ping-pong: no answer to ping {i}")
+        if i >= WARMUP:
+            rtts.append(time.perf_counter() - t0)
+    cpu = time.process_time() - cpu_from  # this process (in one process: both ends)
+    if proc is not None:
+        cpu += process_cpu_s(proc.pid) - pong_from
+    return rtts, cpu
+
+
+def _result(rtts: list[float], cpu: float, pings: int, proc: subprocess.Popen[bytes] | None) -> dict[str, float]:
+    """The round trips' median, p99 and mean [us], the CPU per round trip and the scheduling policies."""
+    us = np.asarray(rtts) * 1e6
+    result = {
+        "median_us": float(np.median(us)),
+        "p99_us": float(np.percentile(us, 99)),
+        "mean_us": float(us.mean()),
+        # CPU of both ends per round trip (the ponger's at /proc's 10 ms resolution)
+        "cpu_us_per_round_trip": 1e6 * cpu / pings,
+        "sched_policy": float(os.sched_getscheduler(0)),
+    }
+    if proc is not None:
+        result["ponger_sched_policy"] = float(os.sched_getscheduler(proc.pid))
+    return result
 
 
 def _launch_here(command: list[str], env: dict[str, str]) -> subprocess.Popen[bytes]:
