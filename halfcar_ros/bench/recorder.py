@@ -155,16 +155,34 @@ def _publish_level(pub: Any, first_k: int, rate: float, seconds: float) -> tuple
 def live_levels(rates: tuple[int, ...], level_s: float, workdir: Path, domain: int) -> dict[str, Any]:
     """Publish each level to the real recorder, stop it, and count what the bag holds."""
     import rclpy
-    from rclpy.context import Context
-    from rclpy.duration import Duration
     from std_msgs.msg import Float64MultiArray
 
-    from halfcar_ros.bag.reader import load_bag
     from halfcar_ros.nodes.qos import qos_for
 
     bag_dir = workdir / "live"
     log = workdir / "recorder.log"
     proc = _start_recorder(bag_dir, log, domain)
+    context = _local_context(domain)
+    node = rclpy.create_node("bench_recorder_publisher", context=context)
+    levels: list[dict[str, Any]] = []
+    try:
+        pub = node.create_publisher(Float64MultiArray, TOPIC, qos_for("realtime"))
+        _wait_for_recorder(pub, proc, log)
+        levels = _publish_levels(pub, rates, level_s)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        code = _stop(proc)
+    if code not in (0, None):
+        raise RuntimeError(f"recorder exited with code {code}: {log.read_text()[-500:]}")
+    return _count_recorded(bag_dir, levels)
+
+
+def _local_context(domain: int) -> Any:
+    """An initialised rclpy Context on ``domain``, discovery on this machine only, the package's DDS profile."""
+    import rclpy
+    from rclpy.context import Context
+
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     use_halfcar_dds_profile()
@@ -176,35 +194,44 @@ def live_levels(rates: tuple[int, ...], level_s: float, workdir: Path, domain: i
             os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
         else:
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
-    node = rclpy.create_node("bench_recorder_publisher", context=context)
+    return context
+
+
+def _wait_for_recorder(pub: Any, proc: subprocess.Popen[bytes], log: Path) -> None:
+    """Until the recorder subscribes (RuntimeError if it exits or takes over 30 s), then its side of the match."""
+    deadline = time.monotonic() + 30.0
+    while pub.get_subscription_count() < 1:
+        if proc.poll() is not None:
+            raise RuntimeError(f"recorder exited with code {proc.returncode}: {log.read_text()[-500:]}")
+        if time.monotonic() > deadline:
+            raise RuntimeError("recorder did not subscribe within 30 s")
+        time.sleep(0.05)
+    time.sleep(0.5)  # the recorder's side of the match
+
+
+def _publish_levels(pub: Any, rates: tuple[int, ...], level_s: float) -> list[dict[str, Any]]:
+    """Publish each rate for ``level_s``, consecutive step indices across levels; what each level sent."""
+    from rclpy.duration import Duration
+
     levels: list[dict[str, Any]] = []
-    try:
-        pub = node.create_publisher(Float64MultiArray, TOPIC, qos_for("realtime"))
-        deadline = time.monotonic() + 30.0
-        while pub.get_subscription_count() < 1:
-            if proc.poll() is not None:
-                raise RuntimeError(f"recorder exited with code {proc.returncode}: {log.read_text()[-500:]}")
-            if time.monotonic() > deadline:
-                raise RuntimeError("recorder did not subscribe within 30 s")
-            time.sleep(0.05)
-        time.sleep(0.5)  # the recorder's side of the match
-        k = 0
-        for rate in rates:
-            sent, wall = _publish_level(pub, k, float(rate), level_s)
-            acked = bool(pub.wait_for_all_acked(Duration(seconds=10)))
-            time.sleep(SETTLE_S)
-            levels.append({"target_msgs_per_s": float(rate), "first_k": k, "published": sent,
-                           "achieved_msgs_per_s": sent / wall, "acked": acked})  # fmt: skip
-            k += sent
-            if rate >= 10000 and sent / wall < 0.5 * rate:
-                break  # this process cannot publish faster; higher targets would say nothing new
+    k = 0
+    for rate in rates:
+        sent, wall = _publish_level(pub, k, float(rate), level_s)
+        acked = bool(pub.wait_for_all_acked(Duration(seconds=10)))
         time.sleep(SETTLE_S)
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
-        code = _stop(proc)
-    if code not in (0, None):
-        raise RuntimeError(f"recorder exited with code {code}: {log.read_text()[-500:]}")
+        levels.append({"target_msgs_per_s": float(rate), "first_k": k, "published": sent,
+                       "achieved_msgs_per_s": sent / wall, "acked": acked})  # fmt: skip
+        k += sent
+        if rate >= 10000 and sent / wall < 0.5 * rate:
+            break  # this process cannot publish faster; higher targets would say nothing new
+    time.sleep(SETTLE_S)
+    return levels
+
+
+def _count_recorded(bag_dir: Path, levels: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per level, what the bag holds of it (recorded, lost, duplicated, the receive rate); the best lossless rate."""
+    from halfcar_ros.bag.reader import load_bag
+
     bag = load_bag(bag_dir, topics=[TOPIC])
     ks = bag.rows[TOPIC][:, 1].astype(np.int64) if TOPIC in bag.rows else np.zeros(0, dtype=np.int64)
     stamps = bag.timestamps.get(TOPIC, np.zeros(0, dtype=np.int64))
