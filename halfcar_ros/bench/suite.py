@@ -121,26 +121,8 @@ def run(argv: list[str] | None = None) -> int:
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results: dict[str, Any] = {
-        "machine": {
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            "halfcar_ros": __version__,
-            "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
-        },
-        "sections": {},
-    }
-    runners: dict[str, Callable[[], dict[str, Any]]] = {
-        "offline": lambda: bench_offline(
-            defaults().with_values(runnable=True, **{"sim.duration": 2.0 if args.quick else 5.0})
-        ),
-        "bag": lambda: bench_bag(args.quick),
-        "graph": lambda: bench_graph(args.quick),
-        "recorder": lambda: bench_recorder(args.quick),
-        "sweep": lambda: bench_sweep(args.quick),
-        "two_hosts": lambda: bench_two_hosts(args.quick),
-    }
+    results: dict[str, Any] = {"machine": _machine(), "sections": {}}
+    runners = _runners(args.quick)
     started = time.monotonic()
     results["machine"]["load_before"] = load_average()
     measured_at = figures_block.commit(ROOT)
@@ -160,16 +142,46 @@ def run(argv: list[str] | None = None) -> int:
     print((out / "results.md").read_text(encoding="utf-8"))
     failed = [n for n, s in results["sections"].items() if "error" in s]
     if not failed and set(wanted) == set(SECTIONS) and not args.quick:  # a whole run: the pages' figures
-        figures_block.replace_between(
-            ROOT / "doc" / "performance.md", figures_block.BEGIN, figures_block.END,
-            figures_block.block(results, measured_at),
-        )  # fmt: skip
-        figures_block.replace_between(
-            ROOT / "README.md", figures_block.README_BEGIN, figures_block.README_END,
-            figures_block.readme_line(results, measured_at),
-        )  # fmt: skip
-        print("[bench] wrote the figures into doc/performance.md and README.md", flush=True)
+        _write_pages(results, measured_at)
     return 1 if failed else 0
+
+
+def _machine() -> dict[str, Any]:
+    """What the figures were measured on: platform, Python, CPUs, package version, date."""
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        "halfcar_ros": __version__,
+        "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+    }
+
+
+def _runners(quick: bool) -> dict[str, Callable[[], dict[str, Any]]]:
+    """Each section's benchmark, by section name."""
+    return {
+        "offline": lambda: bench_offline(
+            defaults().with_values(runnable=True, **{"sim.duration": 2.0 if quick else 5.0})
+        ),
+        "bag": lambda: bench_bag(quick),
+        "graph": lambda: bench_graph(quick),
+        "recorder": lambda: bench_recorder(quick),
+        "sweep": lambda: bench_sweep(quick),
+        "two_hosts": lambda: bench_two_hosts(quick),
+    }
+
+
+def _write_pages(results: dict[str, Any], measured_at: str) -> None:
+    """A whole run's figures into doc/performance.md (the bench block) and README.md (its one line)."""
+    figures_block.replace_between(
+        ROOT / "doc" / "performance.md", figures_block.BEGIN, figures_block.END,
+        figures_block.block(results, measured_at),
+    )  # fmt: skip
+    figures_block.replace_between(
+        ROOT / "README.md", figures_block.README_BEGIN, figures_block.README_END,
+        figures_block.readme_line(results, measured_at),
+    )  # fmt: skip
+    print("[bench] wrote the figures into doc/performance.md and README.md", flush=True)
 
 
 def _flatten(prefix: str, value: Any, rows: list[tuple[str, str]]) -> None:
