@@ -24,7 +24,7 @@ import numpy.typing as npt
 
 from halfcar_ros.analysis.live_changes import mark_changes
 from halfcar_ros.analysis.runs import Run
-from halfcar_ros.core.metrics import energy_balance
+from halfcar_ros.core.energy_balance import energy_balance
 from halfcar_ros.core.power import power_arrays
 from halfcar_ros.topics import CONTROLLER_STATE, STATE
 
