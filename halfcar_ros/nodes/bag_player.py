@@ -30,11 +30,12 @@ from halfcar_ros.bag.metadata import CLOCK_QOS
 from halfcar_ros.bag.stream import iter_raw_messages, verify_bag
 from halfcar_ros.bag.writer import BagError
 from halfcar_ros.core.params import ParamError
-from halfcar_ros.nodes.base import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, HalfcarNode, Pub
+from halfcar_ros.nodes.base import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, HalfcarNode
 from halfcar_ros.nodes.local_params import PLAYER_PARAMS
 from halfcar_ros.nodes.message_types import message_class
 from halfcar_ros.nodes.play_options import TOPICS_DESCRIPTION, check_topics, read_play_options, select_topics
 from halfcar_ros.nodes.playback_qos import merge_profiles, to_rclpy_qos
+from halfcar_ros.nodes.publisher import Pub
 from halfcar_ros.nodes.reports import write_summary
 from halfcar_ros.nodes.ros_args import format_override, help_requested, parse_ros_args, prevalidate
 from halfcar_ros.nodes.runner import build_node, error_line, init_rclpy, make_executor, spin_some

@@ -11,26 +11,25 @@ import contextlib
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 from rclpy.time import Time
 from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray, String
 
 from halfcar_ros.core.params import Params, ParamValue, dump_params_yaml
-from halfcar_ros.nodes.codec import Codec, MessageRejectedError, codec
+from halfcar_ros.nodes.codec import MessageRejectedError, codec
 from halfcar_ros.nodes.fast_log import fast_logger
+from halfcar_ros.nodes.node_counters import Counters, Usage
 from halfcar_ros.nodes.parameters import declare_parameters, params_from_node
 from halfcar_ros.nodes.polling import Polled, ignore_message
+from halfcar_ros.nodes.publisher import Pub
 from halfcar_ros.nodes.qos import latched_qos, qos_for
 from halfcar_ros.nodes.rate_loop import RateLoop
 from halfcar_ros.nodes.reports import ERROR, REJECTED, EventLog, event_text
@@ -45,87 +44,6 @@ EXIT_BAD_INPUT = 2
 FINAL_ACK_TIMEOUT_S = 5.0
 #: Status events a node publishes at most (a node rejecting every message must not flood the topic).
 MAX_STATUS_EVENTS = 10000
-
-
-class Pub:
-    """A publisher of serialized messages: ``publish_values`` encodes with the layout's :class:`Codec`.
-
-    ``wait(timeout)`` waits until every reliable reader has acknowledged what was sent (the end of
-    a run), so the last messages are not lost with the process.
-    """
-
-    def __init__(self, publisher: Publisher, layout: TopicLayout | None = None) -> None:
-        self.publisher = publisher
-        self.topic = str(publisher.topic_name)
-        self.codec: Codec | None = codec(layout) if layout is not None else None
-        self.count = 0
-        self.stalls = 0
-
-    def publish(self, blob: Any) -> None:
-        """Publish serialized bytes (the graph's rows) or a message object (e.g. a ``String``)."""
-        self.publisher.publish(blob)
-        self.count += 1
-
-    def publish_row(self, row: FloatArray) -> None:
-        assert self.codec is not None
-        self.publisher.publish(self.codec.encode(row))
-        self.count += 1
-
-    def publish_values(self, values: Sequence[float]) -> None:
-        """Publish one row given as ``layout.size`` Python floats (the hot paths)."""
-        assert self.codec is not None
-        self.publisher.publish(self.codec.encode_values(values))
-        self.count += 1
-
-    def wait(self, timeout_s: float) -> bool:
-        ok = bool(self.publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
-        if not ok:
-            self.stalls += 1
-        return ok
-
-
-@dataclass
-class Counters:
-    """What a node reports at shutdown."""
-
-    msgs_in: int = 0
-    msgs_out: int = 0
-    rejected: dict[str, int] = field(default_factory=dict)
-    deadline_misses: int = 0
-
-    def reject(self, reason: str) -> None:
-        self.rejected[reason] = self.rejected.get(reason, 0) + 1
-
-    @property
-    def rejected_total(self) -> int:
-        return sum(self.rejected.values())
-
-
-@dataclass
-class Usage:
-    """Wall and CPU time of a node: since it was created, since its first message, to its end."""
-
-    wall_started: float = field(default_factory=time.monotonic)
-    cpu_started: float = field(default_factory=time.process_time)
-    cpu_first_message: float | None = None
-    wall_finished: float | None = None
-    cpu_finished: float | None = None
-
-    def end(self) -> None:
-        self.wall_finished = time.monotonic()
-        self.cpu_finished = time.process_time()
-
-    def report(self) -> dict[str, float]:
-        end = self.wall_finished if self.wall_finished is not None else time.monotonic()
-        cpu_end = self.cpu_finished if self.cpu_finished is not None else time.process_time()
-        return {
-            "wall_time_s": round(end - self.wall_started, 6),
-            # CPU time of the whole process (every thread; in one process: every node) since the
-            # node was created, to its end: the cost that competes for the cores
-            "cpu_time_s": round(cpu_end - self.cpu_started, 6),
-            # the same from the first message received (start-up and discovery left out)
-            "cpu_time_running_s": round(cpu_end - (self.cpu_first_message or cpu_end), 6),
-        }
 
 
 class HalfcarNode(Node):

@@ -14,9 +14,9 @@ from __future__ import annotations
 import time
 from typing import Protocol
 
-from halfcar_ros.nodes.base import Pub
 from halfcar_ros.nodes.local_params import GRAPH_STATE_SUBSCRIBERS
 from halfcar_ros.nodes.polling import Polled
+from halfcar_ros.nodes.publisher import Pub
 from halfcar_ros.topics import COMMAND, REALTIME_ROAD_LEAD, ROAD, ROAD_PRELOAD_ROWS, STATE
 
 #: How long the plant waits for its peers before step 0 [s].
