@@ -92,6 +92,51 @@ def graph_rows(graph: Mapping[str, Any]) -> list[str]:
     return rows
 
 
+def stall_probed_row(graph: Mapping[str, Any]) -> list[str]:
+    """The probed realtime runs: how much of the plant's misses the machine's stalls explain."""
+    runs = _g(graph, "realtime", "stall_probed", "runs") or []
+    if not runs:
+        return []
+    outside = [r.get("deadline_miss_fraction_outside_machine_stalls") for r in runs]
+    worst = max((o for o in outside if o is not None), default=None)
+    pct = ", ".join(_num(100 * (r.get("deadline_miss_fraction") or 0), ".2f") for r in runs)
+    out = ", ".join(_num(100 * o, ".3f") if o is not None else "n/a" for o in outside)
+    stalls = ", ".join(
+        f"{r.get('machine_stalls_seen')} (max {_num(r.get('machine_stall_max_ms'), '.1f')} ms)" for r in runs
+    )
+    return [
+        f"| realtime 1 kHz, separate processes, `--stall-probe` ({len(runs)} runs of "
+        f"{graph['realtime']['duration_s']:g} s, recorded) | misses {pct} %; outside the machine's stalls {out} % | "
+        f"the probes' stalls per run: {stalls} | outside stalls <= 0.1 %: {_goal(_at_most(worst, 0.001))} |"
+    ]
+
+
+def two_host_rows(section: Mapping[str, Any]) -> list[str]:
+    """The two-host lockstep ratio and the realtime command age over the veth link."""
+    lock, rt = section.get("lockstep") or {}, section.get("realtime") or {}
+    ratios = ", ".join(_num(r, ".2f") for r in lock.get("ratio_by_run") or [])
+    pings = ", ".join(_num(p, ".0f") for p in lock.get("ping_pong_us_by_run") or [])
+    runs = len(lock.get("ratio_by_run") or [])
+    return [
+        f"| two hosts, lockstep step ({runs} runs of {_num(lock.get('duration_s'), 'g')} s) "
+        f"| {_num(lock.get('step_over_two_host_ping_pong'), '.2f')}x the two-host ping-pong (runs: {ratios}) | "
+        f"two-host ping-pong before each run: {pings} us | <= 1.5x: {_goal(lock.get('goal_met'))} |",
+        f"| two hosts, realtime 1 kHz ({_num(rt.get('duration_s'), 'g')} s, `sim.command_timeout` "
+        f"{_num(rt.get('command_timeout_ms'), 'g')} ms) | command age p50 / p99 / max "
+        f"{_num(rt.get('command_age_p50_ms'), '.0f')} / {_num(rt.get('command_age_p99_ms'), '.0f')} / "
+        f"{_num(rt.get('command_age_max_ms'), '.0f')} ms; passive steps {rt.get('fallback_steps')} of "
+        f"{_num(rt.get('ticks'), '.0f')} | | |",
+    ]
+
+
+def _at_least(value: Any, bound: float) -> bool | None:
+    return None if not isinstance(value, (int, float)) else value >= bound
+
+
+def _at_most(value: Any, bound: float) -> bool | None:
+    return None if not isinstance(value, (int, float)) else value <= bound
+
+
 def section_rows(results: Mapping[str, Any]) -> list[str]:
     """One table row per headline figure of each section that ran."""
     sections = results.get("sections", {})
@@ -106,19 +151,27 @@ def section_rows(results: Mapping[str, Any]) -> list[str]:
         )
     bag = sections.get("bag")
     if bag:
+        speedup = _g(bag, "load_speedup_vs_rosbags")
         rows.append(
-            f"| bag loading (`load_bag`, CRCs checked) | {_num(_g(bag, 'load_speedup_vs_rosbags'), '.1f')}x rosbags | "
-            f"rosbags `AnyReader` + `deserialize` | |"
+            f"| bag loading (`load_bag`, CRCs checked) | {_num(speedup, '.1f')}x rosbags | "
+            f"rosbags `AnyReader` + `deserialize` | >= 10x: {_goal(_at_least(speedup, 10))} |"
         )
     graph = sections.get("graph")
     if graph:
-        rows += graph_rows(graph)
+        rows += graph_rows(graph) + stall_probed_row(graph)
     recorder = sections.get("recorder")
     if recorder:
+        sustained = _g(recorder, "live", "max_lossless_msgs_per_s")
+        margin = recorder.get("max_lossless_over_realtime_demand")
         rows.append(
-            f"| recorder, sustained with no message lost | {_num(_g(recorder, 'max_lossless_msgs_per_s'), '.0f')} "
-            f"msgs/s | the realtime graph needs about 6000 msgs/s | |"
+            f"| recorder, sustained with no message lost | {_num(sustained, '.0f')} "
+            f"msgs/s ({_num(margin, '.1f')}x what the realtime graph needs) | "
+            f"`BagWriter` alone {_num(_g(recorder, 'offline_bag_writer', 'msgs_per_s'), '.0f')} msgs/s | none lost at "
+            f"every level: {_goal(_g(recorder, 'live', 'all_lossless'))} |"
         )
+    two_hosts = sections.get("two_hosts")
+    if two_hosts and "skipped" not in two_hosts:
+        rows += two_host_rows(two_hosts)
     sweep = sections.get("sweep")
     if sweep:
         engine, dask, memory = sweep.get("batch_engine", {}), sweep.get("dask", {}), sweep.get("memory", {})

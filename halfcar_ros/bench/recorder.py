@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+from halfcar_ros.nodes.context import ros_context
 
 #: ROS_DOMAIN_ID of the benchmark (the performance engineer's range is 60..69).
 DOMAIN_ID = 68
@@ -162,7 +162,7 @@ def live_levels(rates: tuple[int, ...], level_s: float, workdir: Path, domain: i
     bag_dir = workdir / "live"
     log = workdir / "recorder.log"
     proc = _start_recorder(bag_dir, log, domain)
-    context = _local_context(domain)
+    context = ros_context(domain)
     node = rclpy.create_node("bench_recorder_publisher", context=context)
     levels: list[dict[str, Any]] = []
     try:
@@ -176,25 +176,6 @@ def live_levels(rates: tuple[int, ...], level_s: float, workdir: Path, domain: i
     if code not in (0, None):
         raise RuntimeError(f"recorder exited with code {code}: {log.read_text()[-500:]}")
     return _count_recorded(bag_dir, levels)
-
-
-def _local_context(domain: int) -> Any:
-    """An initialised rclpy Context on ``domain``, discovery on this machine only, the package's DDS profile."""
-    import rclpy
-    from rclpy.context import Context
-
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    use_halfcar_dds_profile()
-    context = Context()
-    try:
-        rclpy.init(context=context, domain_id=domain)
-    finally:
-        if previous is None:
-            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
-    return context
 
 
 def _wait_for_recorder(pub: Any, proc: subprocess.Popen[bytes], log: Path) -> None:

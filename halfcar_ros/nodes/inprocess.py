@@ -12,7 +12,6 @@ and ``domain_id`` (pass one of your own).
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -22,7 +21,7 @@ import numpy as np
 
 from halfcar_ros.nodes.codec import msg_to_row
 from halfcar_ros.nodes.composed import Composed
-from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
+from halfcar_ros.nodes.context import ros_context
 from halfcar_ros.nodes.polling import ignore_message
 from halfcar_ros.nodes.qos import qos_for
 from halfcar_ros.nodes.ros_args import format_override
@@ -91,21 +90,7 @@ class InprocessResult:
 
 def local_context(args: Sequence[str], domain_id: int | None) -> Any:
     """An initialised rclpy Context whose traffic never leaves this process (discovery OFF)."""
-    import rclpy
-    from rclpy.context import Context
-
-    use_halfcar_dds_profile()  # effective if this is the process's first rclpy.init
-    context = Context()
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
-    try:
-        rclpy.init(args=list(args), context=context, domain_id=domain_id)
-    finally:
-        if previous is None:
-            del os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
-    return context
+    return ros_context(domain_id, "OFF", args)
 
 
 def published_counts(nodes: Sequence[Any]) -> dict[str, int]:

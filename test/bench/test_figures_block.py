@@ -21,12 +21,25 @@ RESULTS = {
                          "runs": [{"ratio": 1.25, "ping_pong_us": 300.0, "step_time_us": 375.0}]}},
             "realtime": {"duration_s": 30.0, "separate_alone": {"cores": 0.55, "period_error_p99_ms": 0.1,
                          "deadline_miss_fraction_by_run": [0.0005], "cores_by_run": [0.55],
-                         "fallback_steps_by_run": [3], "recording_complete_by_run": [True]}},
+                         "fallback_steps_by_run": [3], "recording_complete_by_run": [True]},
+                         "stall_probed": {"runs": [
+                             {"deadline_miss_fraction": 0.004, "deadline_miss_fraction_outside_machine_stalls": 0.0002,
+                              "machine_stalls_seen": 405, "machine_stall_max_ms": 11.7},
+                             {"deadline_miss_fraction": 0.012, "deadline_miss_fraction_outside_machine_stalls": 0.0008,
+                              "machine_stalls_seen": 658, "machine_stall_max_ms": 31.9}]}},
             "goals": {"lockstep_over_ping_pong[separate]": {"met": True},
                       "lockstep_cpu_us_per_step[separate]": {"met": True},
                       "realtime_cores[separate,alone]": {"met": True},
                       "realtime_fallback_fraction[separate,alone]": {"met": False}},
         },
+        "bag": {"load_speedup_vs_rosbags": 19.0},
+        "recorder": {"live": {"max_lossless_msgs_per_s": 48817.3, "all_lossless": True},
+                     "offline_bag_writer": {"msgs_per_s": 870140.0}, "max_lossless_over_realtime_demand": 8.14},
+        "two_hosts": {"lockstep": {"duration_s": 5.0, "ratio_by_run": [1.8, 1.59], "ping_pong_us_by_run": [157, 168],
+                                   "step_over_two_host_ping_pong": 1.59, "goal_met": False},
+                      "realtime": {"duration_s": 10.0, "command_timeout_ms": 5.0, "command_age_p50_ms": 1.0,
+                                   "command_age_p99_ms": 1.0, "command_age_max_ms": 7.0, "fallback_steps": 8,
+                                   "ticks": 10001.0}},
     },
 }  # fmt: skip
 
@@ -39,6 +52,12 @@ def test_the_block_carries_the_commit_every_figure_its_baseline_and_its_goal() -
     assert "390 us (plant 120)" in text and "<= 400 us: **met**" in text
     assert "0.55 cores" in text and "cores <= 0.6: **met**" in text
     assert "passive steps [3]; bags complete 1 of 1" in text and "passive <= 0.5 %: not met" in text
+    assert "| 19.0x rosbags |" in text and ">= 10x: **met**" in text
+    assert "48817 msgs/s (8.1x what the realtime graph needs) | `BagWriter` alone 870140 msgs/s" in text
+    assert "misses 0.40, 1.20 %; outside the machine's stalls 0.020, 0.080 %" in text
+    assert "405 (max 11.7 ms), 658 (max 31.9 ms) | outside stalls <= 0.1 %: **met**" in text
+    assert "1.59x the two-host ping-pong (runs: 1.80, 1.59)" in text and "<= 1.5x: not met" in text
+    assert "command age p50 / p99 / max 1 / 1 / 7 ms; passive steps 8 of 10001" in text
     line = figures_block.readme_line(RESULTS, "abc1234")
     assert "at abc1234" in line and "1.25x" in line and "0.55 cores" in line
 

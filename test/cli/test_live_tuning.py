@@ -9,7 +9,6 @@ the controller's summary and ``analyze`` must show the one change, and nothing o
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any
 
 from halfcar_ros.bag.reader import load_bag
 from halfcar_ros.graph.processes import package_lib_dir
+from halfcar_ros.nodes.context import ros_context
 from halfcar_ros.nodes.reports import PARAMETER_CHANGED
 from halfcar_ros.topics import STATE, STATUS_TOPIC
 
@@ -26,18 +26,8 @@ DOMAIN = 168
 
 
 def _context() -> Any:
-    import rclpy
 
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    context = rclpy.Context()
-    try:
-        rclpy.init(context=context, domain_id=DOMAIN)
-    finally:
-        if previous is None:
-            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    context = ros_context(DOMAIN)
     return context
 
 

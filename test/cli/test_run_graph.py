@@ -15,6 +15,7 @@ import pytest
 from halfcar_ros.core.params import load_params
 from halfcar_ros.core.simulation import simulate
 from halfcar_ros.graph.processes import package_lib_dir
+from halfcar_ros.nodes.context import ros_context
 from halfcar_ros.nodes.local_params import NODE_LOCAL
 from halfcar_ros.topics import STATE
 
@@ -33,16 +34,7 @@ def test_multiprocess_lockstep_equals_offline_simulation(tmp_path: Path) -> None
     from halfcar_ros.nodes.inprocess import Collector
 
     domain = 81
-    context = rclpy.Context()
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    try:
-        rclpy.init(context=context, domain_id=domain)
-    finally:
-        if previous is None:
-            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    context = ros_context(domain)
     collector = Collector(context, "lockstep", [STATE.name], name="test_observer")
     out = tmp_path / "run"
     try:

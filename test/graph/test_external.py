@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import time
 from pathlib import Path
@@ -12,6 +11,7 @@ import pytest
 from halfcar_ros.graph.controller_watch import mismatch
 from halfcar_ros.graph.external import CONTRACT_SUMMARY, split_controller
 from halfcar_ros.graph.processes import package_lib_dir
+from halfcar_ros.nodes.context import ros_context
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "halfcar.yaml"
@@ -87,16 +87,7 @@ def test_without_a_matching_controller_the_run_fails_naming_the_mismatch(tmp_pat
     from std_msgs.msg import Float64MultiArray
 
     domain = 167
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    context = rclpy.Context()
-    try:
-        rclpy.init(context=context, domain_id=domain)
-    finally:
-        if previous is None:
-            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    context = ros_context(domain)
     node = rclpy.create_node("volatile_ctrl", context=context)
     volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
     node.create_publisher(Float64MultiArray, "/halfcar/command", volatile)
