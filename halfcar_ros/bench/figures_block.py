@@ -182,7 +182,9 @@ def section_rows(results: Mapping[str, Any]) -> list[str]:
         )
         rows.append(
             f"| sweep on 2 local Dask workers | {_num(100 * (dask.get('parallel_efficiency') or 0), '.0f')} % parallel "
-            f"efficiency | in-process batch {_num(dask.get('in_process_s'), '.1f')} s "
+            f"efficiency (the tasks ran {_num(dask.get('two_at_once_slowdown'), '.2f')}x as long two at a time; "
+            f"Dask's own share of the wall time {_num(100 * (dask.get('dask_share_of_wall') or 0), '.0f')} %) "
+            f"| in-process batch {_num(dask.get('in_process_s'), '.1f')} s "
             f"| >= 80 %: {_goal(dask.get('goal_met'))} |"
         )
         rows.append(

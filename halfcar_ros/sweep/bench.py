@@ -107,7 +107,22 @@ def _grid_file(folder: Path, count: int, duration: float, controllers: str, chun
     return path
 
 
+def timed_task(task: Any) -> tuple[Any, float]:
+    """``run_task(task)`` and its wall time inside the worker [s]."""
+    from halfcar_ros.sweep.results import run_task
+
+    started = time.perf_counter()
+    frame = run_task(task)
+    return frame, time.perf_counter() - started
+
+
 def bench_dask(tasks: int) -> dict[str, Any]:
+    """The same tasks in this process one after the other, then on 2 local Dask workers.
+
+    Besides the efficiency (the goal's figure) it splits what is lost: the tasks' own time inside
+    the workers against the same tasks run alone (two CPU-bound processes at once on this VM each
+    run slower), and Dask's share (the wall time beyond the busier worker's task time).
+    """
     from halfcar_ros.sweep.execute import dask_client
     from halfcar_ros.sweep.grid import load_grid, make_task
     from halfcar_ros.sweep.results import run_task
@@ -121,10 +136,11 @@ def bench_dask(tasks: int) -> dict[str, Any]:
             run_task(task)
         serial_s = time.perf_counter() - started
         with dask_client(2, None) as client:
-            client.gather(client.map(run_task, work[:2], pure=False))  # warm both workers
+            client.run(run_task, work[0])  # every worker warm (numba loaded) before the clock starts
             started = time.perf_counter()
-            client.gather(client.map(run_task, work, pure=False))
+            done = client.gather(client.map(timed_task, work, pure=False))
             parallel_s = time.perf_counter() - started
+    in_workers_s = float(sum(seconds for _, seconds in done))
     efficiency = serial_s / (2.0 * parallel_s)
     return {
         "tasks": tasks,
@@ -132,6 +148,9 @@ def bench_dask(tasks: int) -> dict[str, Any]:
         "in_process_s": serial_s,
         "dask_2_workers_s": parallel_s,
         "parallel_efficiency": efficiency,
+        "task_time_in_workers_s": in_workers_s,
+        "two_at_once_slowdown": in_workers_s / serial_s,
+        "dask_share_of_wall": 1.0 - in_workers_s / (2.0 * parallel_s),
         "goal": ">= 80 % parallel efficiency on 2 local workers",
         "goal_met": efficiency >= 0.8,
     }

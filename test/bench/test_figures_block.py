@@ -33,6 +33,8 @@ RESULTS = {
                       "realtime_fallback_fraction[separate,alone]": {"met": False}},
         },
         "bag": {"load_speedup_vs_rosbags": 19.0},
+        "sweep": {"dask": {"parallel_efficiency": 0.72, "in_process_s": 6.39, "two_at_once_slowdown": 1.33,
+                           "dask_share_of_wall": 0.043, "goal_met": False}},
         "recorder": {"live": {"max_lossless_msgs_per_s": 48817.3, "all_lossless": True},
                      "offline_bag_writer": {"msgs_per_s": 870140.0}, "max_lossless_over_realtime_demand": 8.14},
         "two_hosts": {"lockstep": {"duration_s": 5.0, "ratio_by_run": [1.8, 1.59], "ping_pong_us_by_run": [157, 168],
@@ -58,6 +60,8 @@ def test_the_block_carries_the_commit_every_figure_its_baseline_and_its_goal() -
     assert "405 (max 11.7 ms), 658 (max 31.9 ms) | outside stalls <= 0.1 %: **met**" in text
     assert "1.59x the two-host ping-pong (runs: 1.80, 1.59)" in text and "<= 1.5x: not met" in text
     assert "command age p50 / p99 / max 1 / 1 / 7 ms; passive steps 8 of 10001" in text
+    assert "72 % parallel efficiency (the tasks ran 1.33x as long two at a time; Dask's own share of the wall " \
+        "time 4 %)" in text and ">= 80 %: not met" in text
     line = figures_block.readme_line(RESULTS, "abc1234")
     assert "at abc1234" in line and "1.25x" in line and "0.55 cores" in line
 
