@@ -30,7 +30,7 @@ from halfcar_ros.nodes.node_counters import Counters, Usage
 from halfcar_ros.nodes.parameters import declare_parameters, params_from_node
 from halfcar_ros.nodes.polling import Polled, ignore_message
 from halfcar_ros.nodes.publisher import Pub
-from halfcar_ros.nodes.qos import latched_qos, qos_for
+from halfcar_ros.nodes.qos import latched_qos, qos_for, with_depth
 from halfcar_ros.nodes.rate_loop import RateLoop
 from halfcar_ros.nodes.reports import ERROR, REJECTED, EventLog, event_text
 from halfcar_ros.nodes.sim_time import SIM_TIME_TOPIC, sim_time_from_state
@@ -111,9 +111,13 @@ class HalfcarNode(Node):
         """Log ``message`` at ``severity`` (info, warning, error), cheap enough for the hot paths (``fast_log``)."""
         self._log(severity, message)
 
-    def publisher(self, topic: str, msg_type: Any = Float64MultiArray) -> Pub:
-        """A publisher of serialized ``Float64MultiArray`` bytes (``publish_values``) on ``topic``."""
-        pub = Pub(self.create_publisher(msg_type, topic, self.qos), LAYOUTS.get(topic))
+    def publisher(self, topic: str, msg_type: Any = Float64MultiArray, depth: int | None = None) -> Pub:
+        """A publisher of serialized ``Float64MultiArray`` bytes (``publish_values``) on ``topic``.
+
+        QoS: the graph's, with its history ``depth`` instead if given (a topic not published every step).
+        """
+        qos = self.qos if depth is None else with_depth(self.qos, depth)
+        pub = Pub(self.create_publisher(msg_type, topic, qos), LAYOUTS.get(topic))
         self._pubs.append(pub)
         return pub
 

@@ -62,7 +62,7 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         "clock_publish_every",
         25,
         "",
-        "lockstep: publish /clock at every this many steps (and at the final step); 1: every step",
+        "publish /clock at every this many steps (and at the final step); 1: every step",
         low=1,
         high=1_000_000,
     ),

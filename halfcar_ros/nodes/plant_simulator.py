@@ -36,7 +36,7 @@ from halfcar_ros.core.command_hold import CommandHold
 from halfcar_ros.core.plant import PlantDivergedError, PlantRunner
 from halfcar_ros.nodes.base import HalfcarNode
 from halfcar_ros.nodes.plant_startup import StartGate
-from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, latest_only_qos
+from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, every_nth_depth, latest_only_qos
 from halfcar_ros.nodes.reports import FALLBACK_END, FALLBACK_START, PROGRESS, STARTED
 from halfcar_ros.nodes.runner import run_node
 from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, STATE, encode_clock
@@ -66,7 +66,7 @@ class PlantSimulatorNode(HalfcarNode):
         self.runner = PlantRunner(self.params)
         self.clock_every = int(self.local_params["clock_publish_every"])
         self.state_pub = self.publisher(STATE.name)
-        self.clock_pub = self.publisher(CLOCK_TOPIC, Clock)
+        self.clock_pub = self.publisher(CLOCK_TOPIC, Clock, depth=every_nth_depth(self.qos.depth, self.clock_every))
         self.road_rows: dict[int, Row] = {}
         self.last_road: Row | None = None
         self.command: Row | None = None  # lockstep: command of the current step; realtime: newest

@@ -32,6 +32,21 @@ def qos_for(mode: str) -> QoSProfile:
     )
 
 
+def every_nth_depth(depth: int, every: int) -> int:
+    """The history depth of a topic published every ``every`` steps that keeps the time ``depth`` keeps
+    of a topic published every step (``/clock``: 30000 / 25 = 1200 in realtime, 30 s as every topic).
+
+    A per-step depth on such a topic would hold ``every`` times that span in the writer's history:
+    memory that grows for minutes (at 40 Hz, 12.5 min to fill 30000) before it stays flat.
+    """
+    return max(LATEST_ONLY_DEPTH, -(-depth // max(every, 1)))
+
+
+def with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
+    """``qos`` with its history depth set to ``depth`` (every other policy kept)."""
+    return QoSProfile(history=qos.history, depth=depth, reliability=qos.reliability, durability=qos.durability)
+
+
 def latest_only_qos() -> QoSProfile:
     """BEST_EFFORT, VOLATILE, KEEP_LAST :data:`LATEST_ONLY_DEPTH`: a realtime reader that uses the newest message.
 
