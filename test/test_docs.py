@@ -94,6 +94,8 @@ def test_every_relative_link_resolves(page: Path) -> None:
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_page_narrates_the_projects_own_history(page: Path) -> None:
-    history = re.compile(r"\b(this session|sessions?\s+\d|round\s+\d|earlier we|we tried|tried and dropped)\b", re.I)
+    phrases = [("this", "session"), ("sessions?", r"\d"), ("round", r"\d"), ("earlier", "we"), ("we", "tried"),
+               ("tried", "and", "dropped")]  # fmt: skip
+    history = re.compile(r"\b(" + "|".join(r"\s+".join(words) for words in phrases) + r")\b", re.I)
     found = history.findall(prose(page))
     assert not found, f"{page.relative_to(ROOT)}: {found} (history belongs in the commit messages)"
