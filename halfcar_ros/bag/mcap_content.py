@@ -146,19 +146,28 @@ class _Walk:
 
     def _top_level(self, opcode: int, content: memoryview) -> None:
         out = self.out
-        if opcode == OP_SCHEMA:
-            s = parse_schema(content)
-            out.schemas[s.id] = s
-        elif opcode == OP_CHANNEL:
-            c = parse_channel(content)
-            out.channels[c.id] = c
-        elif opcode == OP_METADATA:
+        if opcode == OP_METADATA:
             name, values = parse_metadata(content)
             out.metadata[name] = values
         elif opcode == OP_MESSAGE:
             self.ordinal += 1
             cid, _seq, log_time, _pub, data = parse_message(content)
             out.data.setdefault(cid, ChannelData()).singles.append((log_time, bytes(data), self.ordinal << 32))
+        else:
+            _add_definition(out, opcode, content)
+
+
+def _add_definition(out: McapContent, opcode: int, content: memoryview) -> bool:
+    """A schema or channel record into ``out`` (a later one of the same id replaces it); False for any other."""
+    if opcode == OP_SCHEMA:
+        s = parse_schema(content)
+        out.schemas[s.id] = s
+        return True
+    if opcode == OP_CHANNEL:
+        c = parse_channel(content)
+        out.channels[c.id] = c
+        return True
+    return False
 
 
 def _collect_definitions(records: memoryview, out: McapContent) -> None:
@@ -166,13 +175,7 @@ def _collect_definitions(records: memoryview, out: McapContent) -> None:
     if len(records) == 0 or records[0] not in (OP_SCHEMA, OP_CHANNEL):
         return
     for opcode, start, end in iter_chunk_records(records):
-        if opcode == OP_SCHEMA:
-            s = parse_schema(records[start:end])
-            out.schemas[s.id] = s
-        elif opcode == OP_CHANNEL:
-            c = parse_channel(records[start:end])
-            out.channels[c.id] = c
-        else:
+        if not _add_definition(out, opcode, records[start:end]):
             break
 
 
@@ -182,9 +185,5 @@ def _parse_chunk_slow(records: memoryview, out: McapContent, ordinal: int) -> No
         if opcode == OP_MESSAGE:
             cid, _seq, log_time, _pub, data = parse_message(content)
             out.data.setdefault(cid, ChannelData()).singles.append((log_time, bytes(data), (ordinal << 32) | start))
-        elif opcode == OP_SCHEMA:
-            s = parse_schema(content)
-            out.schemas[s.id] = s
-        elif opcode == OP_CHANNEL:
-            c = parse_channel(content)
-            out.channels[c.id] = c
+        else:
+            _add_definition(out, opcode, content)
