@@ -31,6 +31,7 @@ from typing import Any
 from rclpy.subscription import Subscription
 
 from halfcar_ros.core.controllers import make_controller
+from halfcar_ros.nodes import hop_trace
 from halfcar_ros.nodes.base import HalfcarNode
 from halfcar_ros.nodes.live_params import LiveParameters
 from halfcar_ros.nodes.qos import latest_only_qos
@@ -84,6 +85,7 @@ class ControllerNode(HalfcarNode):
     def on_wake(self) -> None:
         if self.done:
             return
+        hop_trace.mark("controller_woke", self.last_k + 1)
         self.sub.poll()  # lockstep: answers each state as it is taken; realtime: keeps the newest
         if self.pending is not None:
             row, self.pending = self.pending, None
@@ -104,6 +106,7 @@ class ControllerNode(HalfcarNode):
 
     def process(self, row: Row) -> None:
         k = int(row[1])
+        hop_trace.mark("controller_state_taken", k)
         self.last_k = k
         self.last_state_at = time.monotonic()
         if k >= self.n_steps:
@@ -114,7 +117,9 @@ class ControllerNode(HalfcarNode):
         started = time.perf_counter()
         u_f, u_r, cs_row = self.controller.step_values(row)
         stepped = time.perf_counter()
+        hop_trace.mark("controller_command_publish", k)
         self.cmd_pub.publish_values((row[0], row[1], u_f, u_r))
+        hop_trace.mark("controller_command_published", k)
         self.cs_rows.append(cs_row)
         if len(self.cs_rows) >= (1 if self.shares_loop else CS_BATCH):
             self.flush_cs()

@@ -34,6 +34,7 @@ from rosgraph_msgs.msg import Clock
 
 from halfcar_ros.core.command_hold import CommandHold
 from halfcar_ros.core.plant import PlantDivergedError, PlantRunner
+from halfcar_ros.nodes import hop_trace
 from halfcar_ros.nodes.base import HalfcarNode
 from halfcar_ros.nodes.plant_startup import StartGate
 from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, every_nth_depth, latest_only_qos
@@ -116,6 +117,7 @@ class PlantSimulatorNode(HalfcarNode):
             )
             return
         self.command = row
+        hop_trace.mark("plant_command_taken", current)
 
     def have_road(self, k: int, most: int = 0) -> bool:
         """Whether road row k is there, after taking the rows that have arrived (a few at a time, at
@@ -151,6 +153,7 @@ class PlantSimulatorNode(HalfcarNode):
         (realtime: the rate loop's ``tick`` does all of it.)"""
         if self.done or not self.lockstep:
             return
+        hop_trace.mark("plant_woke", self.runner.k)
         self.command_sub.poll()
         self.pump()
         now = time.monotonic()
@@ -190,6 +193,7 @@ class PlantSimulatorNode(HalfcarNode):
                 self.fail(str(exc))
                 return
             self.step_wall_s += time.perf_counter() - started
+            hop_trace.mark("plant_advanced", k)
             self.command = None
             self.state_published = False
             self.steps_done += 1
@@ -288,7 +292,9 @@ class PlantSimulatorNode(HalfcarNode):
         runner = self.runner
         t = runner.t
         # first: it is on the critical path (plant -> controller -> plant)
+        hop_trace.mark("plant_state_publish", runner.k)
         self.state_pub.publish_values(runner.state_values(road, age, fallback))
+        hop_trace.mark("plant_state_published", runner.k)
         self.counters.msgs_out += 1
         if runner.k % self.clock_every == 0 or runner.k >= self.n_steps:
             self.publish_clock()
