@@ -43,9 +43,12 @@ STEP = ("step (state k publish -> state k+1 publish)", "plant_state_publish", "p
 
 
 def stretch_us(stamps: dict[str, np.ndarray], a: str, b: str, shift: int, first: int, last: int) -> np.ndarray:
-    """Microseconds from point ``a`` at step k to point ``b`` at step k + ``shift``, for k in [first, last)."""
+    """Microseconds from point ``a`` at step k to point ``b`` at step k + ``shift``, for the k in
+    [first, last) that passed both (a loop that found its input in the pass before did not wake for it)."""
     k = np.arange(first, last)
-    return (stamps[b][k + shift] - stamps[a][k]).astype(np.float64) / 1e3
+    start, end = stamps[a][k], stamps[b][k + shift]
+    both = (start > 0) & (end > 0)
+    return (end[both] - start[both]).astype(np.float64) / 1e3
 
 
 def table(stamps: dict[str, np.ndarray], steps: int, ping_pong_us: float) -> str:

@@ -2,9 +2,9 @@
 
 With ``HALFCAR_HOP_TRACE=DIR`` in its environment, a process keeps, for each point of :data:`POINTS`
 and each step k, the first time (``time.perf_counter_ns``: CLOCK_MONOTONIC, one clock for every
-process of the machine) the node passed it, in preallocated arrays, and writes ``DIR/<point>.npy``
-at exit.  Without it, :func:`mark` does nothing.  ``scripts/hop_trace.py`` turns the files into
-the table of where a step's time goes (doc/performance.md).
+process of the machine) the node passed it, 0 for a step that did not, in preallocated arrays, and
+writes ``DIR/<point>.npy`` at exit.  Without it, :func:`mark` does nothing.  ``scripts/hop_trace.py``
+turns the files into the table of where a step's time goes (doc/performance.md).
 """
 
 from __future__ import annotations
@@ -26,11 +26,11 @@ CAPACITY = 200_000
 POINTS: tuple[str, ...] = (
     "plant_state_publish",  # the plant starts publishing state k
     "plant_state_published",  # its publish call returned
-    "controller_woke",  # the controller's loop woke, waiting for state k
+    "controller_woke",  # the controller's loop woke, waiting for state k (none if taken in the pass before)
     "controller_state_taken",  # state k taken, decoded and checked: the law starts
     "controller_command_publish",  # the law is done: the command for step k goes out
     "controller_command_published",  # its publish call returned
-    "plant_woke",  # the plant's loop woke, waiting for the command of step k
+    "plant_woke",  # the plant's loop woke for the command of step k (none if taken in the pass before)
     "plant_command_taken",  # the command of step k taken and accepted
     "plant_advanced",  # step k integrated: the state k + 1 is next
 )

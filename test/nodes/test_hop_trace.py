@@ -51,10 +51,15 @@ def test_a_traced_lockstep_graph_stamps_every_point_of_every_step_in_causal_orde
     assert set(stamps) == set(hop_trace.POINTS)
     k = np.arange(steps)
     for point in hop_trace.POINTS:
-        assert np.all(stamps[point][k] > 0), point
+        if not point.endswith("_woke"):  # a loop that found its input in the pass before did not wake for it
+            assert np.all(stamps[point][k] > 0), point
     # what the design orders: a state is taken after it was published, a command after it was sent,
     # a step integrated after its command, and the next state published after that
     assert np.all(stamps["controller_state_taken"][k] > stamps["plant_state_publish"][k])
     assert np.all(stamps["plant_command_taken"][k] > stamps["controller_command_publish"][k])
     assert np.all(stamps["plant_advanced"][k] > stamps["plant_command_taken"][k])
     assert np.all(stamps["plant_state_publish"][k + 1] > stamps["plant_advanced"][k])
+    # a wake-up, where there was one, came before the take it led to
+    for woke, taken in (("controller_woke", "controller_state_taken"), ("plant_woke", "plant_command_taken")):
+        seen = stamps[woke][k] > 0
+        assert seen.any() and np.all(stamps[woke][k][seen] <= stamps[taken][k][seen]), woke
