@@ -54,13 +54,13 @@ def stretch_us(stamps: dict[str, np.ndarray], a: str, b: str, shift: int, first:
 def table(stamps: dict[str, np.ndarray], steps: int, ping_pong_us: float) -> str:
     first, last = steps // 5, steps - steps // 5  # the middle of the run: no start-up, no end
     lines = ["| stretch | median us | p90 us |", "|---|---:|---:|"]
-    total = 0.0
+    medians = {}
     for name, a, b, shift in (*STRETCHES, STEP):
         values = stretch_us(stamps, a, b, shift, first, last)
-        median = float(np.median(values))
-        if (name, a, b, shift) != STEP and name != STRETCHES[0][0]:  # the publish call is inside the next hop
-            total += median
-        lines.append(f"| {name} | {median:.1f} | {np.percentile(values, 90):.1f} |")
+        medians[name] = float(np.median(values))
+        lines.append(f"| {name} | {medians[name]:.1f} | {np.percentile(values, 90):.1f} |")
+    # the chain is STRETCHES[1:]: the publish call (the first) is inside the hop that follows it
+    total = sum(medians[name] for name, *_ in STRETCHES[1:])
     lines.append(f"| the stretches' medians added up | {total:.1f} | |")
     lines.append(f"| ping-pong round trip right before (median) | {ping_pong_us:.1f} | |")
     return "\n".join(lines)

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -273,5 +273,10 @@ def chunk_count(grid: Grid) -> int:
 def make_task(grid: Grid, chunk: int) -> Task:
     """Task ``chunk``: scenarios ``chunk * grid.chunk`` onwards, self-contained for a worker."""
     first = chunk * grid.chunk
-    scenarios = tuple((i, *grid.scenario_values(i)) for i in range(first, min(first + grid.chunk, grid.size)))
+    return task_of(grid, chunk, range(first, min(first + grid.chunk, grid.size)))
+
+
+def task_of(grid: Grid, chunk: int, indices: Iterable[int]) -> Task:
+    """A task (numbered ``chunk``) of the scenarios ``indices``, self-contained for a worker."""
+    scenarios = tuple((i, *grid.scenario_values(i)) for i in indices)
     return Task(chunk, grid.source, grid.base_values, grid.base_dir, grid.controllers, scenarios)

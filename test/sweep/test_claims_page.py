@@ -7,13 +7,14 @@ until ``make sweep`` has written the page again.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from halfcar_ros.sweep.grid import load_grid
-from halfcar_ros.sweep.results import Task, run_task
+from halfcar_ros.sweep.grid import load_grid, task_of
+from halfcar_ros.sweep.results import run_task
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / "config" / "sweep_study.yaml"
@@ -24,16 +25,8 @@ def test_the_claims_page_rows_are_what_the_code_computes_now() -> None:
     kept = pd.read_csv(CHECK)
     grid = load_grid(STUDY)
     indices = sorted(int(i) for i in kept["scenario"].unique())
-    task = Task(
-        0,
-        grid.source,
-        grid.base_values,
-        grid.base_dir,
-        grid.controllers,
-        tuple((i, *grid.scenario_values(i)) for i in indices),
-    )
     # through a CSV, as the kept rows went, so both sides have the same types
-    now = pd.read_csv(pd.io.common.StringIO(run_task(task).to_csv(index=False)))
+    now = pd.read_csv(io.StringIO(run_task(task_of(grid, 0, indices)).to_csv(index=False)))
     assert list(now.columns) == list(kept.columns)
     assert len(now) == len(kept) == len(indices) * len(grid.controllers)
     stale = "doc/claims.md is stale: run `make sweep` and commit doc/claims.md and doc/claims/"
