@@ -19,7 +19,6 @@ from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
-from rclpy.time import Time
 from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray, String
 
@@ -33,7 +32,7 @@ from halfcar_ros.nodes.publisher import Pub
 from halfcar_ros.nodes.qos import latched_qos, qos_for, with_depth
 from halfcar_ros.nodes.rate_loop import RateLoop
 from halfcar_ros.nodes.reports import ERROR, REJECTED, EventLog, event_text
-from halfcar_ros.nodes.sim_time import SIM_TIME_TOPIC, sim_time_from_state
+from halfcar_ros.nodes.sim_time import SIM_TIME_TOPIC, SimTimeSetter, sim_time_from_state
 from halfcar_ros.topics import LAYOUTS, PARAMETERS_TOPIC, STATUS_TOPIC, FloatArray, TopicLayout
 
 #: Exit codes: a run that ended well; a run that failed; bad input (parameters, files), as argparse uses.
@@ -98,11 +97,12 @@ class HalfcarNode(Node):
         self._poll_node: Node | None = None
         self._pending_sim_t: float | None = None
         self._log = fast_logger(self.get_logger())  # type: ignore[no-untyped-call]
-        self._sim_clock: Any = None
+        self._sim_clock: SimTimeSetter | None = None
         if self.lockstep and self.USE_SIM_TIME_IN_LOCKSTEP:
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
             if self.SIM_TIME_FROM_INPUTS:
-                self._sim_clock = sim_time_from_state(self)
+                clock = sim_time_from_state(self)
+                self._sim_clock = SimTimeSetter(clock) if clock is not None else None
         if self.ANNOUNCES_PARAMETERS:
             self.announce_parameters()
 
@@ -192,7 +192,7 @@ class HalfcarNode(Node):
             callback(row)
             if clock is not None:  # after the callback: the controller's command goes out first
                 if sim_time_per_message:
-                    clock.set_ros_time_override(Time(nanoseconds=round(float(row[0]) * 1e9)))
+                    clock.set(float(row[0]))
                 else:
                     self._pending_sim_t = float(row[0])
 
@@ -207,7 +207,7 @@ class HalfcarNode(Node):
     def set_sim_time(self, t: float) -> None:
         """lockstep: the node's ROS clock reads ``t`` (a node with ``SIM_TIME_FROM_INPUTS``)."""
         if self._sim_clock is not None:
-            self._sim_clock.set_ros_time_override(Time(nanoseconds=round(t * 1e9)))
+            self._sim_clock.set(t)
 
     # -- checks and events -------------------------------------------------------------------
     def accept_index(self, layout: TopicLayout, row: Sequence[float] | FloatArray) -> int | None:

@@ -19,21 +19,30 @@ def take_messages(subscription: Any, limit: int = 0) -> Iterator[tuple[bytes, di
     """``(serialized message, message info)`` of what a raw subscription has received, in order.
 
     At most ``limit`` messages if > 0; stops early if the subscription is gone or the context
-    shut down.  The info has the middleware's ``received_timestamp`` [ns, wall clock].
+    shut down.  The info has the middleware's ``received_timestamp`` [ns, wall clock].  The
+    subscription's handle is held once for the whole burst, not once per message (a pybind call
+    pair per take on the hot paths).
     """
     handle = subscription.handle
     msg_type = subscription.msg_type
-    taken = 0
-    while taken < limit or not limit:
-        try:
-            with handle:
-                info = handle.take_message(msg_type, True)
-        except Exception:  # the subscription is gone or the context shut down
-            return
-        if info is None:
-            return
-        taken += 1
-        yield info[0], info[1]
+    try:
+        handle.__enter__()
+    except Exception:  # the subscription is gone
+        return
+    try:
+        take = handle.take_message
+        taken = 0
+        while taken < limit or not limit:
+            try:
+                info = take(msg_type, True)
+            except Exception:  # the context shut down
+                return
+            if info is None:
+                return
+            taken += 1
+            yield info[0], info[1]
+    finally:
+        handle.__exit__(None, None, None)
 
 
 class Polled:

@@ -21,6 +21,9 @@ class Pub:
 
     def __init__(self, publisher: Publisher, layout: TopicLayout | None = None) -> None:
         self.publisher = publisher
+        #: the C publisher: serialized rows go straight to ``publish_raw`` (rclpy's ``publish`` adds two
+        #: ``isinstance`` checks and attribute lookups per message on the hot paths)
+        self._handle: Any = publisher.handle
         self.topic = str(publisher.topic_name)
         self.codec: Codec | None = codec(layout) if layout is not None else None
         self.count = 0
@@ -33,13 +36,18 @@ class Pub:
 
     def publish_row(self, row: FloatArray) -> None:
         assert self.codec is not None
-        self.publisher.publish(self.codec.encode(row))
-        self.count += 1
+        self.publish_serialized(self.codec.encode(row))
 
     def publish_values(self, values: Sequence[float]) -> None:
         """Publish one row given as ``layout.size`` Python floats (the hot paths)."""
         assert self.codec is not None
-        self.publisher.publish(self.codec.encode_values(values))
+        self.publish_serialized(self.codec.encode_values(values))
+
+    def publish_serialized(self, blob: bytes) -> None:
+        """Publish a serialized message (CDR bytes of the publisher's type)."""
+        handle = self._handle
+        with handle:
+            handle.publish_raw(blob)
         self.count += 1
 
     def wait(self, timeout_s: float) -> bool:

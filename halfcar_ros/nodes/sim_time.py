@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from rclpy.clock_type import ClockType
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
 #: lockstep: the topic whose ``t`` field drives the sim time of the nodes that use it.
 SIM_TIME_TOPIC = "/halfcar/state"
 
@@ -25,3 +28,22 @@ def sim_time_from_state(node: Any) -> Any:
     node.destroy_subscription(sub)
     source._clock_sub = None  # type: ignore[union-attr]
     return node.get_clock()
+
+
+class SimTimeSetter:
+    """``set(t)``: the clock reads ``t`` [s] (ROS time override), straight on the clock's C handle.
+
+    What ``clock.set_ros_time_override(Time(nanoseconds=...))`` does, without the ``Time`` object and
+    its checks: the lockstep controller and power monitor set it once per step.
+    """
+
+    def __init__(self, clock: Any) -> None:
+        self.clock = clock
+        self._handle = clock.handle
+        self._point = _rclpy.rcl_time_point_t
+        self._ros_time = ClockType.ROS_TIME
+
+    def set(self, t: float) -> None:
+        handle = self._handle
+        with handle:
+            handle.set_ros_time_override(self._point(round(t * 1e9), self._ros_time))

@@ -10,7 +10,6 @@ wakes, is :class:`~halfcar_ros.nodes.composed.Composed` (one node or several of 
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections.abc import Sequence
 from typing import Any, Protocol
@@ -59,15 +58,21 @@ class InputWait:
         handle = self.context.handle
         if handle is None:
             return
-        with contextlib.ExitStack() as stack:
-            stack.enter_context(handle)
-            for sub in subscriptions:
-                stack.enter_context(sub.handle)
+        # the handles are held for the wait (entered in order, left in reverse, as a with-block would)
+        handles = [handle, *(sub.handle for sub in subscriptions)]
+        entered = 0
+        try:
+            for h in handles:
+                h.__enter__()
+                entered += 1
             if self._size != len(subscriptions):
                 self._wait_set = _rclpy.WaitSet(len(subscriptions), 0, 0, 0, 0, 0, handle)
                 self._size = len(subscriptions)
             wait_set = self._wait_set
             wait_set.clear_entities()
-            for sub in subscriptions:
-                wait_set.add_subscription(sub.handle)
+            for h in handles[1:]:
+                wait_set.add_subscription(h)
             wait_set.wait(max(int(timeout_s * 1e9), 0))
+        finally:
+            for h in reversed(handles[:entered]):
+                h.__exit__(None, None, None)
