@@ -15,7 +15,7 @@
     reader, a quarter of a composed graph's CPU in a profile).  With 50 ms it is armed at most once
     per 50 ms; a NACK for a sample sent less than 50 ms ago waits for the next heartbeat.  Readers
     on this machine (shared memory) do not lose samples, so nothing waits on it; the two-host UDP
-    profile (fastdds_profiles_udp.xml) keeps the default, where loss is real.
+    profile (fastdds_profiles_udp.xml) keeps it at 5 ms, where loss is real.
 
   * max_samples 100000 for every writer and reader (default 5000).  rmw_fastrtps sets the history
     depth from the ROS QoS (10000 for the graph's topics, up to 100000 for bag_player at full

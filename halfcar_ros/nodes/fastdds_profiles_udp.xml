@@ -14,8 +14,14 @@
     samples, and the retransmissions that group many samples, are split by RTPS instead
     (DATA_FRAG), whose fragments are repaired one by one.
 
-  The writer and reader profiles are those of fastdds_profiles.xml (the same history limits and
-  heartbeat; test/graph/test_dds_env.py checks that they stay equal).
+  * nackSupressionDuration 5 ms (default 0; 50 ms in fastdds_profiles.xml).  With 0, every sample
+    sent to a reader in another process arms the writer's timer to fire at once, a wake-up of its
+    event thread per message and reader (on a 2-core machine, beside the lockstep critical path).
+    With 5 ms it is armed at most once per 5 ms.  A NACK for a sample sent less than 5 ms ago waits
+    for the next heartbeat (50 ms), which a UDP link's loss makes real, so the window stays a tenth
+    of the heartbeat.  doc/performance.md (Two hosts) has the measurements.
+  The writer and reader profiles are otherwise those of fastdds_profiles.xml (the same history
+  limits and heartbeat; test/graph/test_dds_env.py checks that they stay equal).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -44,6 +50,10 @@
         <sec>0</sec>
         <nanosec>50000000</nanosec>
       </heartbeatPeriod>
+      <nackSupressionDuration>
+        <sec>0</sec>
+        <nanosec>5000000</nanosec>
+      </nackSupressionDuration>
     </times>
   </data_writer>
   <data_reader profile_name="halfcar_ros_reader" is_default_profile="true">

@@ -16,14 +16,26 @@ def _canonical(element: ET.Element) -> str:
     return ET.canonicalize(ET.tostring(element, encoding="unicode"), strip_text=True)
 
 
+def _nack_suppression_ns(times: ET.Element) -> int:
+    element = times.find("p:nackSupressionDuration", NS)
+    assert element is not None
+    times.remove(element)
+    return int(element.findtext("p:sec", namespaces=NS) or 0) * 10**9 + int(element.findtext("p:nanosec", namespaces=NS) or 0)
+
+
 def test_the_udp_profile_has_the_writer_and_reader_profiles_of_the_shared_memory_one() -> None:
-    """The same histories and heartbeat; only the local profile's NACK suppression differs (a UDP link loses
-    samples, and their repair must not wait for it)."""
+    """The same histories and heartbeat; only the NACK suppression differs: over a UDP link, which loses
+    samples, it is a tenth of the heartbeat or less, so a repair waits for the heartbeat, not for it."""
     udp, local = ET.parse(UDP_PROFILES_FILE).getroot(), ET.parse(PROFILES_FILE).getroot()
-    for times in local.iter(f"{{{NS['p']}}}times"):
-        for element in times.findall("p:nackSupressionDuration", NS):
-            times.remove(element)
-    assert not list(udp.iter(f"{{{NS['p']}}}nackSupressionDuration"))
+    (local_times,) = local.iter(f"{{{NS['p']}}}times")
+    (udp_times,) = udp.iter(f"{{{NS['p']}}}times")
+    heartbeat = udp_times.find("p:heartbeatPeriod", NS)
+    assert heartbeat is not None
+    heartbeat_ns = int(heartbeat.findtext("p:sec", namespaces=NS) or 0) * 10**9 + int(
+        heartbeat.findtext("p:nanosec", namespaces=NS) or 0
+    )
+    udp_ns, local_ns = _nack_suppression_ns(udp_times), _nack_suppression_ns(local_times)
+    assert 0 < udp_ns <= heartbeat_ns // 10 and udp_ns < local_ns
     for kind in ("data_writer", "data_reader"):
         expected = [_canonical(e) for e in local.findall(f"p:{kind}", NS)]
         assert [_canonical(e) for e in udp.findall(f"p:{kind}", NS)] == expected and expected
