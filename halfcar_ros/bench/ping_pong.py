@@ -24,6 +24,9 @@ from halfcar_ros.nodes.middleware import use_halfcar_dds_profile
 
 PINGS = 2000
 WARMUP = 200
+#: warm-up: an unanswered ping is sent again after this [s], for at most WARMUP_S in all.
+PING_RESEND_S = 0.5
+WARMUP_S = 30.0
 PING_TOPIC = "/bench/ping"
 PONG_TOPIC = "/bench/pong"
 _ROOT = Path(__file__).resolve().parent
@@ -157,12 +160,21 @@ def _wait_for_ponger(executor: Any, pub: Any, sub: Any) -> None:
 def _round_trips(
     executor: Any, pub: Any, got: list[bytes], pings: int, proc: subprocess.Popen[bytes] | None
 ) -> tuple[list[float], float]:
-    """``WARMUP`` then ``pings`` sequential ping-pongs: the measured round trips [s] and the CPU of both ends [s]."""
+    """``WARMUP`` then ``pings`` sequential ping-pongs: the measured round trips [s] and the CPU of both ends [s].
+
+    A ping counts as answered by the pong that echoes its index.  The ends see each other before
+    every endpoint has matched (discovery is per endpoint and per side): the ponger's volatile
+    writer can send the first pongs to a reader it has not matched yet, which never gets them.
+    So an unanswered warm-up ping is sent again (for up to :data:`WARMUP_S`); a measured one fails.
+    """
+    from halfcar_ros.nodes.codec import codec
     from halfcar_ros.topics import STATE
 
+    index_of = codec(STATE).decode_values
     row = np.zeros(STATE.size)
     rtts: list[float] = []
     cpu_from = pong_from = 0.0
+    warmup_end = time.monotonic() + WARMUP_S
     for i in range(WARMUP + pings):
         if i == WARMUP:
             cpu_from = time.process_time()
@@ -172,13 +184,22 @@ def _round_trips(
         got.clear()
         t0 = time.perf_counter()
         pub.publish(blob)
-        limit = t0 + 2.0
-        while not got and time.perf_counter() < limit:
-            executor.spin_once(timeout_sec=0.5)
-        if not got:
-            raise RuntimeError(f"ping-pong: no answer to ping {i}")
+        limit = t0 + (PING_RESEND_S if i < WARMUP else 2.0)
+        while True:
+            while not got and time.perf_counter() < limit:
+                executor.spin_once(timeout_sec=0.5)
+            t1 = time.perf_counter()
+            if any(index_of(answer)[1] == i for answer in got):
+                break
+            got.clear()  # the late echoes of earlier pings
+            if t1 < limit:
+                continue
+            if i >= WARMUP or time.monotonic() > warmup_end:
+                raise RuntimeError(f"ping-pong: no answer to ping {i}")
+            pub.publish(blob)
+            limit = time.perf_counter() + PING_RESEND_S
         if i >= WARMUP:
-            rtts.append(time.perf_counter() - t0)
+            rtts.append(t1 - t0)
     cpu = time.process_time() - cpu_from  # this process (in one process: both ends)
     if proc is not None:
         cpu += process_cpu_s(proc.pid) - pong_from

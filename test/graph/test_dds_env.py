@@ -16,11 +16,17 @@ def _canonical(element: ET.Element) -> str:
     return ET.canonicalize(ET.tostring(element, encoding="unicode"), strip_text=True)
 
 
+def _duration_ns(element: ET.Element | None) -> int:
+    assert element is not None
+    seconds, nanoseconds = (element.findtext(f"p:{part}", namespaces=NS) or "0" for part in ("sec", "nanosec"))
+    return int(seconds) * 10**9 + int(nanoseconds)
+
+
 def _nack_suppression_ns(times: ET.Element) -> int:
     element = times.find("p:nackSupressionDuration", NS)
     assert element is not None
     times.remove(element)
-    return int(element.findtext("p:sec", namespaces=NS) or 0) * 10**9 + int(element.findtext("p:nanosec", namespaces=NS) or 0)
+    return _duration_ns(element)
 
 
 def test_the_udp_profile_has_the_writer_and_reader_profiles_of_the_shared_memory_one() -> None:
@@ -29,11 +35,7 @@ def test_the_udp_profile_has_the_writer_and_reader_profiles_of_the_shared_memory
     udp, local = ET.parse(UDP_PROFILES_FILE).getroot(), ET.parse(PROFILES_FILE).getroot()
     (local_times,) = local.iter(f"{{{NS['p']}}}times")
     (udp_times,) = udp.iter(f"{{{NS['p']}}}times")
-    heartbeat = udp_times.find("p:heartbeatPeriod", NS)
-    assert heartbeat is not None
-    heartbeat_ns = int(heartbeat.findtext("p:sec", namespaces=NS) or 0) * 10**9 + int(
-        heartbeat.findtext("p:nanosec", namespaces=NS) or 0
-    )
+    heartbeat_ns = _duration_ns(udp_times.find("p:heartbeatPeriod", NS))
     udp_ns, local_ns = _nack_suppression_ns(udp_times), _nack_suppression_ns(local_times)
     assert 0 < udp_ns <= heartbeat_ns // 10 and udp_ns < local_ns
     for kind in ("data_writer", "data_reader"):
