@@ -38,7 +38,6 @@ class SimTimeSetter:
     """
 
     def __init__(self, clock: Any) -> None:
-        self.clock = clock
         self._handle = clock.handle
         self._point = _rclpy.rcl_time_point_t
         self._ros_time = ClockType.ROS_TIME
