@@ -25,7 +25,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from halfcar_ros.graph.netns import Link
-from halfcar_ros.nodes.middleware import PROFILES_ENV
+from halfcar_ros.nodes.middleware import profile_env
 
 #: The UDPv4-only profile (its writer and reader profiles are those of fastdds_profiles.xml).
 UDP_PROFILES_FILE = Path(__file__).resolve().parents[1] / "nodes" / "fastdds_profiles_udp.xml"
@@ -50,7 +50,7 @@ def two_host_env(
     if not 0 <= domain_id <= 232:
         raise ValueError(f"ROS_DOMAIN_ID {domain_id}: allowed: an integer 0..232")
     env = {key: value for key, value in base.items() if key not in _CLEARED}
-    env.update({name: str(UDP_PROFILES_FILE) for name in PROFILES_ENV})
+    env.update(profile_env(UDP_PROFILES_FILE))
     env["RMW_IMPLEMENTATION"] = "rmw_fastrtps_cpp"
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = DISCOVERY_RANGE

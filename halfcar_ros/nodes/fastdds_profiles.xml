@@ -2,7 +2,18 @@
 <!--
   halfcar_ros's Fast DDS profile (loaded by every halfcar_ros process through
   FASTRTPS_DEFAULT_PROFILES_FILE, unless that variable is already set; see
-  halfcar_ros/nodes/middleware.py).  Three changes to Fast DDS's defaults:
+  halfcar_ros/nodes/middleware.py, which also sets RMW_FASTRTPS_USE_QOS_FROM_XML=1).  Four
+  changes to the defaults:
+
+  * historyMemoryPolicy DYNAMIC_REUSABLE for every writer and reader (rmw_fastrtps's is
+    PREALLOCATED_WITH_REALLOC).  That policy grows a full history's pool by a tenth of its size at
+    once, inside the publish (or, in one process, the delivery) that finds it full: a realtime
+    history 30000 deep grew 60 times in a 30 s run, and from 11 s on (11.1, 12.3, 13.5, 14.9 s, ...) each growth
+    (1000 to 2700 samples) made the plant's tick 1 to 2.3 ms late.  DYNAMIC_REUSABLE allocates one
+    sample at a time and reuses it, for the same memory.  rmw_fastrtps takes this policy from
+    the file only with RMW_FASTRTPS_USE_QOS_FROM_XML=1, and then also the publish mode, data
+    sharing and the discovery histories, so the file sets those as rmw_fastrtps does
+    (synchronous publishing, no data sharing, reallocating discovery histories).
 
   * heartbeatPeriod 50 ms (default 3 s).  A reliable reader acknowledges a sample only when the
     writer sends a heartbeat.  Each node waits at its end until its last messages are
@@ -26,7 +37,24 @@
     10000 should.  Memory is still allocated as samples arrive (PREALLOCATED_WITH_REALLOC).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="halfcar_ros_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <readerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</readerHistoryMemoryPolicy>
+        <writerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</writerHistoryMemoryPolicy>
+      </builtin>
+    </rtps>
+  </participant>
   <data_writer profile_name="halfcar_ros_writer" is_default_profile="true">
+    <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+    <qos>
+      <publishMode>
+        <kind>SYNCHRONOUS</kind>
+      </publishMode>
+      <data_sharing>
+        <kind>OFF</kind>
+      </data_sharing>
+    </qos>
     <topic>
       <resourceLimitsQos>
         <max_samples>100000</max_samples>
@@ -44,6 +72,12 @@
     </times>
   </data_writer>
   <data_reader profile_name="halfcar_ros_reader" is_default_profile="true">
+    <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+    <qos>
+      <data_sharing>
+        <kind>OFF</kind>
+      </data_sharing>
+    </qos>
     <topic>
       <resourceLimitsQos>
         <max_samples>100000</max_samples>

@@ -21,7 +21,8 @@
     for the next heartbeat (50 ms), which a UDP link's loss makes real, so the window stays a tenth
     of the heartbeat.  doc/performance.md (Two hosts) has the measurements.
   The writer and reader profiles are otherwise those of fastdds_profiles.xml (the same history
-  limits and heartbeat; test/graph/test_dds_env.py checks that they stay equal).
+  memory policy and limits, and heartbeat), and so are the discovery histories;
+  test/graph/test_dds_env.py checks that they stay equal.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -33,6 +34,10 @@
   </transport_descriptors>
   <participant profile_name="halfcar_ros_udp_participant" is_default_profile="true">
     <rtps>
+      <builtin>
+        <readerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</readerHistoryMemoryPolicy>
+        <writerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</writerHistoryMemoryPolicy>
+      </builtin>
       <userTransports>
         <transport_id>halfcar_ros_udpv4</transport_id>
       </userTransports>
@@ -40,6 +45,15 @@
     </rtps>
   </participant>
   <data_writer profile_name="halfcar_ros_writer" is_default_profile="true">
+    <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+    <qos>
+      <publishMode>
+        <kind>SYNCHRONOUS</kind>
+      </publishMode>
+      <data_sharing>
+        <kind>OFF</kind>
+      </data_sharing>
+    </qos>
     <topic>
       <resourceLimitsQos>
         <max_samples>100000</max_samples>
@@ -57,6 +71,12 @@
     </times>
   </data_writer>
   <data_reader profile_name="halfcar_ros_reader" is_default_profile="true">
+    <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+    <qos>
+      <data_sharing>
+        <kind>OFF</kind>
+      </data_sharing>
+    </qos>
     <topic>
       <resourceLimitsQos>
         <max_samples>100000</max_samples>

@@ -6,6 +6,8 @@ Fast DDS reads its XML profiles once per process, when its participant factory i
 one of ROS 2 Jazzy; ``FASTDDS_DEFAULT_PROFILES_FILE`` in 3.x).  :func:`use_halfcar_dds_profile`
 points that variable at :data:`PROFILES_FILE` (a 50 ms writer heartbeat; the file says why) unless
 the user has set either variable, in which case the user's file wins and nothing is changed.
+With our file it also sets ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``: without it rmw_fastrtps overrides
+the file's history memory policy, publish mode and data sharing with its own (:func:`profile_env`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,19 @@ from pathlib import Path
 PROFILES_FILE = Path(__file__).with_name("fastdds_profiles.xml")
 #: The variables Fast DDS 2.x and 3.x read the default profiles file from.
 PROFILES_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+#: rmw_fastrtps's switch to take the history memory policy, publish mode and data sharing from the
+#: profiles file (otherwise it sets PREALLOCATED_WITH_REALLOC, its publication mode and no data sharing).
+QOS_FROM_XML_ENV = "RMW_FASTRTPS_USE_QOS_FROM_XML"
+
+
+def profile_env(path: Path | str) -> dict[str, str]:
+    """The variables that make a process use halfcar_ros's profiles file ``path`` (every policy it sets).
+
+    The file's DYNAMIC_REUSABLE history memory takes effect only with :data:`QOS_FROM_XML_ENV`; the
+    file also sets what rmw_fastrtps would (synchronous publishing, no data sharing, reallocating
+    discovery histories), so nothing else changes.
+    """
+    return {**{name: str(path) for name in PROFILES_ENV}, QOS_FROM_XML_ENV: "1"}
 
 
 def use_halfcar_dds_profile(env: MutableMapping[str, str] | None = None) -> str:
@@ -35,7 +50,7 @@ def use_halfcar_dds_profile(env: MutableMapping[str, str] | None = None) -> str:
     for name in PROFILES_ENV:
         if target.get(name):
             return target[name]
-    target[PROFILES_ENV[0]] = str(PROFILES_FILE)
+    target.update(profile_env(PROFILES_FILE))
     return str(PROFILES_FILE)
 
 

@@ -7,7 +7,13 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from halfcar_ros.graph.dds_env import DISCOVERY_CHOICES, UDP_PROFILES_FILE, two_host_env
-from halfcar_ros.nodes.middleware import PROFILES_ENV, PROFILES_FILE, profile_limit_warning, use_halfcar_dds_profile
+from halfcar_ros.nodes.middleware import (
+    PROFILES_ENV,
+    PROFILES_FILE,
+    QOS_FROM_XML_ENV,
+    profile_limit_warning,
+    use_halfcar_dds_profile,
+)
 
 NS = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
@@ -54,6 +60,9 @@ def test_the_udp_profile_turns_the_builtin_transports_off_and_keeps_one_udpv4_tr
     assert [d.findtext("p:transport_id", namespaces=NS) for d in descriptors] == used and len(used) == 1
     assert descriptors[0].findtext("p:type", namespaces=NS) == "UDPv4"
     assert descriptors[0].findtext("p:maxMessageSize", namespaces=NS) == "1472"  # one Ethernet frame
+    (local,) = ET.parse(PROFILES_FILE).getroot().findall("p:participant/p:rtps/p:builtin", NS)
+    (builtin,) = participants[0].findall("p:rtps/p:builtin", NS)
+    assert _canonical(builtin) == _canonical(local)  # the same discovery histories
 
 
 @pytest.mark.parametrize("discovery", DISCOVERY_CHOICES)
@@ -63,6 +72,7 @@ def test_the_environment_names_the_udp_profile_the_domain_and_the_discovery(disc
     env = two_host_env(base, 42, "10.231.15.2", discovery)
     assert env["PATH"] == "/usr/bin" and "ROS_LOCALHOST_ONLY" not in env
     assert {name: env[name] for name in PROFILES_ENV} == {name: str(UDP_PROFILES_FILE) for name in PROFILES_ENV}
+    assert env[QOS_FROM_XML_ENV] == "1"  # the profile's history memory policy applies
     assert use_halfcar_dds_profile(env) == str(UDP_PROFILES_FILE)  # a node keeps it
     assert env["ROS_DOMAIN_ID"] == "42" and env["RMW_IMPLEMENTATION"] == "rmw_fastrtps_cpp"
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"  # LOCALHOST would bring shared memory back

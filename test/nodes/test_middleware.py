@@ -20,7 +20,9 @@ import pytest
 from halfcar_ros.nodes.middleware import (
     PROFILES_ENV,
     PROFILES_FILE,
+    QOS_FROM_XML_ENV,
     ShmCleanup,
+    profile_env,
     profile_limit_warning,
     remove_zombie_segments,
     use_halfcar_dds_profile,
@@ -32,7 +34,7 @@ NS = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 def test_the_profile_is_used_when_none_is_configured() -> None:
     env: dict[str, str] = {"ROS_DOMAIN_ID": "7"}
     assert use_halfcar_dds_profile(env) == str(PROFILES_FILE)
-    assert env == {"ROS_DOMAIN_ID": "7", "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILES_FILE)}
+    assert env == {"ROS_DOMAIN_ID": "7", **{name: str(PROFILES_FILE) for name in PROFILES_ENV}, QOS_FROM_XML_ENV: "1"}
 
 
 @pytest.mark.parametrize("variable", PROFILES_ENV)
@@ -46,13 +48,34 @@ def test_the_profile_sets_a_50_ms_heartbeat_and_lifts_the_5000_sample_limit() ->
     root = ET.parse(PROFILES_FILE).getroot()
     writers = root.findall("p:data_writer", NS)
     readers = root.findall("p:data_reader", NS)
-    assert len(writers) == len(readers) == 1 and len(list(root)) == 2  # every other default stays
+    assert len(writers) == len(readers) == 1 and len(list(root)) == 3  # and the participant: every other default stays
     assert writers[0].get("is_default_profile") == readers[0].get("is_default_profile") == "true"
     period = writers[0].find("p:times/p:heartbeatPeriod", NS)
     assert period is not None
     assert (period.findtext("p:sec", namespaces=NS), period.findtext("p:nanosec", namespaces=NS)) == ("0", "50000000")
     for entity in (*writers, *readers):
         assert entity.findtext("p:topic/p:resourceLimitsQos/p:max_samples", namespaces=NS) == "100000"
+
+
+def test_histories_grow_one_sample_at_a_time_and_the_rest_is_what_rmw_fastrtps_would_set() -> None:
+    """DYNAMIC_REUSABLE: rmw_fastrtps's PREALLOCATED_WITH_REALLOC grows a history's pool by a tenth of
+    its size at once, inside the publish (or the intra-process take) that finds it full: 1-2 ms late
+    ticks from 11 s into a realtime run on (11.1, 12.3, 13.5, 14.9 s, ...).  With RMW_FASTRTPS_USE_QOS_FROM_XML the file
+    also has to set what rmw would: synchronous publishing, no data sharing, reallocating discovery
+    histories (discovery messages above 5000 bytes).  The UDP profile's are the same
+    (test/graph/test_dds_env.py)."""
+    root = ET.parse(PROFILES_FILE).getroot()
+    (writer,) = root.findall("p:data_writer", NS)
+    (reader,) = root.findall("p:data_reader", NS)
+    for entity in (writer, reader):
+        assert entity.findtext("p:historyMemoryPolicy", namespaces=NS) == "DYNAMIC_REUSABLE"
+        assert entity.findtext("p:qos/p:data_sharing/p:kind", namespaces=NS) == "OFF"
+    assert writer.findtext("p:qos/p:publishMode/p:kind", namespaces=NS) == "SYNCHRONOUS"
+    (participant,) = root.findall("p:participant", NS)
+    assert participant.get("is_default_profile") == "true"
+    for history in ("readerHistoryMemoryPolicy", "writerHistoryMemoryPolicy"):
+        assert participant.findtext(f"p:rtps/p:builtin/p:{history}", namespaces=NS) == "PREALLOCATED_WITH_REALLOC"
+    assert profile_env("/p.xml") == {**{name: "/p.xml" for name in PROFILES_ENV}, QOS_FROM_XML_ENV: "1"}
 
 
 def test_a_reader_that_falls_behind_keeps_the_newest_depth_samples() -> None:
