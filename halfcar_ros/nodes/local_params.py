@@ -23,6 +23,38 @@ AUTO_FIFO_BY_NODE: dict[str, int] = {
 }
 
 
+#: realtime: which of two CPUs a node's process is pinned to where it may use at least two
+#: (``cpu_affinity`` auto, which is not the default): 0, the last CPU it may use, for the plant's loop
+#: and the road (whose rows the plant takes); 1, the one before it, for the controller and the
+#: observers.  Pinned, a process keeps its caches and its wake-ups stay on one CPU: 5-28 % less CPU
+#: for the same run; but a pinned node cannot move away from a busier thread of higher priority on
+#: its CPU (doc/timing-modes.md, scheduling).  A process of several nodes goes where its first node
+#: in this order goes.
+AUTO_CPU_BY_NODE: dict[str, int] = {
+    "plant_simulator": 0,
+    "road_profile": 0,
+    "controller": 1,
+    "power_monitor": 1,
+    "recorder": 1,
+}
+#: The values of ``cpu_affinity``.
+AFFINITY_CHOICES = ("auto", "none")
+
+
+def affinity_spec(node: str) -> ParamSpec:
+    """The ``cpu_affinity`` parameter of ``node`` (auto: :data:`AUTO_CPU_BY_NODE`)."""
+    place = "the last CPU the process may use" if AUTO_CPU_BY_NODE.get(node) == 0 else "the CPU before the last"
+    return ParamSpec(
+        "cpu_affinity",
+        "none",
+        "",
+        "none: the CPUs the process was started with (e.g. by taskset); auto: in realtime mode, where the "
+        f"process may use two CPUs or more, pin it to {place} (the plant and the road on one, the controller "
+        "and the observers on the other)",
+        choices=AFFINITY_CHOICES,
+    )
+
+
 def fifo_spec(node: str) -> ParamSpec:
     """The ``sched_fifo_priority`` parameter of ``node`` (auto: :data:`AUTO_FIFO_BY_NODE`)."""
     return ParamSpec(
@@ -37,7 +69,12 @@ def fifo_spec(node: str) -> ParamSpec:
     )
 
 
-CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (fifo_spec("controller"),)
+def rig_specs(node: str) -> tuple[ParamSpec, ...]:
+    """The scheduling parameters of a graph node: ``sched_fifo_priority`` and ``cpu_affinity``."""
+    return (fifo_spec(node), affinity_spec(node))
+
+
+CONTROLLER_PARAMS: tuple[ParamSpec, ...] = rig_specs("controller")
 
 #: The nodes whose SCHEMA parameters of :data:`~halfcar_ros.core.params.LIVE_PARAMETERS` are settable
 #: during a realtime run (``ros2 param set``); on every other node every parameter is read-only.
@@ -48,7 +85,7 @@ LIVE_BY_NODE: dict[str, tuple[str, ...]] = {"controller": LIVE_PARAMETERS}
 GRAPH_STATE_SUBSCRIBERS = 2
 
 PLANT_PARAMS: tuple[ParamSpec, ...] = (
-    fifo_spec("plant_simulator"),
+    *rig_specs("plant_simulator"),
     ParamSpec(
         "wait_for_subscribers",
         -1,
@@ -69,7 +106,7 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 RECORDER_PARAMS: tuple[ParamSpec, ...] = (
-    fifo_spec("recorder"),
+    *rig_specs("recorder"),
     ParamSpec("output", "", "", "bag directory to create (must not exist); empty: rosbag2_<date>-<time> here"),
     ParamSpec("topics", "", "", "comma-separated topics to record; empty: every /halfcar/* topic and /clock"),
     ParamSpec("flush_interval", 1.0, "s", "write the open chunk to disk at least this often", low=0.0,
@@ -117,8 +154,8 @@ PLAYER_PARAMS: tuple[ParamSpec, ...] = (
 NODE_LOCAL: dict[str, tuple[ParamSpec, ...]] = {
     "controller": CONTROLLER_PARAMS,
     "plant_simulator": PLANT_PARAMS,
-    "road_profile": (fifo_spec("road_profile"),),
-    "power_monitor": (fifo_spec("power_monitor"),),
+    "road_profile": rig_specs("road_profile"),
+    "power_monitor": rig_specs("power_monitor"),
     "recorder": RECORDER_PARAMS,
     "bag_player": PLAYER_PARAMS,
 }

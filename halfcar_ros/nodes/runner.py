@@ -25,7 +25,7 @@ from rclpy.executors import Executor
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from halfcar_ros.core.params import ParamError
+from halfcar_ros.core.params import ParamError, Params
 from halfcar_ros.nodes.base import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, HalfcarNode
 from halfcar_ros.nodes.composed import Composed
 from halfcar_ros.nodes.local_params import local_specs
@@ -33,7 +33,7 @@ from halfcar_ros.nodes.middleware import profile_limit_warning, use_halfcar_dds_
 from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, REALTIME_DEPTH
 from halfcar_ros.nodes.reports import write_summary
 from halfcar_ros.nodes.ros_args import RosArgs, help_requested, parse_ros_args, prevalidate
-from halfcar_ros.nodes.scheduling import drop_realtime_priority, fifo_priority, take_fifo
+from halfcar_ros.nodes.scheduling import auto_cpus, drop_realtime_priority, fifo_priority, take_cpus, take_fifo
 from halfcar_ros.nodes.teardown import shutdown_quietly
 
 
@@ -136,6 +136,15 @@ def requested_priority(node_name: str, local: dict[str, object], mode: str) -> i
     return fifo_priority(node_name, int(value) if isinstance(value, (int, float)) else 0, mode)
 
 
+def requested_cpus(views: Mapping[str, tuple[Params, dict[str, object]]]) -> set[int] | None:
+    """The CPUs the process of ``views``' nodes is pinned to: with ``cpu_affinity`` auto for all of them,
+    :func:`~halfcar_ros.nodes.scheduling.auto_cpus`; else (one says none, the default) no pinning."""
+    if any(local.get("cpu_affinity", "none") != "auto" for _params, local in views.values()):
+        return None
+    mode = next(iter(views.values()))[0].sim.mode
+    return auto_cpus(views, mode, os.sched_getaffinity(0))
+
+
 def run_loop(nodes: Sequence[HalfcarNode], executor: Executor, context: Context, stop: StopFlag) -> None:
     """The nodes' run (:class:`~halfcar_ros.nodes.composed.Composed`) until they are done; a signal finishes them."""
     Composed(context, executor, nodes).run(lambda: stop.set)
@@ -189,6 +198,8 @@ def run_nodes(
         return EXIT_BAD_INPUT
     priority = max(requested_priority(name, local, params.sim.mode) for name, (params, local) in views.items())
     sched_note = take_fifo(priority)  # before rclpy.init: the DDS threads created there inherit it
+    cpu_note = take_cpus(requested_cpus(views))  # the same
+    sched_note = "; ".join(note for note in (sched_note, cpu_note) if note)
     try:
         context, stop = init_rclpy(args)
     except Exception as exc:  # RCLError: rcl's own parse of --ros-args, or of ROS_* variables

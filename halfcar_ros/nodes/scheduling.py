@@ -1,11 +1,13 @@
-"""SCHED_FIFO for a node's process: taken before ``rclpy.init`` (the DDS threads inherit it), dropped at the end."""
+"""SCHED_FIFO and CPU pinning for a node's process: taken before ``rclpy.init`` (the DDS threads inherit
+both); SCHED_FIFO is dropped at the end."""
 
 from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterable, Set
 
-from halfcar_ros.nodes.local_params import AUTO_FIFO_BY_NODE
+from halfcar_ros.nodes.local_params import AUTO_CPU_BY_NODE, AUTO_FIFO_BY_NODE
 
 
 def fifo_priority(node_name: str, requested: int, mode: str) -> int:
@@ -14,6 +16,37 @@ def fifo_priority(node_name: str, requested: int, mode: str) -> int:
     if requested < 0:
         return AUTO_FIFO_BY_NODE.get(node_name, 0) if mode == "realtime" else 0
     return requested
+
+
+def auto_cpus(node_names: Iterable[str], mode: str, allowed: Set[int]) -> set[int] | None:
+    """The CPU the process of ``node_names`` is pinned to with ``cpu_affinity`` auto, None for no pinning.
+
+    Realtime only, and only where the process may use two CPUs or more: the last of ``allowed`` for
+    the plant's side of :data:`~halfcar_ros.nodes.local_params.AUTO_CPU_BY_NODE`, the one before it for
+    the other side.  A process of several nodes goes with the plant's side if any of them is on it.
+    """
+    sides = [AUTO_CPU_BY_NODE[name] for name in node_names if name in AUTO_CPU_BY_NODE]
+    cpus = sorted(allowed)
+    if mode != "realtime" or not sides or len(cpus) < 2:
+        return None
+    return {cpus[-1 - min(sides)]}
+
+
+def take_cpus(cpus: set[int] | None) -> str:
+    """Pin every thread of this process to ``cpus`` (the threads started later inherit it); the start-up
+    line's note of what happened ("" for None).  The threads that exist already are the interpreter's
+    and those of the libraries imported so far (numpy's BLAS pool)."""
+    if cpus is None:
+        return ""
+    listed = ",".join(str(cpu) for cpu in sorted(cpus))
+    try:
+        os.sched_setaffinity(0, cpus)
+        for tid in os.listdir("/proc/self/task"):
+            with contextlib.suppress(ProcessLookupError):  # a thread that has ended meanwhile
+                os.sched_setaffinity(int(tid), cpus)
+    except (OSError, AttributeError) as exc:
+        return f"CPU {listed} not permitted ({exc}); every CPU"
+    return f"CPU {listed}"
 
 
 def fifo_permitted() -> bool:

@@ -16,7 +16,7 @@ from halfcar_ros.core.params import load_params
 from halfcar_ros.core.simulation import simulate
 from halfcar_ros.graph.processes import package_lib_dir
 from halfcar_ros.nodes.context import ros_context
-from halfcar_ros.nodes.local_params import NODE_LOCAL
+from halfcar_ros.nodes.local_params import AUTO_CPU_BY_NODE, NODE_LOCAL
 from halfcar_ros.topics import STATE
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -88,7 +88,7 @@ def test_realtime_5s_at_1khz_completes_and_reports_timing(tmp_path: Path) -> Non
         [
             *_run_graph(),
             "--params", str(CONFIG), "--controller", "composite", "--mode", "realtime", "--duration", "5",
-            "--out", str(out), "--domain-id", "82", "--no-record", "--quiet",
+            "--out", str(out), "--domain-id", "82", "--no-record", "--quiet", "-p", "cpu_affinity:=auto",
         ],
         capture_output=True,
         text=True,
@@ -102,6 +102,12 @@ def test_realtime_5s_at_1khz_completes_and_reports_timing(tmp_path: Path) -> Non
         assert key in plant, key
     # the closed loop ran: commands arrived (how fresh they were is for the benchmark, not a test)
     assert plant["msgs_in"] > 1000 and plant["fallback_steps"] < 5000
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) >= 2:  # each process pinned as local_params.AUTO_CPU_BY_NODE says
+        nodes = json.loads((out / "summary.json").read_text())["nodes"]
+        for name, side in AUTO_CPU_BY_NODE.items():
+            if name in nodes:
+                assert nodes[name]["scheduling"].endswith(f"CPU {cpus[-1 - side]}"), (name, nodes[name])
     print(
         f"\nrealtime 5 s @ 1 kHz: period error p50 {plant['period_error_p50_ms']:.3f} ms, "
         f"p99 {plant['period_error_p99_ms']:.3f} ms, max {plant['period_error_max_ms']:.3f} ms; "
