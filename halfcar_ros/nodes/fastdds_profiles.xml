@@ -8,8 +8,8 @@
   * historyMemoryPolicy DYNAMIC_REUSABLE for every writer and reader (rmw_fastrtps's is
     PREALLOCATED_WITH_REALLOC).  That policy grows a full history's pool by a tenth of its size at
     once, inside the publish (or, in one process, the delivery) that finds it full: a realtime
-    history 30000 deep grew 60 times in a 30 s run, and from 11 s on (11.1, 12.3, 13.5, 14.9 s, ...) each growth
-    (1000 to 2700 samples) made the plant's tick 1 to 2.3 ms late.  DYNAMIC_REUSABLE allocates one
+    history 30000 deep grew 60 times in a 30 s run, and from 11 s on (11.1, 12.3, 13.5, 14.9 s
+    and so on) each growth (1000 to 2700 samples) made the plant's tick 1 to 2.3 ms late.  DYNAMIC_REUSABLE allocates one
     sample at a time and reuses it, for the same memory.  rmw_fastrtps takes this policy from
     the file only with RMW_FASTRTPS_USE_QOS_FROM_XML=1, and then also the publish mode, data
     sharing and the discovery histories, so the file sets those as rmw_fastrtps does
@@ -34,7 +34,7 @@
     5000 samples behind rejected the newest ones instead of keeping the last `depth`: measured,
     6000 samples sent to a reader that did not take them, it kept samples 0..4999 (in one process
     and across processes); with this profile, 12000 sent, it keeps 2000..11999, as KEEP_LAST
-    10000 should.  Memory is still allocated as samples arrive (PREALLOCATED_WITH_REALLOC).
+    10000 should.  Memory is still allocated as samples arrive.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="halfcar_ros_participant" is_default_profile="true">
