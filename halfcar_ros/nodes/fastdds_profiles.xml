@@ -8,12 +8,13 @@
   * historyMemoryPolicy DYNAMIC_REUSABLE for every writer and reader (rmw_fastrtps's is
     PREALLOCATED_WITH_REALLOC).  That policy grows a full history's pool by a tenth of its size at
     once, inside the publish (or, in one process, the delivery) that finds it full: a realtime
-    history 30000 deep grew 60 times in a 30 s run, and from 11 s on (11.1, 12.3, 13.5, 14.9 s
-    and so on) each growth (1000 to 2700 samples) made the plant's tick 1 to 2.3 ms late.
+    history 30000 deep grew 60 times in a 30 s run, and from 11 s on (11.1, 12.3, 13.5, 14.9 s and
+    so on) each growth (1000 to 2700 samples) made the plant's tick 1 to 2.3 ms late.
     DYNAMIC_REUSABLE allocates one sample at a time and reuses it, for the same memory.
-    rmw_fastrtps takes this policy from the file only with RMW_FASTRTPS_USE_QOS_FROM_XML=1, and then also the publish mode, data
-    sharing and the discovery histories, so the file sets those as rmw_fastrtps does
-    (synchronous publishing, no data sharing, reallocating discovery histories).
+    rmw_fastrtps takes this policy from the file only with RMW_FASTRTPS_USE_QOS_FROM_XML=1, and
+    then also the publish mode, data sharing and the discovery histories, so the file sets those
+    as rmw_fastrtps does (synchronous publishing, no data sharing, reallocating discovery
+    histories).
 
   * heartbeatPeriod 50 ms (default 3 s).  A reliable reader acknowledges a sample only when the
     writer sends a heartbeat.  Each node waits at its end until its last messages are
