@@ -37,7 +37,7 @@ def profile_env(path: Path | str) -> dict[str, str]:
     file also sets what rmw_fastrtps would (synchronous publishing, no data sharing, reallocating
     discovery histories), so nothing else changes.
     """
-    return {**{name: str(path) for name in PROFILES_ENV}, QOS_FROM_XML_ENV: "1"}
+    return {**dict.fromkeys(PROFILES_ENV, str(path)), QOS_FROM_XML_ENV: "1"}
 
 
 def use_halfcar_dds_profile(env: MutableMapping[str, str] | None = None) -> str:

@@ -40,8 +40,7 @@ def take_cpus(cpus: set[int] | None) -> str:
         return ""
     listed = ",".join(str(cpu) for cpu in sorted(cpus))
     try:
-        os.sched_setaffinity(0, cpus)
-        for tid in os.listdir("/proc/self/task"):
+        for tid in os.listdir("/proc/self/task"):  # the calling thread among them
             with contextlib.suppress(ProcessLookupError):  # a thread that has ended meanwhile
                 os.sched_setaffinity(int(tid), cpus)
     except (OSError, AttributeError) as exc:
