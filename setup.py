@@ -19,6 +19,7 @@ EXECUTABLES = {
     "controller": "halfcar_ros.nodes.controller:main",
     "power_monitor": "halfcar_ros.nodes.power_monitor:main",
     "graph_container": "halfcar_ros.nodes.graph_container:main",
+    "rig_container": "halfcar_ros.nodes.graph_container:rig_main",
     "recorder": "halfcar_ros.nodes.recorder:main",
     "bag_player": "halfcar_ros.nodes.bag_player:main",
 }

@@ -41,6 +41,10 @@ def _num(value: Any, fmt: str) -> str:
     return format(value, fmt) if isinstance(value, (int, float)) else "n/a"
 
 
+def _runs(values: Any, fmt: str) -> str:
+    return ", ".join(_num(v, fmt) for v in values)
+
+
 def _goal(met: Any) -> str:
     return "**met**" if met is True else ("not met" if met is False else "")
 
@@ -112,21 +116,30 @@ def stall_probed_row(graph: Mapping[str, Any]) -> list[str]:
 
 
 def two_host_rows(section: Mapping[str, Any]) -> list[str]:
-    """The two-host lockstep ratio and the realtime command age over the veth link."""
-    lock, rt = section.get("lockstep") or {}, section.get("realtime") or {}
-    ratios = ", ".join(_num(r, ".2f") for r in lock.get("ratio_by_run") or [])
-    pings = ", ".join(_num(p, ".0f") for p in lock.get("ping_pong_us_by_run") or [])
-    runs = len(lock.get("ratio_by_run") or [])
-    return [
-        f"| two hosts, lockstep step ({runs} runs of {_num(lock.get('duration_s'), 'g')} s) "
-        f"| {_num(lock.get('step_over_two_host_ping_pong'), '.2f')}x the two-host ping-pong (runs: {ratios}) | "
-        f"two-host ping-pong before each run: {pings} us | <= 1.5x: {_goal(lock.get('goal_met'))} |",
+    """The two-host lockstep ratio of each form of the rig and the realtime command age over the veth link."""
+    rt = section.get("realtime") or {}
+    rows = []
+    for key, form in (("lockstep", "separate processes"), ("lockstep_composed", "the rig composed")):
+        lock = section.get(key)
+        if not lock:
+            continue
+        runs = len(lock.get("ratio_by_run") or [])
+        rows.append(
+            f"| two hosts, lockstep step, {form} ({runs} runs of {_num(lock.get('duration_s'), 'g')} s) "
+            f"| {_num(lock.get('step_over_two_host_ping_pong'), '.2f')}x the two-host ping-pong (runs: "
+            f"{_runs(lock.get('ratio_by_run') or [], '.2f')}; steps "
+            f"{_runs(lock.get('step_time_us_by_run') or [], '.0f')} us) | two-host ping-pong before each run: "
+            f"{_runs(lock.get('ping_pong_us_by_run') or [], '.0f')} us "
+            f"| <= 1.5x: {_goal(lock.get('goal_met'))} |"
+        )
+    rows.append(
         f"| two hosts, realtime 1 kHz ({_num(rt.get('duration_s'), 'g')} s, `sim.command_timeout` "
         f"{_num(rt.get('command_timeout_ms'), 'g')} ms) | command age p50 / p99 / max "
         f"{_num(rt.get('command_age_p50_ms'), '.0f')} / {_num(rt.get('command_age_p99_ms'), '.0f')} / "
         f"{_num(rt.get('command_age_max_ms'), '.0f')} ms; passive steps {rt.get('fallback_steps')} of "
-        f"{_num(rt.get('ticks'), '.0f')} | | |",
-    ]
+        f"{_num(rt.get('ticks'), '.0f')} | | |"
+    )
+    return rows
 
 
 def _at_least(value: Any, bound: float) -> bool | None:
@@ -182,9 +195,13 @@ def section_rows(results: Mapping[str, Any]) -> list[str]:
         )
         rows.append(
             f"| sweep on 2 local Dask workers | {_num(100 * (dask.get('parallel_efficiency') or 0), '.0f')} % parallel "
-            f"efficiency (the tasks ran {_num(dask.get('two_at_once_slowdown'), '.2f')}x as long two at a time; "
-            f"Dask's own share of the wall time {_num(100 * (dask.get('dask_share_of_wall') or 0), '.0f')} %) "
-            f"| in-process batch {_num(dask.get('in_process_s'), '.1f')} s "
+            f"efficiency (median of {len(dask.get('efficiency_by_round') or [])} alternating rounds: "
+            f"{_runs([100 * r for r in dask.get('efficiency_by_round') or []], '.0f')} %; the tasks ran "
+            f"{_num(dask.get('two_at_once_slowdown'), '.2f')}x as long in the workers, with "
+            f"{_num(dask.get('page_faults_per_task_in_workers'), '.0f')} page faults per task against "
+            f"{_num(dask.get('page_faults_per_task_in_process'), '.0f')}; Dask's own share of the wall time "
+            f"{_num(100 * (dask.get('dask_share_of_wall') or 0), '.0f')} %) "
+            f"| in-process batch by round: {_runs(dask.get('in_process_s_by_round') or [], '.1f')} s "
             f"| >= 80 %: {_goal(dask.get('goal_met'))} |"
         )
         rows.append(

@@ -10,10 +10,11 @@ every round trip crosses the veth twice.
 (as root, after ``source install/setup.bash``).  The pinger is a process of its own (this
 process is in the host's namespace); ``ping`` is its entry point.
 
-``make bench``'s ``two_hosts`` section (:func:`run_benchmark`): :data:`LOCKSTEP_RUNS` pairs of a
+``make bench``'s ``two_hosts`` section (:func:`run_benchmark`): :data:`LOCKSTEP_RUNS` times a
 ping-pong over a new link and, right after it, ``run_graph --two-hosts`` lockstep over another
-link made the same way (goal: the median of the pairs' step / round trip <= 1.5), and one
-``run_graph --two-hosts`` realtime run with the defaults (command age p50 / p99, passive steps).
+link made the same way, once per form of the rig (:data:`FORMS`; goal: the median of the step /
+round trip <= 1.5), and one ``run_graph --two-hosts`` realtime run with the defaults (command
+age p50 / p99, passive steps).
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ DOMAIN_ID = 15
 PINGS = 2000
 #: ping-pong / lockstep pairs of the bench section (the median ratio is the goal's figure).
 LOCKSTEP_RUNS = 5
+#: the rig's forms, each run right after the same ping-pong: a process per node, or its three as one
+FORMS: dict[str, tuple[str, ...]] = {"separate": (), "composed": ("--composed",)}
 REALTIME_KEYS = ("command_age_p50_ms", "command_age_p99_ms", "command_age_max_ms", "fallback_steps",
                  "deadline_miss_fraction", "period_error_p99_ms", "ticks")  # fmt: skip
 _PACKAGE_PARENT = Path(__file__).resolve().parents[2]
@@ -97,30 +100,36 @@ def two_host_run(mode: str, duration: float, *extra: str) -> dict[str, Any]:
     return summary
 
 
+def _lockstep_figure(pairs: list[dict[str, float]], duration_s: float) -> dict[str, Any]:
+    ratios = [p["ratio"] for p in pairs]
+    ratio = float(statistics.median(ratios))
+    return {
+        "duration_s": duration_s,
+        "step_time_us_by_run": [p["step_time_us"] for p in pairs],
+        "ping_pong_us_by_run": [p["ping_pong_us"] for p in pairs],
+        "ratio_by_run": ratios,
+        "step_over_two_host_ping_pong": ratio,
+        "goal_ratio_max": 1.5,
+        "goal_met": ratio <= 1.5,
+    }
+
+
 def run_benchmark(quick: bool = False) -> dict[str, Any]:
     """The ``two_hosts`` section of ``make bench`` (see the module docstring)."""
     pings, lock_s, rt_s = (300, 1.0, 3.0) if quick else (PINGS, 5.0, 10.0)
-    pairs = []
+    pairs: dict[str, list[dict[str, float]]] = {form: [] for form in FORMS}
     for _ in range(1 if quick else LOCKSTEP_RUNS):
         rtt = two_host_ping_pong(pings)["median_us"]
-        plant = two_host_run("lockstep", lock_s)["nodes"]["plant_simulator"]
-        step = float(plant["step_time_us"])
-        pairs.append({"ping_pong_us": rtt, "step_time_us": step, "ratio": step / rtt})
-    ratios = [p["ratio"] for p in pairs]
+        for form, extra in FORMS.items():
+            plant = two_host_run("lockstep", lock_s, *extra)["nodes"]["plant_simulator"]
+            step = float(plant["step_time_us"])
+            pairs[form].append({"ping_pong_us": rtt, "step_time_us": step, "ratio": step / rtt})
     realtime = two_host_run("realtime", rt_s)
     plant = realtime["nodes"]["plant_simulator"]
     verdict = realtime["two_hosts"].get("link_verdict") or {}
-    ratio = float(statistics.median(ratios))
     return {
-        "lockstep": {
-            "duration_s": lock_s,
-            "step_time_us_by_run": [p["step_time_us"] for p in pairs],
-            "ping_pong_us_by_run": [p["ping_pong_us"] for p in pairs],
-            "ratio_by_run": ratios,
-            "step_over_two_host_ping_pong": ratio,
-            "goal_ratio_max": 1.5,
-            "goal_met": ratio <= 1.5,
-        },
+        "lockstep": _lockstep_figure(pairs["separate"], lock_s),
+        "lockstep_composed": _lockstep_figure(pairs["composed"], lock_s),
         "realtime": {
             "duration_s": rt_s,
             "command_timeout_ms": verdict.get("command_timeout_ms"),

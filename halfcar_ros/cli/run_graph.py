@@ -102,7 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--composed",
         action="store_true",
         help="road_profile, plant_simulator, controller and power_monitor as one process on one loop "
-        "(graph_container; the recorder stays its own process)",
+        "(graph_container; the recorder stays its own process); with --two-hosts or an external controller the "
+        "rig's three (rig_container), the controller apart",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser

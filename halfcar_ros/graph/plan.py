@@ -28,9 +28,12 @@ from halfcar_ros.nodes.ros_args import RosArgs, format_override, parse_value, pr
 #: The graph's nodes in start order (the recorder, when on, is started before them).
 NODES: tuple[str, ...] = ("power_monitor", "controller", "road_profile", "plant_simulator")
 RECORDER = "recorder"
-#: ``--composed``: the one process that runs the four nodes (``nodes/graph_container.py``).
+#: ``--composed``: the one process that runs the four nodes (``nodes/graph_container.py``) ...
 CONTAINER = "graph_container"
+#: ... or, where the controller is a process of its own (``--two-hosts``, ``--controller external``), the rig's three
+RIG_CONTAINER = "rig_container"
 CONTROLLER = "controller"
+RIG_NODES: tuple[str, ...] = tuple(n for n in NODES if n != CONTROLLER)
 #: Largest ROS_DOMAIN_ID: Fast DDS's port formula (7400 + 250 * id + offsets) must stay below 65536.
 MAX_DOMAIN_ID = 232
 
@@ -53,7 +56,7 @@ class RunPlan:
     timeout_s: float
     stall_probe: bool = False
     quiet: bool = False
-    #: the four nodes as one process (:data:`CONTAINER`)
+    #: the graph's nodes of one host as one process (:data:`CONTAINER` or :data:`RIG_CONTAINER`)
     composed: bool = False
     warnings: list[str] = field(default_factory=list)
     #: ``--two-hosts``: the rig and the controller in two network namespaces (graph/two_hosts.py)
@@ -70,9 +73,7 @@ class RunPlan:
 
     def processes(self) -> list[tuple[str, tuple[str, ...]]]:
         """The graph's processes in start order, each with the nodes it runs."""
-        if self.composed:
-            return [(CONTAINER, NODES)]
-        return [(name, (name,)) for name in self.nodes]
+        return processes(self.composed, self.external is not None, self.two_hosts)
 
     def node_args(self, node: str) -> list[str]:
         """``-p node:name:=value`` for every override of ``node``: rcl lets a node's own section of the
@@ -92,6 +93,17 @@ class RunPlan:
             if node == RECORDER:
                 args += ["-p", f"{RECORDER}:output:={self.out}"]
         return [str(self.executables[process]), "--ros-args", "--params-file", str(self.params_file), *args]
+
+
+def processes(composed: bool, external: bool, two_hosts: bool) -> list[tuple[str, tuple[str, ...]]]:
+    """The graph's processes in start order, each with the nodes it runs: one per node; composed, one
+    container (the controller its own process where it is on another host, none where it is external)."""
+    nodes = RIG_NODES if external else NODES
+    if not composed:
+        return [(name, (name,)) for name in nodes]
+    if not external and not two_hosts:
+        return [(CONTAINER, NODES)]
+    return [*([] if external else [(CONTROLLER, (CONTROLLER,))]), (RIG_CONTAINER, RIG_NODES)]
 
 
 def default_domain_id() -> int:
@@ -183,10 +195,6 @@ def check_two_hosts(args: argparse.Namespace) -> LinkFaultPlan:
         if given:
             raise UsageError(f"{given[0]}: allowed with --two-hosts only (it acts on the link between the hosts)")
         return link_faults
-    if args.composed:
-        raise UsageError(
-            "--two-hosts with --composed: allowed: one of them (--composed puts the controller in the rig's process)"
-        )
     reason = unavailable_reason()
     if reason is not None:
         raise UsageError(f"--two-hosts: {reason}")
@@ -213,12 +221,15 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     record = args.record if args.record is not None else installed(RECORDER)
     overrides, node_overrides = split_overrides(args)
     external = split_controller(args.controller)[1] if args.controller else None
-    for option, why in (("composed", "the container runs the graph's own controller"),
-                        ("two_hosts", "the second host runs the graph's own controller")):  # fmt: skip
-        if external is not None and getattr(args, option, False):
-            flag = "--" + option.replace("_", "-")
-            raise UsageError(f"{flag} with --controller {args.controller}: {why}; leave out {flag}")
+    if external is not None and args.two_hosts:
+        raise UsageError(
+            f"--two-hosts with --controller {args.controller}: the second host runs the graph's own controller; "
+            "leave out --two-hosts"
+        )
     nodes = tuple(n for n in NODES if n != CONTROLLER or external is None)
+    procs = processes(args.composed, external is not None, args.two_hosts)
+    # a fault acts on a whole process: a node that shares one is not a target
+    alone = tuple(name for name, hosts in procs if hosts == (name,))
     try:
         params = effective_params(params_file, overrides, node_overrides, record, nodes)
         road_warning = road_coverage_warning(make_road(params), params)  # reads and checks a CSV road file
@@ -228,14 +239,13 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
         raise UsageError("--stall-probe: allowed in realtime runs only (a lockstep run has no deadlines)")
     out = Path(args.out)
     check_out(out)
-    allowed_kill = (RECORDER,) if args.composed else (*nodes, RECORDER)
-    faults = [parse_fault("kill", t, allowed_kill) for t in args.kill] + [
-        parse_fault("restart", t, () if args.composed else nodes) for t in args.restart
+    faults = [parse_fault("kill", t, (*alone, RECORDER)) for t in args.kill] + [
+        parse_fault("restart", t, alone) for t in args.restart
     ]
     domain_id = args.domain_id if args.domain_id is not None else default_domain_id()
     if not 0 <= domain_id <= MAX_DOMAIN_ID:
         raise UsageError(f"--domain-id {domain_id}: allowed: an integer 0..{MAX_DOMAIN_ID}")
-    names = (CONTAINER,) if args.composed else nodes
+    names = tuple(name for name, _ in procs)
     names = (*names, RECORDER) if record else names
     own = GRAPH_STATE_SUBSCRIBERS
     return RunPlan(

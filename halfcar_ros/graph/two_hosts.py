@@ -16,8 +16,9 @@ from typing import Any
 
 from halfcar_ros.graph.dds_env import DISCOVERY_RANGE, link_env
 from halfcar_ros.graph.netns import ADDRESSES, SIDES, SUBNET, Link, remove_stale
+from halfcar_ros.graph.plan import RIG_CONTAINER
 
-#: Which namespace each process of the graph runs in.
+#: Which namespace each node of the graph runs in.
 PLACEMENT: dict[str, str] = {
     "plant_simulator": "rig",
     "road_profile": "rig",
@@ -50,7 +51,8 @@ class TwoHosts:
         return cls(Link.create(), discovery, domain_id, stale)
 
     def side(self, name: str) -> str:
-        return PLACEMENT[name]
+        """The namespace of process ``name`` (``--composed``: the rig's nodes are one process)."""
+        return "rig" if name == RIG_CONTAINER else PLACEMENT[name]
 
     def command(self, name: str, argv: list[str]) -> list[str]:
         """``argv`` of process ``name``, run inside its namespace."""

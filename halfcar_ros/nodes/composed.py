@@ -33,21 +33,21 @@ class Composed:
         self._serviced = time.perf_counter()
 
     def step(self, timeout_s: float = 0.05, service_every_s: float = SERVICE_PERIOD_S) -> None:
-        """One wait (until an input of any node has a message, at most ``timeout_s``), then every node's turn."""
+        """One wait (until an input of any node has a message, at most ``timeout_s``), then every node's turn:
+        first the nodes the loop waited on (in lockstep the plant and the controller, whose answer the
+        other end is waiting for), then the timed ones (the road's rows ahead, the observers)."""
         live = [node for node in self.nodes if not node.done]
-        inputs = [sub for node in live for sub in node.wait_inputs()]
-        timeouts = [node.wait_timeout_s() for node in live]
-        self.waiter.wait(inputs, min([timeout_s, *timeouts]))
-        self.wake_all()
+        waits = [node.wait_inputs() for node in live]
+        self.waiter.wait([sub for subs in waits for sub in subs], min([timeout_s, *(n.wait_timeout_s() for n in live)]))
+        for node in [n for n, subs in zip(live, waits, strict=True) if subs] + [
+            n for n, subs in zip(live, waits, strict=True) if not subs
+        ]:
+            if not node.done:
+                node.on_wake()
         now = time.perf_counter()
         if now - self._serviced >= service_every_s:
             self.executor.spin_once(timeout_sec=0.0)
             self._serviced = now
-
-    def wake_all(self) -> None:
-        for node in self.nodes:
-            if not node.done:
-                node.on_wake()
 
     def spin_until(self, condition: Callable[[], bool], timeout_s: float, step_s: float = 0.002) -> bool:
         """Step until ``condition()`` or ``timeout_s`` [s]; ``condition()``'s last value (for tests and tools).

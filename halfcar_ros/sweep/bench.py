@@ -5,7 +5,8 @@
   loop's (``simulate``, composite) measured just before; goal >= 5000x, i.e. the 1000 scenarios
   in <= 1 s.  Also the whole engine (road rows, packing, power) on one core, for the record;
 * Dask: parallel efficiency of a sweep's tasks on a local cluster of 2 workers against the same
-  tasks run one after another in this process (warm workers: each first runs one task); goal >= 80 %;
+  tasks run one after another in this process (warm workers: each first runs one task), the median
+  of alternating rounds; goal >= 80 %;
 * memory: peak RSS (this process and every child: the cluster's workers) of a 10^5-scenario
   streamed sweep (the ``sweep`` command, short runs, one controller); goal < 2 GB.
 """
@@ -13,6 +14,7 @@
 from __future__ import annotations
 
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -107,51 +109,69 @@ def _grid_file(folder: Path, count: int, duration: float, controllers: str, chun
     return path
 
 
-def timed_task(task: Any) -> tuple[Any, float]:
-    """``run_task(task)`` and its wall time inside the worker [s]."""
+def timed_task(task: Any) -> tuple[Any, float, int]:
+    """``run_task(task)``, its wall time inside the worker [s] and its minor page faults there."""
+    import resource
+
     from halfcar_ros.sweep.results import run_task
 
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     started = time.perf_counter()
     frame = run_task(task)
-    return frame, time.perf_counter() - started
+    seconds = time.perf_counter() - started
+    return frame, seconds, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
 
 
-def bench_dask(tasks: int) -> dict[str, Any]:
-    """The same tasks in this process one after the other, then on 2 local Dask workers.
+#: alternating rounds of the Dask figure: each round's in-process run sits next to its cluster run
+DASK_ROUNDS = 3
 
-    Besides the efficiency (the goal's figure) it splits what is lost: the tasks' own time inside
-    the workers against the same tasks run alone (two CPU-bound processes at once on this VM each
-    run slower), and Dask's share (the wall time beyond the busier worker's task time).
+
+def bench_dask(tasks: int, rounds: int = DASK_ROUNDS) -> dict[str, Any]:
+    """``rounds`` times: ``tasks`` tasks in this process one after the other, then on 2 local Dask workers.
+
+    The efficiency is the median of the rounds' ``serial / (2 parallel)``: the VM's speed drifts by
+    up to 2x within minutes, and a round's two halves are seconds apart.  Besides it the figure
+    splits what is lost: the tasks' own time inside the workers against the same tasks in this
+    process, and Dask's share (the wall time beyond the busier worker's task time); and it counts the
+    page faults per task in both places (deterministic where times are not).
     """
     from halfcar_ros.sweep.execute import dask_client
     from halfcar_ros.sweep.grid import load_grid, make_task
-    from halfcar_ros.sweep.results import run_task
 
     with tempfile.TemporaryDirectory() as tmp:
         grid = load_grid(_grid_file(Path(tmp), tasks * 8, 5.0, "passive, conventional, composite", 8))
         work = [make_task(grid, i) for i in range(tasks)]
-        run_task(work[0])
-        started = time.perf_counter()
-        for task in work:
-            run_task(task)
-        serial_s = time.perf_counter() - started
+        timed_task(work[0])
+        serial, parallel, in_workers, faults_here, faults_there = [], [], [], [], []
         with dask_client(2, None) as client:
-            client.run(run_task, work[0])  # every worker warm (numba loaded) before the clock starts
-            started = time.perf_counter()
-            done = client.gather(client.map(timed_task, work, pure=False))
-            parallel_s = time.perf_counter() - started
-    in_workers_s = float(sum(seconds for _, seconds in done))
-    efficiency = serial_s / (2.0 * parallel_s)
+            client.run(timed_task, work[0])  # every worker warm (numba loaded) before the clock starts
+            for _ in range(rounds):
+                started = time.perf_counter()
+                faults_here += [timed_task(task)[2] for task in work]
+                serial.append(time.perf_counter() - started)
+                started = time.perf_counter()
+                done = client.gather(client.map(timed_task, work, pure=False))
+                parallel.append(time.perf_counter() - started)
+                in_workers.append(float(sum(seconds for _, seconds, _ in done)))
+                faults_there += [faults for _, _, faults in done]
+    ratios = [s / (2.0 * p) for s, p in zip(serial, parallel, strict=True)]
+    efficiency = float(statistics.median(ratios))
     return {
         "tasks": tasks,
         "runs": tasks * 24,
-        "in_process_s": serial_s,
-        "dask_2_workers_s": parallel_s,
+        "rounds": rounds,
+        "in_process_s_by_round": serial,
+        "dask_2_workers_s_by_round": parallel,
+        "efficiency_by_round": ratios,
+        "in_process_s": sum(serial),
+        "dask_2_workers_s": sum(parallel),
         "parallel_efficiency": efficiency,
-        "task_time_in_workers_s": in_workers_s,
-        "two_at_once_slowdown": in_workers_s / serial_s,
-        "dask_share_of_wall": 1.0 - in_workers_s / (2.0 * parallel_s),
-        "goal": ">= 80 % parallel efficiency on 2 local workers",
+        "task_time_in_workers_s": sum(in_workers),
+        "two_at_once_slowdown": sum(in_workers) / sum(serial),
+        "dask_share_of_wall": 1.0 - sum(in_workers) / (2.0 * sum(parallel)),
+        "page_faults_per_task_in_process": statistics.median(faults_here),
+        "page_faults_per_task_in_workers": statistics.median(faults_there),
+        "goal": ">= 80 % parallel efficiency on 2 local workers (median of alternating rounds)",
         "goal_met": efficiency >= 0.8,
     }
 

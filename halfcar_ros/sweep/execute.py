@@ -31,6 +31,11 @@ from halfcar_ros.sweep.store import Store
 IN_FLIGHT_PER_WORKER = 4
 #: how long to try reaching a ``--scheduler`` before giving up
 CONNECT_TIMEOUT = "10s"
+#: Dask's nannies start workers with ``MALLOC_TRIM_THRESHOLD_=65536``, so glibc gives every freed
+#: numpy array back to the kernel and maps it afresh for the next: a task then takes about 30x the
+#: page faults and 1.5x the CPU of the same task in this process (doc/performance.md).  The local
+#: cluster's workers keep glibc's own (adaptive) thresholds, as this process has them.
+WORKER_ENV_DROPPED = ("MALLOC_TRIM_THRESHOLD_",)
 
 
 class ProgressBar:
@@ -86,13 +91,40 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
             yield client
         return
     n = workers if workers else (os.cpu_count() or 1)
-    with (
-        LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+    import dask
+
+    dropped = {f"distributed.nanny.pre-spawn-environ.{name}": None for name in WORKER_ENV_DROPPED}
+    own_env = dict(os.environ)  # a nanny writes its workers' variables into this process's environment
+    try:
+        with (
+            dask.config.set(dropped),
+            LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            yield client
+    finally:
+        for name in set(os.environ) - set(own_env):
+            del os.environ[name]
+        os.environ.update(own_env)
+
+
+def tuned_workers(client: Any) -> str | None:
+    """One line naming the workers that run with a variable of :data:`WORKER_ENV_DROPPED` set, else None."""
+
+    def env() -> dict[str, str]:
+        return {name: os.environ[name] for name in WORKER_ENV_DROPPED if name in os.environ}
+
+    found: dict[str, dict[str, str]] = client.run(env)
+    slow = sorted(address for address, values in found.items() if values)
+    if not slow:
+        return None
+    values = sorted({f"{k}={v}" for address in slow for k, v in found[address].items()})
+    return (
+        f"[sweep] note: {len(slow)} of {len(found)} workers run with {', '.join(values)} (a Dask nanny's default), "
+        "which makes each task about 1.5x slower; doc/running.md#sweeps-on-a-dask-cluster"
+    )
 
 
 def run_sweep(
@@ -122,6 +154,8 @@ def run_sweep(
             finished(chunk, run_task(make_task(grid, chunk)))
         return len(todo)
     with dask_client(workers, scheduler) as client:
+        if scheduler and (note := tuned_workers(client)):
+            print(note, file=sys.stderr, flush=True)
         _run_on_dask(client, grid, todo, finished)
     return len(todo)
 

@@ -33,12 +33,19 @@ RESULTS = {
                       "realtime_fallback_fraction[separate,alone]": {"met": False}},
         },
         "bag": {"load_speedup_vs_rosbags": 19.0},
-        "sweep": {"dask": {"parallel_efficiency": 0.72, "in_process_s": 6.39, "two_at_once_slowdown": 1.33,
+        "sweep": {"dask": {"parallel_efficiency": 0.72, "efficiency_by_round": [0.70, 0.72, 0.81],
+                           "in_process_s_by_round": [2.1, 2.2, 2.09], "two_at_once_slowdown": 1.33,
+                           "page_faults_per_task_in_workers": 1172.0, "page_faults_per_task_in_process": 672.0,
                            "dask_share_of_wall": 0.043, "goal_met": False}},
         "recorder": {"live": {"max_lossless_msgs_per_s": 48817.3, "all_lossless": True},
                      "offline_bag_writer": {"msgs_per_s": 870140.0}, "max_lossless_over_realtime_demand": 8.14},
         "two_hosts": {"lockstep": {"duration_s": 5.0, "ratio_by_run": [1.8, 1.59], "ping_pong_us_by_run": [157, 168],
+                                   "step_time_us_by_run": [282.6, 267.1],
                                    "step_over_two_host_ping_pong": 1.59, "goal_met": False},
+                      "lockstep_composed": {"duration_s": 5.0, "ratio_by_run": [1.2, 1.1],
+                                            "ping_pong_us_by_run": [157, 168],
+                                            "step_time_us_by_run": [188.4, 184.8],
+                                            "step_over_two_host_ping_pong": 1.15, "goal_met": True},
                       "realtime": {"duration_s": 10.0, "command_timeout_ms": 5.0, "command_age_p50_ms": 1.0,
                                    "command_age_p99_ms": 1.0, "command_age_max_ms": 7.0, "fallback_steps": 8,
                                    "ticks": 10001.0}},
@@ -58,10 +65,14 @@ def test_the_block_carries_the_commit_every_figure_its_baseline_and_its_goal() -
     assert "48817 msgs/s (8.1x what the realtime graph needs) | `BagWriter` alone 870140 msgs/s" in text
     assert "misses 0.40, 1.20 %; outside the machine's stalls 0.020, 0.080 %" in text
     assert "405 (max 11.7 ms), 658 (max 31.9 ms) | outside stalls <= 0.1 %: **met**" in text
-    assert "1.59x the two-host ping-pong (runs: 1.80, 1.59)" in text and "<= 1.5x: not met" in text
+    assert "| two hosts, lockstep step, separate processes (2 runs of 5 s) | 1.59x the two-host ping-pong (runs: " \
+        "1.80, 1.59; steps 283, 267 us) | two-host ping-pong before each run: 157, 168 us | <= 1.5x: not met |" in text
+    assert "| two hosts, lockstep step, the rig composed (2 runs of 5 s) | 1.15x the two-host ping-pong (runs: " \
+        "1.20, 1.10; steps 188, 185 us) | two-host ping-pong before each run: 157, 168 us | <= 1.5x: **met** |" in text
     assert "command age p50 / p99 / max 1 / 1 / 7 ms; passive steps 8 of 10001" in text
-    assert "72 % parallel efficiency (the tasks ran 1.33x as long two at a time; Dask's own share of the wall " \
-        "time 4 %)" in text and ">= 80 %: not met" in text
+    assert "72 % parallel efficiency (median of 3 alternating rounds: 70, 72, 81 %; the tasks ran 1.33x as long " \
+        "in the workers, with 1172 page faults per task against 672; Dask's own share of the wall time 4 %) " \
+        "| in-process batch by round: 2.1, 2.2, 2.1 s | >= 80 %: not met" in text
     line = figures_block.readme_line(RESULTS, "abc1234")
     assert "at abc1234" in line and "1.25x" in line and "0.55 cores" in line
 

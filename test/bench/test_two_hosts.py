@@ -25,10 +25,13 @@ def test_the_bench_section_reports_the_ratio_and_the_command_age() -> None:
     from halfcar_ros.bench.two_hosts import run_benchmark
 
     result = run_benchmark(quick=True)
-    lock = result["lockstep"]
-    [pair_ratio] = lock["ratio_by_run"]
-    assert pair_ratio == lock["step_time_us_by_run"][0] / lock["ping_pong_us_by_run"][0] > 0
-    assert lock["goal_met"] is (lock["step_over_two_host_ping_pong"] <= 1.5)
+    for key in ("lockstep", "lockstep_composed"):
+        lock = result[key]
+        [pair_ratio] = lock["ratio_by_run"]
+        assert pair_ratio == lock["step_time_us_by_run"][0] / lock["ping_pong_us_by_run"][0] > 0
+        assert lock["goal_met"] is (lock["step_over_two_host_ping_pong"] <= 1.5)
+    # both forms against the same ping-pong
+    assert result["lockstep"]["ping_pong_us_by_run"] == result["lockstep_composed"]["ping_pong_us_by_run"]
     realtime = result["realtime"]
     assert realtime["ticks"] == 3001 and realtime["command_timeout_ms"] == 5.0  # the start tick and 3000 steps
     assert 0 < realtime["command_age_p50_ms"] <= realtime["command_age_p99_ms"]

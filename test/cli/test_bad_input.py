@@ -275,9 +275,9 @@ CASES: dict[str, Case] = {
         "run_graph", ["--params", str(CONFIG), "--two-hosts", "--link-rate", "2", *RG, *OUT],
         ["--link-rate 2", "allowed: a number and a tc unit", "e.g. 2mbit"],
     ),
-    "run_graph_two_hosts_composed": Case(
-        "run_graph", ["--params", str(CONFIG), "--two-hosts", "--composed", *RG, *OUT],
-        ["--two-hosts with --composed", "allowed: one of them"],
+    "run_graph_composed_kill_of_a_contained_node": Case(
+        "run_graph", ["--params", str(CONFIG), "--composed", "--kill", "plant_simulator@1", *RG, *OUT],
+        ["--kill plant_simulator@1", "allowed: NODE@SECONDS with NODE one of recorder"],
     ),
     # --- each node as its installed executable ---------------------------------------------------
     "plant_simulator_nan": Case(

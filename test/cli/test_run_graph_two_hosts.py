@@ -116,6 +116,21 @@ def test_lockstep_over_a_link_losing_5_percent_equals_the_offline_run(tmp_path: 
           f"{summary['nodes']['plant_simulator']['step_time_us']:.0f} us")  # fmt: skip
 
 
+def test_a_composed_rig_over_a_lossy_link_equals_the_offline_run(tmp_path: Path) -> None:
+    """``--composed``: the rig's three nodes as one process (rig_container) in ``rig``, the controller in ``ecu``."""
+    out = tmp_path / "composed"
+    result = _run_graph("--mode", "lockstep", "--controller", "composite", "--duration", "2", "--out", str(out),
+                        "--domain-id", "129", "--link-loss", "2", "--composed", "--quiet")  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = _summary(out)
+    assert summary["two_hosts"]["placement"] == {"rig": RIG, "ecu": ["controller"]}
+    assert set(summary["run"]["cpu"]["by_process"]) == {"rig_container", "controller", "recorder"}
+    [loss] = summary["two_hosts"]["link_faults"]
+    assert loss["udp_packets_in"]["ecu"] > 2000 and loss["udp_packets_in"]["rig"] > 2000  # across the link
+    _assert_link_removed(summary)
+    _assert_equals_oracle(out, 2.0)
+
+
 def test_lockstep_across_a_2s_partition_completes_equal_to_the_offline_run(tmp_path: Path) -> None:
     out = tmp_path / "partition"
     result = _run_graph("--mode", "lockstep", "--controller", "composite", "--duration", "4", "--out", str(out),

@@ -29,13 +29,18 @@ EXAMPLE = ROOT / "examples" / "skyhook_controller.py"
 
 
 def run_with_example(
-    out: Path, mode: str, domain: int, controller: str, example_args: tuple[str, ...] = ()
+    out: Path,
+    mode: str,
+    domain: int,
+    controller: str,
+    example_args: tuple[str, ...] = (),
+    graph_args: tuple[str, ...] = (),
 ) -> tuple[subprocess.CompletedProcess[str], subprocess.CompletedProcess[str]]:
     """run_graph with ``--controller <controller>`` and the example started beside it, as a user would:
     run_graph first, the example a moment later in the run's domain.  Both outcomes."""
     graph = subprocess.Popen(
         [str(package_lib_dir() / "run_graph"), "--params", str(CONFIG), "--controller", controller, "--mode", mode,
-         "--duration", "2", "--out", str(out), "--domain-id", str(domain), "--timeout", "120"],
+         "--duration", "2", "--out", str(out), "--domain-id", str(domain), "--timeout", "120", *graph_args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     time.sleep(1.0)
@@ -99,6 +104,21 @@ def test_lockstep_run_of_the_example_equals_the_built_in_skyhook_offline_run(tmp
     table = (tmp_path / "report" / "metrics.md").read_text()
     assert "| `skyhook` | `external:skyhook` |" in table
     assert "body.png" in doc["figures"] and (tmp_path / "report" / "body.png").stat().st_size > 10000
+
+
+def test_composed_rig_with_the_example_equals_the_built_in_skyhook_offline_run(tmp_path: Path) -> None:
+    """``--composed`` with an external controller: the rig's three nodes in one process (rig_container)."""
+    out = tmp_path / "ext_composed"
+    graph, example = run_with_example(out, "lockstep", 168, "external", graph_args=("--composed",))
+    assert graph.returncode == 0, graph.stdout + graph.stderr
+    assert example.returncode == 0, example.stderr
+    summary = _summary(out)
+    assert set(summary["run"]["cpu"]["by_process"]) == {"rig_container", "recorder"}
+    assert set(summary["nodes"]) == {"plant_simulator", "road_profile", "power_monitor", "recorder"}
+    reference = simulate(load_params(CONFIG, overrides={"sim.duration": 2.0, "controller.algorithm": "skyhook"}))
+    run = load_run(out)
+    got = np.column_stack([run.topics[STATE.name][name] for name in STATE.fields])
+    np.testing.assert_allclose(got, reference.topics[STATE.name], rtol=0.0, atol=1e-9)
 
 
 def test_realtime_run_of_the_example_that_announced_nothing_is_named_after_its_node(tmp_path: Path) -> None:

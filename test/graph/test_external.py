@@ -70,7 +70,6 @@ def test_bad_external_options_are_one_line_and_exit_2(tmp_path: Path) -> None:
         (["--controller", "externa"], "invalid choice: 'externa'"),
         (["--controller", "external", "--kill", "controller@1"], "--kill controller@1: allowed"),
         (["--controller", "external", "-p", "controller:controller.k_1:=2.0"], "the controller is external"),
-        (["--controller", "external", "--composed"], "the container runs the graph's own controller"),
         (["--controller", "external", "--two-hosts"], "the second host runs the graph's own controller"),
     ):
         result = _run_graph(*args, "--out", str(tmp_path / "x"), timeout=60)
