@@ -39,9 +39,8 @@ class Composed:
         live = [node for node in self.nodes if not node.done]
         waits = [node.wait_inputs() for node in live]
         self.waiter.wait([sub for subs in waits for sub in subs], min([timeout_s, *(n.wait_timeout_s() for n in live)]))
-        for node in [n for n, subs in zip(live, waits, strict=True) if subs] + [
-            n for n, subs in zip(live, waits, strict=True) if not subs
-        ]:
+        waited_on = [node for node, subs in zip(live, waits, strict=True) if subs]
+        for node in (*waited_on, *(node for node in live if node not in waited_on)):
             if not node.done:
                 node.on_wake()
         now = time.perf_counter()
