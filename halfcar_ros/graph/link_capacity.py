@@ -4,10 +4,11 @@ A link too slow or too lossy for the state and command streams does not stop a r
 commands arrive late, the plant runs passive while they are older than ``sim.command_timeout``,
 and the run completes.  So the run says it instead (one warning line and summary.json's
 ``two_hosts.link_verdict``) when more than :data:`FALLBACK_SHARE_LIMIT` of the steps ran passive,
-leaving out the fallback windows that something else explains: a planned partition (windows that
-begin before its end plus :data:`PARTITION_RECOVERY_S`) and the plant's own lateness (windows that
-begin during one of its deadline-miss episodes or within ``sim.command_timeout`` and a step after
-it: a stalled rig catches up on its late ticks with the command it had).  The plant falls back
+leaving out the fallback that something else explains: a planned partition (windows that begin
+before its end plus :data:`PARTITION_RECOVERY_S`) and the plant's own lateness (a window that
+begins during one of its deadline-miss episodes or within ``sim.command_timeout`` and a step after
+it, up to :data:`LATE_RECOVERY_S` past that: a stalled rig catches up on its late ticks with the
+command it had, and then the next command is fresh; what lasts longer is the link's).  The plant falls back
 exactly while the command is older than the timeout, so the share is the share of steps whose
 command came too late.
 """
@@ -23,6 +24,8 @@ from halfcar_ros.core.params import Params
 FALLBACK_SHARE_LIMIT = 0.01
 #: A fallback window beginning up to this long after a partition's end is the partition's [s].
 PARTITION_RECOVERY_S = 1.0
+#: A fallback window that begins in a late span of the plant is the plant's up to this long past the span [s].
+LATE_RECOVERY_S = 0.02
 
 
 def excused_steps(
@@ -32,13 +35,17 @@ def excused_steps(
     h: float,
 ) -> int:
     """Steps of the fallback windows ``[start, end]`` (simulated time) that overlap a partition's
-    ``(T0, T1 + PARTITION_RECOVERY_S)`` or begin inside one of the ``late`` spans of the plant (in
-    realtime, simulated time = seconds since the plant started)."""
+    ``(T0, T1 + PARTITION_RECOVERY_S)`` (all of them), or that begin inside one of the ``late``
+    spans of the plant (up to :data:`LATE_RECOVERY_S` past the span's end); in realtime,
+    simulated time = seconds since the plant started."""
     steps = 0
     for start, end in windows:
-        partitioned = any(start < t1 + PARTITION_RECOVERY_S and end > t0 for t0, t1 in partitions)
-        if partitioned or any(a <= start <= b for a, b in late):
+        if any(start < t1 + PARTITION_RECOVERY_S and end > t0 for t0, t1 in partitions):
             steps += round((end - start) / h)
+            continue
+        spans = [b for a, b in late if a <= start <= b]
+        if spans:
+            steps += round((min(end, max(spans) + LATE_RECOVERY_S) - start) / h)
     return steps
 
 

@@ -5,7 +5,13 @@ from __future__ import annotations
 from typing import Any
 
 from halfcar_ros.core.params import defaults
-from halfcar_ros.graph.link_capacity import FALLBACK_SHARE_LIMIT, excused_steps, late_spans, link_verdict
+from halfcar_ros.graph.link_capacity import (
+    FALLBACK_SHARE_LIMIT,
+    LATE_RECOVERY_S,
+    excused_steps,
+    late_spans,
+    link_verdict,
+)
 
 REALTIME = defaults().with_values(runnable=True, **{"sim.mode": "realtime", "sim.duration": 10.0})
 
@@ -28,6 +34,18 @@ def test_windows_the_plants_own_deadline_misses_explain_are_excused() -> None:
     [(a, b)] = late_spans(plant, REALTIME)
     assert a == 2.0 and abs(b - (2.0 + 0.042 + 0.005)) < 1e-12
     assert excused_steps([[2.005, 2.05], [2.2, 2.25]], [], [(a, b)], 1e-3) == 45
+
+
+def test_a_long_window_that_began_at_a_miss_is_the_links_past_the_recovery() -> None:
+    """A link too slow for the streams from the start, the window opening at a one-tick miss at 15 ms:
+    only the miss's span and LATE_RECOVERY_S are the plant's, the other 2.9 s the link's."""
+    plant = {"deadline_miss_windows": [{"tick": 15, "misses": 1, "at_s": 0.015, "duration_ms": 1.1}]}
+    late = late_spans(plant, REALTIME)
+    [(a, b)] = late
+    assert excused_steps([[0.015, 3.0]], [], late, 1e-3) == round((b + LATE_RECOVERY_S - a) / 1e-3) == 27
+    verdict = link_verdict({**_plant([[0.015, 3.0]], steps=3000), **plant}, REALTIME, [])
+    assert verdict is not None and verdict["carried"] is False
+    assert verdict["link_fallback_share"] == (2985 - 27) / 3000
 
 
 def test_a_partitioned_run_whose_loop_held_otherwise_carried_the_streams() -> None:

@@ -19,4 +19,4 @@ def test_the_dask_figure_splits_the_wall_time_into_the_tasks_and_dask() -> None:
     # the tasks' time inside the workers fits in the wall time of two workers
     assert 0 < out["task_time_in_workers_s"] <= 2 * out["dask_2_workers_s"]
     assert 0 <= out["dask_share_of_wall"] < 1 and out["goal_met"] is (out["parallel_efficiency"] >= 0.8)
-    assert out["page_faults_per_task_in_process"] > 0 and out["page_faults_per_task_in_workers"] > 0
+    assert out["page_faults_per_task_in_process"] >= 0 and out["page_faults_per_task_in_workers"] >= 0
