@@ -2,11 +2,13 @@
 
 The long version is ``python scripts/soak.py --minutes 10 --hogs 2`` (goals: none lost, < 10 %
 memory growth after the first minute).  Here: memory growth counted from 5 s after every node is
-up, and bounded by 10 % of the process size or 20 MB, whichever is larger (a 15 s window shows
-allocator noise of a few MB; a leak of a few kB per step -- e.g. a list growing every tick -- is
-15-50 MB).  The hogs (one busy loop per core, normal priority) run where the rig's processes can
-take SCHED_FIFO above them, the design's condition for losing nothing beside other work.
-Deadline misses are reported, not asserted (they measure the loaded machine).  Domain 118.
+up, and bounded by 10 % of the process size or 30 MB, whichever is larger: the writers' histories
+(DYNAMIC_REUSABLE, depth 30000) fill a sample at a time through the whole 20 s, about 0.6 kB per
+sample, so the controller's two writers alone grow 1.1-1.2 MB/s, 18-21 MB over a 15-18 s window;
+a leak of a few kB per step -- e.g. a list growing every tick -- adds 30-50 MB more.  The hogs
+(one busy loop per core, normal priority) run where the rig's processes can take SCHED_FIFO above
+them, the design's condition for losing nothing beside other work.  Deadline misses are reported,
+not asserted (they measure the loaded machine).  Domain 118.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ def test_soak_20s_beside_two_hogs_no_message_lost_memory_flat(tmp_path: Path) ->
     code = run(
         [
             "--seconds", "20", "--warmup", "5", "--sample-period", "1", "--out", str(out), "--domain-id", "118",
-            "--max-growth-pct", "10", "--max-growth-mb", "20", "--quiet", "--stall-probe", "--hogs", str(hogs),
+            "--max-growth-pct", "10", "--max-growth-mb", "30", "--quiet", "--stall-probe", "--hogs", str(hogs),
         ]
     )  # fmt: skip
     report = json.loads((out / "soak.json").read_text())

@@ -361,7 +361,9 @@ def test_sigkill_of_a_two_host_run_leaves_no_namespace_or_node(tmp_path: Path) -
         time.sleep(0.2)
     assert _ours(proc.pid) == []  # the guardian removed the link
     assert not [pid for pid in inside if Path(f"/proc/{pid}").exists()]
-    assert load_bag(out).rows[STATE.name].shape[0] > 500  # the recorder, sent SIGTERM, closed its bag
+    k = load_bag(out).rows[STATE.name][:, 1]  # the recorder, sent SIGTERM, closed its bag: valid, gap-free
+    assert k.size > 0
+    np.testing.assert_array_equal(k, np.arange(k.size))
 
 
 def test_a_dead_runs_link_is_removed_before_the_next_run_with_static_peers(tmp_path: Path) -> None:
