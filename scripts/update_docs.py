@@ -39,8 +39,10 @@ def main() -> int:
     new = rendered(text)
     if "--check" in sys.argv:
         if new != text:
-            print(f"{PAGE.relative_to(ROOT)}: a parameter table is out of date: run scripts/update_docs.py",
-                  file=sys.stderr)
+            print(
+                f"{PAGE.relative_to(ROOT)}: a parameter table is out of date: run scripts/update_docs.py",
+                file=sys.stderr,
+            )
             return 1
         return 0
     PAGE.write_text(new, encoding="utf-8")

@@ -163,5 +163,3 @@ def realtime_timing_note(summary: dict[str, Any]) -> str | None:
         if isinstance(stalls, dict) and stalls.get("all_episodes_listed") is False:
             text += " (only the first episodes were listed)"
     return text
-
-

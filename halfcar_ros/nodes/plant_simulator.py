@@ -318,10 +318,8 @@ class PlantSimulatorNode(HalfcarNode):
             else f"; command_timeout {s.command_timeout * 1e3:g} ms"
         )
         return (
-            super().startup_text()
-            + f"; RK4 substeps {s.substeps}, u_max {self.params.vehicle.u_max:g} N; waits for "
-            f"{self.gate.wait_for_subscribers} state subscribers and road rows 0..{self.gate.preload_last}"
-            + extra
+            super().startup_text() + f"; RK4 substeps {s.substeps}, u_max {self.params.vehicle.u_max:g} N; waits for "
+            f"{self.gate.wait_for_subscribers} state subscribers and road rows 0..{self.gate.preload_last}" + extra
         )
 
     def summary(self) -> dict[str, Any]:

@@ -65,14 +65,20 @@ def test_the_block_carries_the_commit_every_figure_its_baseline_and_its_goal() -
     assert "48817 msgs/s (8.1x what the realtime graph needs) | `BagWriter` alone 870140 msgs/s" in text
     assert "misses 0.40, 1.20 %; outside the machine's stalls 0.020, 0.080 %" in text
     assert "405 (max 11.7 ms), 658 (max 31.9 ms) | outside stalls <= 0.1 %: **met**" in text
-    assert "| two hosts, lockstep step, separate processes (2 runs of 5 s) | 1.59x the two-host ping-pong (runs: " \
+    assert (
+        "| two hosts, lockstep step, separate processes (2 runs of 5 s) | 1.59x the two-host ping-pong (runs: "
         "1.80, 1.59; steps 283, 267 us) | two-host ping-pong before each run: 157, 168 us | <= 1.5x: not met |" in text
-    assert "| two hosts, lockstep step, the rig composed (2 runs of 5 s) | 1.15x the two-host ping-pong (runs: " \
+    )
+    assert (
+        "| two hosts, lockstep step, the rig composed (2 runs of 5 s) | 1.15x the two-host ping-pong (runs: "
         "1.20, 1.10; steps 188, 185 us) | two-host ping-pong before each run: 157, 168 us | <= 1.5x: **met** |" in text
+    )
     assert "command age p50 / p99 / max 1 / 1 / 7 ms; passive steps 8 of 10001" in text
-    assert "72 % parallel efficiency (median of 3 alternating rounds: 70, 72, 81 %; the tasks ran 1.33x as long " \
-        "in the workers, with 1172 page faults per task against 672; Dask's own share of the wall time 4 %) " \
+    assert (
+        "72 % parallel efficiency (median of 3 alternating rounds: 70, 72, 81 %; the tasks ran 1.33x as long "
+        "in the workers, with 1172 page faults per task against 672; Dask's own share of the wall time 4 %) "
         "| in-process batch by round: 2.1, 2.2, 2.1 s | >= 80 %: not met" in text
+    )
     line = figures_block.readme_line(RESULTS, "abc1234")
     assert "at abc1234" in line and "1.25x" in line and "0.55 cores" in line
 

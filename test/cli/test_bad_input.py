@@ -256,27 +256,33 @@ CASES: dict[str, Case] = {
     ),
     # --- run_graph's link options (values checked before namespaces are looked for) -----------------
     "run_graph_link_loss_without_two_hosts": Case(
-        "run_graph", ["--params", str(CONFIG), "--link-loss", "5", *RG, *OUT],
+        "run_graph",
+        ["--params", str(CONFIG), "--link-loss", "5", *RG, *OUT],
         ["--link-loss", "allowed with --two-hosts only"],
     ),
     "run_graph_discovery_without_two_hosts": Case(
-        "run_graph", ["--params", str(CONFIG), "--discovery", "static", *RG, *OUT],
+        "run_graph",
+        ["--params", str(CONFIG), "--discovery", "static", *RG, *OUT],
         ["--discovery", "allowed with --two-hosts only"],
     ),
     "run_graph_link_loss_out_of_range": Case(
-        "run_graph", ["--params", str(CONFIG), "--two-hosts", "--link-loss", "150", *RG, *OUT],
+        "run_graph",
+        ["--params", str(CONFIG), "--two-hosts", "--link-loss", "150", *RG, *OUT],
         ["--link-loss 150", "allowed: a percentage 0..100"],
     ),
     "run_graph_link_partition_inverted": Case(
-        "run_graph", ["--params", str(CONFIG), "--two-hosts", "--link-partition", "5:3", *RG, *OUT],
+        "run_graph",
+        ["--params", str(CONFIG), "--two-hosts", "--link-partition", "5:3", *RG, *OUT],
         ["--link-partition 5:3", "allowed: T0:T1", "0 <= T0 < T1"],
     ),
     "run_graph_link_rate_without_unit": Case(
-        "run_graph", ["--params", str(CONFIG), "--two-hosts", "--link-rate", "2", *RG, *OUT],
+        "run_graph",
+        ["--params", str(CONFIG), "--two-hosts", "--link-rate", "2", *RG, *OUT],
         ["--link-rate 2", "allowed: a number and a tc unit", "e.g. 2mbit"],
     ),
     "run_graph_composed_kill_of_a_contained_node": Case(
-        "run_graph", ["--params", str(CONFIG), "--composed", "--kill", "plant_simulator@1", *RG, *OUT],
+        "run_graph",
+        ["--params", str(CONFIG), "--composed", "--kill", "plant_simulator@1", *RG, *OUT],
         ["--kill plant_simulator@1", "allowed: NODE@SECONDS with NODE one of recorder"],
     ),
     # --- each node as its installed executable ---------------------------------------------------

@@ -54,9 +54,7 @@ def test_messages_cross_the_veth_from_rig_to_ecu_over_udp_only(
     assert sub.expect("shm_mapped") == "shm_mapped False"
 
 
-def test_a_partition_drops_everything_and_reliable_qos_delivers_once_it_ends(
-    link: Link, start_peer: StartPeer
-) -> None:
+def test_a_partition_drops_everything_and_reliable_qos_delivers_once_it_ends(link: Link, start_peer: StartPeer) -> None:
     pub, sub = _pub_and_sub(start_peer)
     link.partition(True)
     before = link.counters()

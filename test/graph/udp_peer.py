@@ -1,8 +1,8 @@
 """Plain UDP datagrams across a Link, for the tests of its rules (no DDS in the way).
 
-    python udp_peer.py recv ADDRESS PORT   # prints "ready"; counts datagrams until 1 s passes
-                                           # without one (30 s before the first) -> "received N BYTES"
-    python udp_peer.py send ADDRESS PORT COUNT SIZE
+python udp_peer.py recv ADDRESS PORT   # prints "ready"; counts datagrams until 1 s passes
+                                       # without one (30 s before the first) -> "received N BYTES"
+python udp_peer.py send ADDRESS PORT COUNT SIZE
 """
 
 from __future__ import annotations

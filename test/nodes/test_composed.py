@@ -67,5 +67,8 @@ def test_the_plant_takes_its_turn_before_the_timed_nodes() -> None:
     stepping = [turn for turn, waited in zip(turns, waited_on_command, strict=False) if waited]
     assert len(stepping) >= params.sim.steps // 2
     assert all(turn[0] == "plant_simulator" for turn in stepping), stepping[:5]
-    assert all(turn == ["road_profile", "power_monitor", "plant_simulator"]
-               for turn, waited in zip(turns, waited_on_command, strict=False) if not waited and len(turn) == 3)
+    assert all(
+        turn == ["road_profile", "power_monitor", "plant_simulator"]
+        for turn, waited in zip(turns, waited_on_command, strict=False)
+        if not waited and len(turn) == 3
+    )
