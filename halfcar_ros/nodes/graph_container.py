@@ -19,21 +19,17 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
+from halfcar_ros.nodes import names
 from halfcar_ros.nodes.controller import ControllerNode
 from halfcar_ros.nodes.plant_simulator import PlantSimulatorNode
 from halfcar_ros.nodes.power_monitor import PowerMonitorNode
 from halfcar_ros.nodes.road_profile import RoadProfileNode
 from halfcar_ros.nodes.runner import run_nodes
 
-#: The nodes it runs, in the order they are created.
-NODES = {
-    RoadProfileNode.NODE_NAME: RoadProfileNode,
-    PowerMonitorNode.NODE_NAME: PowerMonitorNode,
-    ControllerNode.NODE_NAME: ControllerNode,
-    PlantSimulatorNode.NODE_NAME: PlantSimulatorNode,
-}
-#: rig_container's nodes: all but the controller, in the same order.
-RIG_NODES = {name: factory for name, factory in NODES.items() if factory is not ControllerNode}
+#: The graph's nodes (:data:`names.GRAPH_NODES`), in the order they are created: the plant last.
+NODES = {cls.NODE_NAME: cls for cls in (RoadProfileNode, PowerMonitorNode, ControllerNode, PlantSimulatorNode)}
+#: rig_container's nodes (:data:`names.RIG_NODES`), in the same order.
+RIG_NODES = {name: factory for name, factory in NODES.items() if name in names.RIG_NODES}
 
 
 def main(argv: Sequence[str] | None = None) -> None:

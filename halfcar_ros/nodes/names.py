@@ -1,0 +1,13 @@
+"""The graph's nodes by name, without rclpy: which nodes make the graph, and which are the rig's.
+
+``run_graph`` starts them by these names (``graph/plan.py``), and the containers run the node
+classes of these names (``nodes/graph_container.py``).
+"""
+
+from __future__ import annotations
+
+CONTROLLER = "controller"
+#: The graph's nodes in start order: the plant last, as it waits for its readers.
+GRAPH_NODES: tuple[str, ...] = ("power_monitor", CONTROLLER, "road_profile", "plant_simulator")
+#: The rig's nodes: all but the controller (the one under test, on another host or a user's own).
+RIG_NODES: tuple[str, ...] = tuple(n for n in GRAPH_NODES if n != CONTROLLER)
