@@ -1,7 +1,7 @@
-"""A channel's messages as bytes: log times, and the data as one (n, width) array where it can be.
+"""A channel's messages as bytes: log and publish times, and the data as one (n, width) array where it can be.
 
 :func:`channel_frames` gathers every message of a channel (as :mod:`~halfcar_ros.bag.mcap_content`
-located them) with one numpy indexing operation per chunk: the lengths, the log times and the
+located them) with one numpy indexing operation per chunk: the lengths, the times and the
 payloads.  Messages of one length become the rows of a ``uint8`` array (the usual case: one layout
 per topic), otherwise a list of byte strings.  They come in log-time order, messages of equal log
 time in file order.
@@ -32,17 +32,19 @@ def _gather(arr: U8Array, offsets: npt.NDArray[np.int64], at: int, width: int) -
 
 @dataclass
 class Frames:
-    """The messages of one channel: log times, and their data as fixed-width rows or as blobs."""
+    """The messages of one channel: log and publish times, and their data as fixed-width rows or as blobs."""
 
     times: npt.NDArray[np.int64]
     frame: U8Array | None  # (n, width) if every message has the same length
     blobs: list[bytes] | None  # otherwise
     positions: npt.NDArray[np.int64]  # place in the file (chunk ordinal << 32 | offset): file order
+    publish_times: npt.NDArray[np.int64]
 
 
 def channel_frames(cd: ChannelData) -> Frames:
     """Every message of the channel ``cd`` in log-time order (equal log times: file order)."""
     times: list[npt.NDArray[np.int64]] = []
+    published: list[npt.NDArray[np.int64]] = []
     positions: list[npt.NDArray[np.int64]] = []
     frames: list[U8Array] = []
     blobs: list[bytes] = []
@@ -57,10 +59,12 @@ def channel_frames(cd: ChannelData) -> Frames:
             block = _gather(arr, offsets, 0, record)
             lengths = block[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64) - 22
             times.append(block[:, 15:23].copy().view("<u8")[:, 0].astype(np.int64))
+            published.append(block[:, 23:31].copy().view("<u8")[:, 0].astype(np.int64))
         else:
             block = None
             lengths = _gather(arr, offsets, 1, 8).view("<u8")[:, 0].astype(np.int64) - 22
             times.append(_gather(arr, offsets, 15, 8).view("<u8")[:, 0].astype(np.int64))
+            published.append(_gather(arr, offsets, 23, 8).view("<u8")[:, 0].astype(np.int64))
         if uniform and (lengths == lengths[0]).all() and (width is None or width == int(lengths[0])):
             width = int(lengths[0])
             if block is not None:
@@ -74,28 +78,32 @@ def channel_frames(cd: ChannelData) -> Frames:
             for off, n in zip(offsets.tolist(), lengths.tolist(), strict=True):
                 blobs.append(arr[off + MESSAGE_DATA_OFFSET : off + MESSAGE_DATA_OFFSET + n].tobytes())
     if cd.singles:
-        times.append(np.array([t for t, _, _ in cd.singles], dtype=np.int64))
-        positions.append(np.array([p for _, _, p in cd.singles], dtype=np.int64))
-        if uniform and all(len(b) == (width if width is not None else len(cd.singles[0][1])) for _, b, _ in cd.singles):
-            width = len(cd.singles[0][1])
-            frames.append(np.frombuffer(b"".join(b for _, b, _ in cd.singles), dtype=np.uint8).reshape(-1, width))
+        times.append(np.array([t for t, _, _, _ in cd.singles], dtype=np.int64))
+        positions.append(np.array([p for _, _, p, _ in cd.singles], dtype=np.int64))
+        published.append(np.array([pub for _, _, _, pub in cd.singles], dtype=np.int64))
+        first_width = width if width is not None else len(cd.singles[0][1])
+        if uniform and all(len(b) == first_width for _, b, _, _ in cd.singles):
+            width = first_width
+            frames.append(np.frombuffer(b"".join(b for _, b, _, _ in cd.singles), dtype=np.uint8).reshape(-1, width))
         else:
             if uniform:
                 blobs = [bytes(r) for f in frames for r in f]
                 uniform = False
-            blobs.extend(b for _, b, _ in cd.singles)
+            blobs.extend(b for _, b, _, _ in cd.singles)
     t = np.concatenate(times) if times else np.empty(0, dtype=np.int64)
     pos = np.concatenate(positions) if positions else np.empty(0, dtype=np.int64)
+    pub = np.concatenate(published) if published else np.empty(0, dtype=np.int64)
     order = _time_order(t, pos)
     if order is not None:
         t = t[order]
         pos = pos[order]
+        pub = pub[order]
     if uniform:
         frame = np.concatenate(frames) if frames else np.empty((0, width or 0), dtype=np.uint8)
-        return Frames(t, frame[order] if order is not None else frame, None, pos)
+        return Frames(t, frame[order] if order is not None else frame, None, pos, pub)
     if order is not None:
         blobs = [blobs[i] for i in order.tolist()]
-    return Frames(t, None, blobs, pos)
+    return Frames(t, None, blobs, pos, pub)
 
 
 def _time_order(t: npt.NDArray[np.int64], pos: npt.NDArray[np.int64]) -> npt.NDArray[np.intp] | None:

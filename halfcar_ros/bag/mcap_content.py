@@ -69,7 +69,7 @@ class ChannelData:
     """Where a channel's messages are: indexed groups in chunks, and messages found one by one."""
 
     groups: list[tuple[U8Array, npt.NDArray[np.int64], int]] = field(default_factory=list)  # chunk, offsets, ordinal
-    singles: list[tuple[int, bytes, int]] = field(default_factory=list)  # (log time, data, position) one by one
+    singles: list[tuple[int, bytes, int, int]] = field(default_factory=list)  # log, data, position, publish time
 
 
 @dataclass
@@ -151,8 +151,8 @@ class _Walk:
             out.metadata[name] = values
         elif opcode == OP_MESSAGE:
             self.ordinal += 1
-            cid, _seq, log_time, _pub, data = parse_message(content)
-            out.data.setdefault(cid, ChannelData()).singles.append((log_time, bytes(data), self.ordinal << 32))
+            cid, _seq, log_time, pub, data = parse_message(content)
+            out.data.setdefault(cid, ChannelData()).singles.append((log_time, bytes(data), self.ordinal << 32, pub))
         else:
             _add_definition(out, opcode, content)
 
@@ -183,7 +183,8 @@ def _parse_chunk_slow(records: memoryview, out: McapContent, ordinal: int) -> No
     for opcode, start, end in iter_chunk_records(records):
         content = records[start:end]
         if opcode == OP_MESSAGE:
-            cid, _seq, log_time, _pub, data = parse_message(content)
-            out.data.setdefault(cid, ChannelData()).singles.append((log_time, bytes(data), (ordinal << 32) | start))
+            cid, _seq, log_time, pub, data = parse_message(content)
+            position = (ordinal << 32) | start
+            out.data.setdefault(cid, ChannelData()).singles.append((log_time, bytes(data), position, pub))
         else:
             _add_definition(out, opcode, content)

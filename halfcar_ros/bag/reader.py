@@ -46,6 +46,8 @@ class Bag:
     rows: dict[str, npt.NDArray[np.float64]] = field(default_factory=dict)
     layouts: dict[str, TopicLayout] = field(default_factory=dict)
     timestamps: dict[str, npt.NDArray[np.int64]] = field(default_factory=dict)  # log time [ns]
+    #: publish time [ns]: the publisher's clock when it wrote the message (a live recording), else the log time
+    publish_times: dict[str, npt.NDArray[np.int64]] = field(default_factory=dict)
     msgtypes: dict[str, str] = field(default_factory=dict)
     qos_text: dict[str, str] = field(default_factory=dict)  # offered_qos_profiles of each MCAP channel (YAML)
     skipped: dict[str, str] = field(default_factory=dict)  # topics not decoded, and why
@@ -171,6 +173,7 @@ def _load_file(
             continue
         fr = channel_frames(content.data.get(cid, ChannelData()))
         bag.timestamps[topic] = fr.times
+        bag.publish_times[topic] = fr.publish_times
         try:
             if msgtype == FLOAT64_MULTI_ARRAY:
                 layout, rows = float64_rows(topic, fr)

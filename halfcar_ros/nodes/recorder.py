@@ -105,7 +105,10 @@ class RecorderNode(HalfcarNode):
         self.flush_interval = float(local.get("flush_interval", 1.0))
         p = self.params
         custom = run_custom_data(
-            params_yaml=dump_params_yaml(p), controller=p.controller.algorithm, mode=p.sim.mode, road=p.road.type,
+            params_yaml=dump_params_yaml(p),
+            controller=p.controller.algorithm,
+            mode=p.sim.mode,
+            road=p.road.type,
             extra={KEY_COMMAND_PUBLISHERS: publishers_text([])},
         )
         self.command_publishers = PublisherLog(self)
@@ -272,11 +275,12 @@ class RecorderNode(HalfcarNode):
         """Take every message received so far on every topic and write them in order of reception.
 
         The log time of a message is the middleware's ``received_timestamp`` (never before the
-        previous one of its topic, so a topic's order is kept); the number written is returned.
+        previous one of its topic, so a topic's order is kept), its publish time the publisher's
+        ``source_timestamp``, as rosbag2 records them; the number written is returned.
         """
         if self.bag is None:
             return 0
-        batch: list[tuple[int, str, bytes]] = []
+        batch: list[tuple[int, str, bytes, int]] = []
         last = self._last_stamp
         for topic, sub in self._subs.items():
             if sub is None:
@@ -285,7 +289,7 @@ class RecorderNode(HalfcarNode):
             for blob, info in take_messages(sub):
                 stamp = int(info.get("received_timestamp") or 0) or time.time_ns()
                 previous = stamp if stamp > previous else previous
-                batch.append((previous, topic, blob))
+                batch.append((previous, topic, blob, int(info.get("source_timestamp") or 0) or previous))
             last[topic] = previous
         if not batch:
             return 0
@@ -295,10 +299,10 @@ class RecorderNode(HalfcarNode):
         bag = self.bag
         counts = self.counts
         continuity = self.continuity
-        for stamp, topic, blob in batch:
+        for stamp, topic, blob, published in batch:
             if topic not in self._added:
                 self._add_topic(topic)
-            bag.write(topic, stamp, blob)
+            bag.write(topic, stamp, blob, published)
             counts[topic] += 1
             continuity.see(topic, blob)
         self.counters.msgs_in += len(batch)
@@ -377,7 +381,7 @@ class RecorderNode(HalfcarNode):
         return ("messages_recorded", "bag")
 
 
-def _stamp_of(entry: tuple[int, str, bytes]) -> int:
+def _stamp_of(entry: tuple[int, str, bytes, int]) -> int:
     return entry[0]
 
 

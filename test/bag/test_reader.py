@@ -185,6 +185,33 @@ def test_mcap_written_by_the_mcap_package_loads(tmp_path):
     assert np.array_equal(bag.topics[CLOCK_TOPIC]["t"], np.arange(30) * 0.5)
 
 
+@pytest.mark.parametrize("chunked", [True, False])
+def test_publish_times_come_with_their_messages_in_log_time_order(tmp_path, chunked):
+    """Each message's publish time, as the mcap package reads it, beside its log time: from indexed
+    chunks and from messages outside chunks (found one by one), and after a reorder by log time."""
+    from mcap.reader import make_reader
+
+    path = tmp_path / "p.mcap"
+    rng = np.random.default_rng(3)
+    rows = rng.standard_normal((40, COMMAND.size))
+    log_times = rng.permutation(40) * 1000 + 10**6  # received out of order
+    with open(path, "wb") as f:
+        w = McapPyWriter(f, chunk_size=512, use_chunking=chunked)
+        w.start("ros2", "test")
+        sid = w.register_schema(FLOAT64_MULTI_ARRAY, "ros2msg", MESSAGE_DEFINITIONS[FLOAT64_MULTI_ARRAY].encode())
+        cid = w.register_channel(COMMAND.name, "cdr", sid)
+        for k, blob in enumerate(COMMAND.encode_many(rows)):
+            w.add_message(cid, int(log_times[k]), blob, int(log_times[k]) - 7 - k)
+        w.finish()
+    with open(path, "rb") as f:
+        expected = sorted((m.log_time, m.publish_time) for _s, _c, m in make_reader(f).iter_messages())
+    bag = load_bag(path)
+    assert bag.timestamps[COMMAND.name].tolist() == [t for t, _p in expected]
+    assert bag.publish_times[COMMAND.name].tolist() == [p for _t, p in expected]
+    order = np.argsort(log_times)
+    assert np.array_equal(bits(bag.rows[COMMAND.name]), bits(rows[order]))
+
+
 def test_string_topics_are_decoded_and_their_definition_is_looked_up(tmp_path):
     """std_msgs/msg/String (``/halfcar/status``): definition and hash from the installed package."""
     std_msgs = pytest.importorskip("std_msgs.msg")

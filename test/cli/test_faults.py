@@ -104,13 +104,13 @@ def test_realtime_controller_killed_then_restarted(tmp_path: Path) -> None:
 
     bag = load_bag(out)
     st = _fields(bag, STATE)
-    stamps = bag.timestamps[STATE.name]
+    stamps = bag.publish_times[STATE.name]  # the plant's clock: a busy recorder receives late
     k = st["k"]
     np.testing.assert_array_equal(k, np.arange(k.size))  # the recorder missed no state, fault or not
     assert k.size == round(duration / h) + 1
 
     def sim_time_at(wall_time: float) -> float:
-        """Simulated time of the state the recorder received at that wall-clock time."""
+        """Simulated time of the state the plant published at that wall-clock time."""
         return float(st["t"][int(np.argmin(np.abs(stamps - wall_time * 1e9)))])
 
     t_kill, t_restart = sim_time_at(faults[0]["wall_time"]), sim_time_at(faults[1]["wall_time"])
@@ -132,9 +132,9 @@ def test_realtime_controller_killed_then_restarted(tmp_path: Path) -> None:
     assert any(e["event"] == "fallback_start" and abs(e["t"] - fb_start) < 1e-9 for e in plant_events), plant_events
     assert any(e["event"] == "fallback_end" and abs(e["t"] - fb_end) < 1e-9 for e in plant_events), plant_events
     # fallback latency (simulated time): from the last command of the killed controller to passive
-    # (received before the restart: the new controller's first answers may be to older states)
+    # (published before the restart: the new controller's first answers may be to older states)
     cmd = _fields(bag, COMMAND)
-    cmd_stamps = bag.timestamps[COMMAND.name]
+    cmd_stamps = bag.publish_times[COMMAND.name]
     last_cmd = cmd["t"][cmd_stamps < faults[1]["wall_time"] * 1e9].max()
     latency = fb_start - last_cmd
     assert timeout_s - h - 1e-9 <= latency <= timeout_s + 2 * h + 1e-9, latency
@@ -144,7 +144,7 @@ def test_realtime_controller_killed_then_restarted(tmp_path: Path) -> None:
     assert np.abs(st["u_f"][after]).max() > 0
     # the restarted controller's estimates start again from M_hat_0 / I_hat_0
     cs = _fields(bag, CONTROLLER_STATE)
-    first_new = int(np.argmax(bag.timestamps[CONTROLLER_STATE.name] > faults[1]["wall_time"] * 1e9))
+    first_new = int(np.argmax(bag.publish_times[CONTROLLER_STATE.name] > faults[1]["wall_time"] * 1e9))
     assert abs(cs["M_hat"][first_new] - params.controller.M_hat_0) < 1.0, cs["M_hat"][first_new]
     assert abs(cs["I_hat"][first_new] - params.controller.I_hat_0) < 1.0, cs["I_hat"][first_new]
     last_old = first_new - 1

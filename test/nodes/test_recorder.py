@@ -373,7 +373,8 @@ def test_reader_order_the_recorder_subscribes_after_the_graphs_own_readers(tmp_p
 def test_taken_messages_are_written_in_order_of_reception_with_the_receive_time(tmp_path, monkeypatch):
     """The recorder takes its readers in batches (take_period); within a batch the messages of all
     topics go into the file in the order they were received, stamped with the middleware's receive
-    time (wall clock), each topic's order kept (the second reader here: the mcap library, file order)."""
+    time (wall clock), each topic's order kept (the second reader here: the mcap library, file order),
+    and with the publisher's source time stamp as publish time."""
     from mcap.reader import make_reader
     from std_msgs.msg import Float64MultiArray
 
@@ -410,11 +411,19 @@ def test_taken_messages_are_written_in_order_of_reception_with_the_receive_time(
         rclpy.shutdown(context=context)
     with open(next(out.glob("*.mcap")), "rb") as f:
         in_file = [
-            (ch.topic, m.log_time)
+            (ch.topic, m.log_time, m.publish_time)
             for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)
             if ch.topic != STATUS_TOPIC
         ]
-    assert [topic for topic, _t in in_file] == [STATE.name, COMMAND.name] * 20  # interleaved as received
-    stamps = [t for _topic, t in in_file]
+    assert [topic for topic, _t, _p in in_file] == [STATE.name, COMMAND.name] * 20  # interleaved as received
+    stamps = [t for _topic, t, _p in in_file]
     assert stamps == sorted(stamps) and started <= stamps[0] and stamps[-1] <= ended
-    assert np.array_equal(load_bag(out).rows[STATE.name], states)
+    published = [p for _topic, _t, p in in_file]
+    assert published == sorted(published) and started <= published[0]
+    assert all(p < t for _topic, t, p in in_file)  # written before it was received (not the log time again)
+    state_published = np.array(published[::2])
+    assert (np.diff(state_published) >= 1_000_000).all()  # the publisher slept 1 ms between states
+    bag = load_bag(out)
+    assert np.array_equal(bag.rows[STATE.name], states)
+    assert bag.publish_times[STATE.name].tolist() == published[::2]
+    assert bag.timestamps[COMMAND.name].tolist() == stamps[1::2]
