@@ -255,13 +255,17 @@ def test_recorded_lockstep_run_equals_offline_simulation(tmp_path: Path, process
 
 def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path: Path, machine_stall: Any) -> None:
     """Both CPUs held at SCHED_FIFO 99 for 40 ms, 1 s into a realtime run: the plant misses the ticks
-    due meanwhile, in one episode, and the probes of both CPUs saw the stall that caused it."""
+    due meanwhile, in one episode, and the probes of both CPUs saw the stall that caused it.  At
+    250 Hz: on a slow VM a 1 kHz graph misses ticks every few ms by itself, and those episodes run
+    into the stall's."""
     out = tmp_path / "rt"
+    rate = 250
     proc = subprocess.Popen(
         [
             *_run_graph(),
             "--params", str(CONFIG), "--controller", "composite", "--mode", "realtime", "--duration", "3",
             "--out", str(out), "--domain-id", "85", "--no-record", "--stall-probe",
+            "-p", f"sim.rate_hz:={rate}.0", "-p", "sim.command_timeout:=0.05",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -284,8 +288,8 @@ def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path
     stalls = summary["machine_stalls"]
     plant = summary["nodes"]["plant_simulator"]
     hit = [w for w in plant["deadline_miss_windows"] if w["perf_from"] <= at + 0.040 and w["perf_to"] >= at]
-    assert len(hit) == 1 and hit[0]["misses"] >= 30, plant["deadline_miss_windows"]
-    assert hit[0]["at_s"] == pytest.approx(hit[0]["tick"] * 0.001, abs=1e-6)  # steps from the first, on schedule
+    assert len(hit) == 1 and hit[0]["misses"] >= 0.040 * rate - 2, plant["deadline_miss_windows"]
+    assert hit[0]["at_s"] == pytest.approx(hit[0]["tick"] / rate, abs=1e-6)  # steps from the first, on schedule
     assert stalls["misses_in_machine_stalls"] >= hit[0]["misses"]
     assert stalls["misses"] == plant["deadline_misses"] and stalls["plant_summary"] is True
     assert len(stalls["probes"]) == len(os.sched_getaffinity(0))

@@ -16,7 +16,11 @@ UDP across a veth pair, with the link's faults (what issue 15 asks of the graph 
 They skip with one line where namespaces cannot be made (a failure with HALFCAR_REQUIRE_NETNS=1).
 The realtime runs set ``sim.command_timeout`` to 50 ms: on a loaded 2-core machine the host now and
 then stalls the rig for tens of ms, which is not the link's doing (the default 5 ms is for a quiet
-rig; the bench measures the command age with it).  Domains 120-128.
+rig; the bench measures the command age with it).  They step at 250 Hz: what they test (the
+fallback, the recovery, the link's verdict, the cleanup) does not depend on the rate, and at 1 kHz
+the two-host graph over UDP needs more than two cores of a VM that runs at a quarter of its usual
+speed (2.1-2.3 cores measured, 19-21 % deadline misses), which the link would then be blamed for.
+The bench measures the two-host realtime graph at 1 kHz.  Domains 120-128.
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "halfcar.yaml"
 RIG = ["plant_simulator", "power_monitor", "recorder", "road_profile"]
 TIMEOUT_S = 0.05  # sim.command_timeout of the realtime runs (see the module docstring)
+RT_RATE_HZ = 250  # sim.rate_hz of the realtime runs (see the module docstring)
+REALTIME = ("--mode", "realtime", "-p", f"sim.rate_hz:={RT_RATE_HZ}.0", "-p", f"sim.command_timeout:={TIMEOUT_S}")
 
 pytestmark = pytest.mark.usefixtures("netns")
 
@@ -185,9 +191,9 @@ def test_lockstep_partition_longer_than_the_timeout_fails_naming_the_command_and
 
 
 def _sim_time_at(bag: Any, wall_time: float) -> float:
-    """Simulated time of the state the recorder received at that wall-clock time (the recorder is
-    in the rig with the plant: it receives each state within a fraction of a step)."""
-    stamps = bag.timestamps[STATE.name]
+    """Simulated time of the state the plant published at that wall-clock time (its publish time in
+    the bag: a recorder held off by a busy machine receives states late, the plant stamps them as sent)."""
+    stamps = bag.publish_times[STATE.name]
     return float(bag.rows[STATE.name][int(np.argmin(np.abs(stamps - wall_time * 1e9))), 0])
 
 
@@ -203,16 +209,15 @@ def test_realtime_over_a_link_losing_2_percent_holds_the_loop(tmp_path: Path) ->
 
     out = tmp_path / "rt_loss"
     duration = 10.0
-    result = _run_graph("--mode", "realtime", "--controller", "composite", "--duration", str(duration),
-                        "--out", str(out), "--domain-id", "123", "--link-loss", "2",
-                        "-p", f"sim.command_timeout:={TIMEOUT_S}", "--quiet")  # fmt: skip
+    result = _run_graph(*REALTIME, "--controller", "composite", "--duration", str(duration),
+                        "--out", str(out), "--domain-id", "123", "--link-loss", "2", "--quiet")  # fmt: skip
     assert result.returncode == 0, result.stdout + result.stderr
     summary = _summary(out)
     plant = summary["nodes"]["plant_simulator"]
     [loss] = summary["two_hosts"]["link_faults"]
     assert loss["dropped_packets"] > 0
     st = _fields(load_bag(out), STATE)
-    np.testing.assert_array_equal(st["k"], np.arange(round(duration * 1000) + 1))
+    np.testing.assert_array_equal(st["k"], np.arange(round(duration * RT_RATE_HZ) + 1))
     share = float(np.mean(st["passive_fallback"] != 0))
     assert plant["fallback_steps"] == int(np.sum(st["passive_fallback"] != 0))
     # Best effort, newest only: a lost datagram costs the period it was sent in, so the typical
@@ -221,7 +226,7 @@ def test_realtime_over_a_link_losing_2_percent_holds_the_loop(tmp_path: Path) ->
     # the machine (a vCPU taken away, softirqs starved by other load), not the link; the verdict's
     # line is printed then and says which share it saw.
     p50, p99 = plant["command_age_p50_ms"], plant["command_age_p99_ms"]
-    assert p50 <= 2.0, p50
+    assert p50 <= 2 * 1e3 / RT_RATE_HZ, p50
     verdict = summary["two_hosts"]["link_verdict"]
     assert verdict["carried"] is (verdict["link_fallback_share"] <= FALLBACK_SHARE_LIMIT)
     assert (verdict["text"] is None) is verdict["carried"]
@@ -235,10 +240,9 @@ def test_realtime_partition_falls_back_and_recovers_and_analyze_shows_the_window
     from halfcar_ros.bag.reader import load_bag
 
     out = tmp_path / "rt_partition"
-    duration, h = 7.0, 1e-3
-    result = _run_graph("--mode", "realtime", "--controller", "composite", "--duration", str(duration),
-                        "--out", str(out), "--domain-id", "124", "--link-partition", "3:5",
-                        "-p", f"sim.command_timeout:={TIMEOUT_S}", "--quiet")  # fmt: skip
+    duration, h = 7.0, 1.0 / RT_RATE_HZ
+    result = _run_graph(*REALTIME, "--controller", "composite", "--duration", str(duration),
+                        "--out", str(out), "--domain-id", "124", "--link-partition", "3:5", "--quiet")  # fmt: skip
     assert result.returncode == 0, result.stdout + result.stderr
     summary = _summary(out)
     [partition] = summary["two_hosts"]["link_faults"]
@@ -287,23 +291,23 @@ def test_realtime_over_a_link_slower_than_the_streams_says_so(tmp_path: Path) ->
     from halfcar_ros.graph.link_capacity import FALLBACK_SHARE_LIMIT
 
     out = tmp_path / "slow"
-    # the states alone need about 2.5 Mbit/s to the ECU (1000 a second of ~300 bytes on the wire)
-    result = _run_graph("--mode", "realtime", "--duration", "3", "--out", str(out), "--domain-id", "125",
-                        "--link-rate", "1mbit", "--quiet")  # fmt: skip
+    # the states alone need about 0.6 Mbit/s to the ECU (250 a second of ~300 bytes on the wire)
+    result = _run_graph(*REALTIME, "--duration", "3", "--out", str(out), "--domain-id", "125",
+                        "--link-rate", "250kbit", "--quiet")  # fmt: skip
     assert result.returncode == 0, result.stdout + result.stderr
     warnings = [line for line in result.stderr.splitlines() if "did not carry" in line]
     assert len(warnings) == 1, result.stderr
     line = warnings[0]
     assert line.startswith("run_graph: warning: the link did not carry the state and command streams: ")
     for fragment in ("ran passive outside the plant's own deadline misses", "command age p50", "p99",
-                     "--link-rate 1mbit: tbf dropped"):  # fmt: skip
+                     "--link-rate 250kbit: tbf dropped"):  # fmt: skip
         assert fragment in line, line
     summary = _summary(out)
     verdict = summary["two_hosts"]["link_verdict"]
     assert verdict["carried"] is False and verdict["link_fallback_share"] > FALLBACK_SHARE_LIMIT
     assert verdict["text"] in summary["run"]["warnings"] and line.endswith(verdict["text"])
     [rate] = summary["two_hosts"]["link_faults"]
-    assert rate["fault"] == "rate" and rate["bps"] == 1_000_000 and rate["dropped_packets"] > 0
+    assert rate["fault"] == "rate" and rate["bps"] == 250_000 and rate["dropped_packets"] > 0
     recording = summary["run"]["recording"]  # what the bag lacks is the ECU's, carried over the link
     assert recording["missing"] == recording["missing_over_link"], recording
     lacks = [w for w in summary["run"]["warnings"] if w.startswith("over the link, the bag lacks")]
@@ -316,7 +320,7 @@ def _start_long_run(tmp_path: Path, domain: str) -> tuple[subprocess.Popen[str],
     stdout = tmp_path / "stdout.txt"
     proc = subprocess.Popen(
         [str(package_lib_dir() / "run_graph"), "--params", str(CONFIG), "--two-hosts", "--record",
-         "--mode", "realtime", "--duration", "60", "--out", str(out), "--domain-id", domain],
+         *REALTIME, "--duration", "60", "--out", str(out), "--domain-id", domain],
         stdout=stdout.open("w"), stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     deadline = time.monotonic() + 90
