@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +16,8 @@ from halfcar_ros.graph.recording_check import loss_text, recording_check
 from halfcar_ros.nodes.reports import read_summary
 
 RECORDER = "recorder"
+#: A realtime run whose plant missed more of its ticks than this is flagged: the machine did not hold the rate.
+LATE_TICKS_WARNING = 0.01
 
 
 @dataclass
@@ -110,6 +113,25 @@ def cpu_text(usage: dict[str, Any]) -> str:
     )
 
 
+def late_ticks_text(plant: Mapping[str, Any] | None, rate_hz: float, usage: Mapping[str, Any] | None) -> str | None:
+    """The warning for a realtime plant that missed more than :data:`LATE_TICKS_WARNING` of its
+    ticks (None where it did not, or has no tick counts: lockstep, a killed plant)."""
+    if not isinstance(plant, Mapping):
+        return None
+    misses, ticks = plant.get("deadline_misses"), plant.get("ticks")
+    if not isinstance(misses, (int, float)) or not isinstance(ticks, (int, float)) or ticks <= 0:
+        return None
+    if misses <= LATE_TICKS_WARNING * ticks:
+        return None
+    cpus = len(os.sched_getaffinity(0))
+    used = f" (the graph used {usage['cores']:.2f} cores of {cpus})" if usage is not None else ""
+    return (
+        f"plant_simulator: {int(misses)} of {int(ticks)} ticks ({100 * misses / ticks:.2f} %) missed their "
+        f"deadline, more than {100 * LATE_TICKS_WARNING:g} %: the machine did not hold {rate_hz:g} Hz{used}; "
+        "--stall-probe says which misses were the host's, --composed or a lower sim.rate_hz needs less CPU"
+    )
+
+
 def remote_nodes(two_hosts: Mapping[str, Any] | None) -> frozenset[str]:
     """The nodes of a two-host run on the other side of the link from the recorder (none on one host)."""
     placement: Mapping[str, Sequence[str]] = (two_hosts or {}).get("placement", {})
@@ -134,6 +156,11 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
             nodes[key] = node_entry(folder, p, node, warnings)
     params = run.params
     failure = run.failure
+    usage = cpu_usage(nodes)
+    realtime = params.sim.mode == "realtime"
+    late = late_ticks_text(nodes.get("plant_simulator"), params.sim.rate_hz, usage) if realtime else None
+    if late is not None:
+        warnings.append(late)
     check = recording_check(nodes, remote_nodes(run.two_hosts)) if run.record else None
     if check is not None and check["missing"] > check["missing_over_link"] and failure is None:
         failure = loss_text(check)
@@ -159,7 +186,7 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
             # the bag against what the nodes published, per topic (recording runs)
             "recording": check,
             # every process's CPU over the plant's loop time (cpu_usage)
-            "cpu": cpu_usage(nodes),
+            "cpu": usage,
             # --controller external: every node seen publishing /halfcar/command (name, namespace,
             # whether it announced parameters on /halfcar/parameters); null for the graph's own controller
             "external_controller": run.external,

@@ -323,3 +323,25 @@ def test_stall_probe_is_refused_in_lockstep(tmp_path: Path) -> None:
     assert top.returncode == 2
     assert "--fifo-priority 99 with --stall-probe: allowed: below 99" in top.stderr
     assert not (tmp_path / "y").exists()
+
+
+def test_a_rate_the_machine_cannot_hold_is_flagged(tmp_path: Path) -> None:
+    """20 kHz: a 50 us period, shorter than one plant tick of Python on any machine, so the plant misses
+    most of its ticks; the run completes and says, in one warning line, that the rate was not held."""
+    out = tmp_path / "fast"
+    result = subprocess.run(
+        [*_run_graph(), "--params", str(CONFIG), "--mode", "realtime", "--duration", "0.5", "--out", str(out),
+         "--domain-id", "86", "--no-record", "--quiet", "-p", "sim.rate_hz:=20000.0"],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    lines = [line for line in result.stderr.splitlines() if "missed their deadline" in line]
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("run_graph: warning: plant_simulator: ")
+    assert "the machine did not hold 20000 Hz (the graph used " in lines[0] and "--stall-probe" in lines[0]
+    summary = json.loads((out / "summary.json").read_text())
+    plant = summary["nodes"]["plant_simulator"]
+    assert plant["deadline_misses"] > 0.01 * plant["ticks"]
+    assert lines[0].removeprefix("run_graph: warning: ") in summary["run"]["warnings"]

@@ -1,0 +1,21 @@
+"""summary.json's warnings: a realtime plant that missed more than 1 % of its ticks is flagged."""
+
+from __future__ import annotations
+
+from halfcar_ros.graph.summary import LATE_TICKS_WARNING, late_ticks_text
+
+
+def test_more_than_one_percent_of_late_ticks_is_a_warning_naming_the_rate_and_the_cpu() -> None:
+    text = late_ticks_text({"deadline_misses": 554, "ticks": 30001.0}, 1000.0, {"cores": 1.72})
+    assert text is not None
+    assert text.startswith("plant_simulator: 554 of 30001 ticks (1.85 %) missed their deadline, more than 1 %: ")
+    assert "the machine did not hold 1000 Hz (the graph used 1.72 cores of " in text
+    assert "cores of" not in (late_ticks_text({"deadline_misses": 554, "ticks": 30001.0}, 1000.0, None) or "")
+
+
+def test_up_to_one_percent_or_no_tick_counts_is_no_warning() -> None:
+    assert LATE_TICKS_WARNING == 0.01
+    assert late_ticks_text({"deadline_misses": 300, "ticks": 30000.0}, 1000.0, None) is None
+    assert late_ticks_text({"deadline_misses": 301, "ticks": 30000.0}, 1000.0, None) is not None
+    assert late_ticks_text({"steps_done": 5000}, 1000.0, None) is None  # lockstep: no ticks
+    assert late_ticks_text(None, 1000.0, None) is None  # a killed plant
