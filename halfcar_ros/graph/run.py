@@ -113,6 +113,8 @@ class Run:
         self.injector = FaultInjector(plan.faults, self.procs, self.relaunch)
         self.placement: TwoHosts | None = None
         self.link_schedule: LinkSchedule | None = None
+        #: what supervise noted (a far-side process that the run's end did not reach)
+        self.supervise_notices: list[str] = []
         self.link_removed: list[str] = []
         self.external: ExternalController | None = None
         if plan.external is not None:
@@ -188,9 +190,13 @@ class Run:
             self.start(name, hosts=hosts)
         graph = [p for p in self.procs if p is not self.recorder]
         observers = [self.recorder] if self.recorder is not None else []
+        placement = self.placement
+        rig = placement.side("plant_simulator") if placement is not None else None
+        far_side = [p for p in graph if placement.side(p.name) != rig] if placement is not None else []
         return supervise(
-            graph, self.log_dir, progress, started, self.plan.timeout_s, interrupted, self.injector, observers
-        )
+            graph, self.log_dir, progress, started, self.plan.timeout_s, interrupted, self.injector, observers,
+            far_side, self.supervise_notices,
+        )  # fmt: skip
 
     def open_link(self) -> None:
         """--two-hosts: the link (stale ones removed first) with its whole-run faults on, before any node starts."""
@@ -280,7 +286,7 @@ class Run:
                 f"({shm['freed_bytes'] / 1e6:.1f} MB)",
                 flush=True,
             )
-        notices = [*plan.warnings, *self.injector.not_done()]
+        notices = [*plan.warnings, *self.injector.not_done(), *self.supervise_notices]
         two_hosts = self.two_hosts_record(final_dir, notices)
         record = RunRecord(
             params=plan.params,

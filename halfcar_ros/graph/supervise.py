@@ -71,10 +71,17 @@ def supervise(
     interrupted: Callable[[], bool],
     injector: FaultInjector | None = None,
     observers: Sequence[Proc] = (),
+    far_side: Sequence[Proc] = (),
+    notices: list[str] | None = None,
+    finish_grace_s: float = FINISH_GRACE_S,
 ) -> str | None:
     """Watch the graph until it has finished; the failure text, or None for a complete run.
 
     ``observers`` (the recorder) are not waited for, but one that fails fails the run.
+    ``far_side``: the processes across a two-host link from the plant (the ECU's controller).  Over a
+    link that does not carry the streams, not even the end of the run may reach them (no state, no
+    sign of the plant's leaving); still running ``finish_grace_s`` after the plant finished, they are
+    left for run_graph to stop, with a line in ``notices``, instead of failing the run.
     """
     plant = next(p for p in graph if "plant_simulator" in p.hosts)
     plant_events = EventReader(events_path(folder, "plant_simulator"))
@@ -96,9 +103,17 @@ def supervise(
             plant_done_at = time.monotonic()
         if all(p.poll() is not None for p in graph):
             return None
-        if plant_done_at is not None and time.monotonic() - plant_done_at > FINISH_GRACE_S:
-            waiting = [p.name for p in graph if p.poll() is None]
-            return f"the plant finished but {', '.join(waiting)} did not stop within {FINISH_GRACE_S:g} s"
+        if plant_done_at is not None and time.monotonic() - plant_done_at > finish_grace_s:
+            waiting = [p for p in graph if p.poll() is None]
+            names = ", ".join(p.name for p in waiting)
+            if all(p in far_side for p in waiting):
+                if notices is not None:
+                    notices.append(
+                        f"{names}, across the link, had not stopped {finish_grace_s:g} s after the plant finished: "
+                        "the run's end did not reach it over the link; run_graph stopped it (SIGINT)"
+                    )
+                return None
+            return f"the plant finished but {names} did not stop within {finish_grace_s:g} s"
         if time.monotonic() - started > timeout_s:
             return f"the run did not finish within {timeout_s:g} s (--timeout)"
         time.sleep(POLL_S)

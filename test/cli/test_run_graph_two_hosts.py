@@ -312,6 +312,10 @@ def test_realtime_over_a_link_slower_than_the_streams_says_so(tmp_path: Path) ->
     assert recording["missing"] == recording["missing_over_link"], recording
     lacks = [w for w in summary["run"]["warnings"] if w.startswith("over the link, the bag lacks")]
     assert len(lacks) == (1 if recording["missing"] else 0) and recording["complete"] == (not lacks), lacks
+    # a controller that no state reached (the link too slow even for endpoint discovery) cannot see the
+    # run's end; run_graph stops it then, and says so
+    stopped = [w for w in summary["run"]["warnings"] if "the run's end did not reach it over the link" in w]
+    assert len(stopped) == int(summary["nodes"]["controller"].get("stopped_by_signal", False)), stopped
     _assert_link_removed(summary)
 
 

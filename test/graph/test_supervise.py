@@ -115,3 +115,33 @@ def test_a_recorder_that_fails_fails_the_run(tmp_path: Path) -> None:
     for p in (plant, recorder):
         p.log.close()
     assert got == "recorder exited with code 1: recorder: error: cannot write bag: No space left on device"
+
+
+@pytest.mark.parametrize("far", [True, False])
+def test_a_far_side_process_the_end_did_not_reach_is_left_to_stop_with_a_notice(tmp_path: Path, far: bool) -> None:
+    """Two hosts: a controller across the link still running after the grace is run_graph's to stop, with a
+    line saying so; any other process still running then fails the run, naming it."""
+    plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
+    log_path = tmp_path / "controller.log"
+    log = log_path.open("wb")
+    waiting = Proc("controller", subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"]), log_path, log)
+    notices: list[str] = []
+    try:
+        got = supervise(
+            [plant, waiting], tmp_path, Progress(0.05, quiet=True), time.monotonic(), 60.0, lambda: False,
+            far_side=[waiting] if far else [], notices=notices, finish_grace_s=0.3,
+        )  # fmt: skip
+        assert waiting.poll() is None  # supervise leaves the stopping to run_graph
+    finally:
+        waiting.popen.kill()
+        waiting.popen.wait()
+        for p in (plant, waiting):
+            p.log.close()
+    if far:
+        assert got is None
+        assert notices == [
+            "controller, across the link, had not stopped 0.3 s after the plant finished: the run's end did not "
+            "reach it over the link; run_graph stopped it (SIGINT)"
+        ]
+    else:
+        assert got == "the plant finished but controller did not stop within 0.3 s" and notices == []
