@@ -59,25 +59,32 @@ def test_tool_answers_help(exe: str) -> None:
     assert "usage" in result.stdout.lower()
 
 
-def test_nodes_start_with_the_params_file_and_stop_on_ctrl_c() -> None:
+def test_nodes_start_with_the_params_file_and_stop_on_ctrl_c(tmp_path: Path) -> None:
     env = {**os.environ, "ROS_DOMAIN_ID": "71", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    logs = {name: tmp_path / f"{name}.log" for name in MY_NODES}
+    files = {name: logs[name].open("w") for name in MY_NODES}
     procs = {
         name: subprocess.Popen(
             [str(_lib() / name), "--ros-args", "--params-file", str(CONFIG), "-p", "sim.duration:=600.0"],
-            stdout=subprocess.PIPE,
+            stdout=files[name],
             stderr=subprocess.STDOUT,
             text=True,
             env=env,
         )
         for name in MY_NODES
     }
-    # wait until each has logged its start-up line (the lines go to the pipe; poll by reading after stop)
-    time.sleep(4.0)
+    # Ctrl-C once each has logged its start-up line (seconds on a loaded machine: imports, discovery)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not all(f"[{n}]: start: " in logs[n].read_text() for n in MY_NODES):
+        assert all(proc.poll() is None for proc in procs.values()), {n: logs[n].read_text() for n in MY_NODES}
+        time.sleep(0.1)
     for proc in procs.values():
-        assert proc.poll() is None, proc.communicate()[0]
+        assert proc.poll() is None
         proc.send_signal(signal.SIGINT)
     for name, proc in procs.items():
-        out, _ = proc.communicate(timeout=30)
+        proc.wait(timeout=30)
+        files[name].close()
+        out = logs[name].read_text()
         assert f"[{name}]: start: mode lockstep, rate 1000 Hz" in out, out
         assert f"[{name}]: summary: steps" in out, out
         assert "Traceback" not in out, out
