@@ -26,7 +26,7 @@ def _count(value: object) -> int | None:
 
 
 def recording_check(nodes: Mapping[str, Any], remote: frozenset[str] = frozenset()) -> dict[str, Any] | None:
-    """``{topic: {published, recorded, missing, gaps}}`` and a verdict, or None without a recorder summary.
+    """``{topic: {published, recorded, missing, gaps[, out_of_order]}}`` and a verdict (None: no recorder summary).
 
     ``nodes`` is summary.json's ``nodes``: ``<node>`` for the instance that ran to the end,
     ``<node>.killed<i>`` for one killed by an injected fault (which wrote no summary).  ``remote``:
@@ -55,7 +55,7 @@ def recording_check(nodes: Mapping[str, Any], remote: frozenset[str] = frozenset
                 if name.split(".")[0] in remote:
                     from_remote[topic] = from_remote.get(topic, 0) + int(n)
     topics: dict[str, Any] = {}
-    missing_total = over_link_total = 0
+    missing_total = over_link_total = out_of_order_total = 0
     for topic in CHECKED:
         if topic not in published and topic not in gaps:
             continue
@@ -73,6 +73,10 @@ def recording_check(nodes: Mapping[str, Any], remote: frozenset[str] = frozenset
         entry["gaps"] = topic_gaps.get("gaps", []) if isinstance(topic_gaps.get("gaps"), list) else []
         if not publishers_known:
             entry["note"] = "a publisher was killed (injected fault): its count is unknown"
+        repeated = _count(topic_gaps.get("out_of_order")) or 0
+        if repeated:  # a step recorded again, or after a later one: the bag is not the stream as published
+            entry["out_of_order"] = repeated
+            out_of_order_total += repeated
         if missing and from_remote.get(topic):
             entry["over_link"] = min(missing, from_remote[topic])
             over_link_total += entry["over_link"]
@@ -83,6 +87,7 @@ def recording_check(nodes: Mapping[str, Any], remote: frozenset[str] = frozenset
         "missing": missing_total,
         "missing_over_link": over_link_total,
         "complete": missing_total == 0,
+        "out_of_order": out_of_order_total,
     }
 
 
@@ -115,6 +120,14 @@ def loss_text(check: Mapping[str, Any], over_link: bool = False) -> str:
     if over_link:
         return "over the link, the bag lacks messages the other host published: " + "; ".join(parts)
     return "the bag lost messages the nodes published: " + "; ".join(parts)
+
+
+def order_text(check: Mapping[str, Any]) -> str:
+    """One line: the every-step topics with messages recorded twice or after a later step, and how many."""
+    topics = check["topics"].items()
+    parts = [f"{topic} {entry['out_of_order']}" for topic, entry in topics if entry.get("out_of_order")]
+    what = "the bag holds messages recorded twice or after a later step (the recorder's step check)"
+    return f"{what}: " + "; ".join(parts)
 
 
 def _gap_text(gap: Mapping[str, Any]) -> str:

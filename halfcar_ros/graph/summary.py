@@ -12,7 +12,7 @@ from typing import Any
 from halfcar_ros.core.params import Params
 from halfcar_ros.graph.machine_stalls import machine_stalls
 from halfcar_ros.graph.processes import Proc, hung_in_teardown
-from halfcar_ros.graph.recording_check import loss_text, recording_check
+from halfcar_ros.graph.recording_check import loss_text, order_text, recording_check
 from halfcar_ros.nodes.reports import read_summary
 
 RECORDER = "recorder"
@@ -166,6 +166,8 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
         failure = loss_text(check)
     elif check is not None and check["missing_over_link"]:
         warnings.append(loss_text(check, over_link=True) + " (the bag is incomplete: analyze needs --partial)")
+    if check is not None and check["out_of_order"]:
+        warnings.append(order_text(check))
     summary: dict[str, Any] = {
         "run": {
             "mode": params.sim.mode,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from halfcar_ros.graph.recording_check import loss_text, recording_check
+from halfcar_ros.graph.recording_check import loss_text, order_text, recording_check
 
 
 def _nodes(recorded: dict[str, int], gaps: dict[str, Any] | None = None, **extra: Any) -> dict[str, Any]:
@@ -37,6 +37,20 @@ def test_missing_messages_are_counted_per_topic_with_their_steps() -> None:
         "the bag lost messages the nodes published: /halfcar/state 3 of 101 (steps 40-42 before t = 0.043 s); "
         "/halfcar/command 1 of 100"
     )
+
+
+def test_steps_recorded_twice_or_late_are_counted_and_named() -> None:
+    """The recorder's step check saw a state again (k below the next expected): nothing is missing, but
+    the bag is not the stream as published, and the line says where."""
+    gaps = {"/halfcar/state": {"missing": 0, "gaps": [], "out_of_order": 2}}
+    check = recording_check(_nodes({**FULL, "/halfcar/state": 103}, gaps))
+    assert check is not None and check["complete"] and check["missing"] == 0 and check["out_of_order"] == 2
+    assert check["topics"]["/halfcar/state"]["out_of_order"] == 2
+    assert "out_of_order" not in check["topics"]["/halfcar/road"]
+    assert order_text(check) == (
+        "the bag holds messages recorded twice or after a later step (the recorder's step check): /halfcar/state 2"
+    )
+    assert recording_check(_nodes(FULL))["out_of_order"] == 0  # type: ignore[index]
 
 
 def test_a_killed_publisher_has_no_count_but_its_missing_steps_still_show() -> None:
