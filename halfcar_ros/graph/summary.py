@@ -18,6 +18,8 @@ from halfcar_ros.nodes.reports import read_summary
 RECORDER = "recorder"
 #: A realtime run whose plant missed more of its ticks than this is flagged: the machine did not hold the rate.
 LATE_TICKS_WARNING = 0.01
+#: The warning of a process whose teardown hung (Fast DDS, rarely) after it had written its summary.
+TEARDOWN_HUNG = "its teardown hung after its summary; its watchdog ended the process"
 
 
 @dataclass
@@ -53,10 +55,7 @@ def node_entry(folder: Path, p: Proc, node: str, warnings: list[str]) -> dict[st
         entry["teardown_hung"] = True
         if node != p.hosts[0]:
             return entry  # one warning per process
-        warnings.append(
-            f"{p.name}: its teardown hung after its summary; its watchdog ended the process "
-            f"(exit code {p.poll()}; see {log.name})"
-        )
+        warnings.append(f"{p.name}: {TEARDOWN_HUNG} (exit code {p.poll()}; see {log.name})")
     if p.killed and node == RECORDER:
         warnings.append(
             f"the recorder was killed (injected fault): the bag is incomplete; run bag_repair {folder.parent}"

@@ -40,6 +40,7 @@ import pytest
 from halfcar_ros.graph.link_capacity import FALLBACK_SHARE_LIMIT
 from halfcar_ros.graph.netns import list_namespaces
 from halfcar_ros.graph.processes import package_lib_dir
+from halfcar_ros.graph.summary import TEARDOWN_HUNG
 from halfcar_ros.topics import COMMAND, POWER, ROAD, STATE
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -163,7 +164,8 @@ def test_lockstep_partition_longer_than_the_timeout_fails_naming_the_command_and
     result = _run_graph("--mode", "lockstep", "--duration", "20", "--out", str(out), "--domain-id", "122",
                         "-p", "sim.lockstep_timeout:=1.0", "--link-partition", "0.5:120", "--quiet")  # fmt: skip
     assert result.returncode == 1, result.stdout + result.stderr
-    lines = result.stderr.strip().splitlines()
+    # (a node whose Fast DDS teardown hung, rarely, after its summary is one warning line more: not this test's)
+    lines = [line for line in result.stderr.strip().splitlines() if TEARDOWN_HUNG not in line]
     assert len(lines) == 1, result.stderr
     assert "plant_simulator exited with code 1" in lines[0] and "lockstep timeout" in lines[0], lines[0]
     assert "command for step" in lines[0] and COMMAND.name in lines[0], lines[0]
