@@ -23,12 +23,11 @@ from halfcar_ros.graph.link_schedule import LinkFaultPlan, parse_link_faults
 from halfcar_ros.graph.netns import unavailable_reason
 from halfcar_ros.graph.processes import executable, installed
 from halfcar_ros.nodes.local_params import GRAPH_STATE_SUBSCRIBERS
-from halfcar_ros.nodes.names import CONTROLLER, GRAPH_NODES, RIG_NODES
+from halfcar_ros.nodes.names import CONTROLLER, GRAPH_NODES, RECORDER, RIG_NODES
 from halfcar_ros.nodes.ros_args import RosArgs, format_override, parse_value, prevalidate
 
 #: The graph's nodes in start order (the recorder, when on, is started before them).
 NODES = GRAPH_NODES
-RECORDER = "recorder"
 #: ``--composed``: the one process that runs the four nodes (``nodes/graph_container.py``) ...
 CONTAINER = "graph_container"
 #: ... or, where the controller is a process of its own (``--two-hosts``, ``--controller external``), the rig's three

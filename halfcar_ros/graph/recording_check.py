@@ -14,11 +14,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from halfcar_ros.nodes.names import RECORDER
 from halfcar_ros.topics import CLOCK_TOPIC, LAYOUTS, PARAMETERS_TOPIC
 
 #: The topics checked: the graph's rows, /clock and the parameter announcements.
 CHECKED: tuple[str, ...] = (*LAYOUTS, CLOCK_TOPIC, PARAMETERS_TOPIC)
-RECORDER = "recorder"
 
 
 def _count(value: object) -> int | None:

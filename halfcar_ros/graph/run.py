@@ -35,12 +35,13 @@ from halfcar_ros.graph.link_capacity import link_verdict
 from halfcar_ros.graph.link_schedule import LinkSchedule
 from halfcar_ros.graph.machine_stalls import stall_text, start_stall_probes, stop_stall_probes
 from halfcar_ros.graph.netns import LinkError
-from halfcar_ros.graph.plan import NODES, RECORDER, RunPlan
+from halfcar_ros.graph.plan import NODES, RunPlan
 from halfcar_ros.graph.processes import Proc, launch, stop
 from halfcar_ros.graph.summary import RunRecord, cpu_text, write_run_summary
 from halfcar_ros.graph.supervise import Progress, supervise, wait_ready
 from halfcar_ros.graph.two_hosts import TwoHosts
 from halfcar_ros.nodes.middleware import ShmCleanup, remove_zombie_segments
+from halfcar_ros.nodes.names import RECORDER
 from halfcar_ros.nodes.reports import SUMMARY_DIR_ENV, read_summary
 
 #: Signals that end a run cleanly.

@@ -13,9 +13,9 @@ from halfcar_ros.core.params import Params
 from halfcar_ros.graph.machine_stalls import machine_stalls
 from halfcar_ros.graph.processes import Proc, hung_in_teardown
 from halfcar_ros.graph.recording_check import loss_text, order_text, recording_check
+from halfcar_ros.nodes.names import RECORDER
 from halfcar_ros.nodes.reports import read_summary
 
-RECORDER = "recorder"
 #: A realtime run whose plant missed more of its ticks than this is flagged: the machine did not hold the rate.
 LATE_TICKS_WARNING = 0.01
 #: The warning of a process whose teardown hung (Fast DDS, rarely) after it had written its summary.

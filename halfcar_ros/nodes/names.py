@@ -1,4 +1,4 @@
-"""The graph's nodes by name, without rclpy: which nodes make the graph, and which are the rig's.
+"""The graph's nodes by name, without rclpy: which nodes make the graph, which are the rig's, the recorder.
 
 ``run_graph`` starts them by these names (``graph/plan.py``), and the containers run the node
 classes of these names (``nodes/graph_container.py``).
@@ -11,3 +11,5 @@ CONTROLLER = "controller"
 GRAPH_NODES: tuple[str, ...] = ("power_monitor", CONTROLLER, "road_profile", "plant_simulator")
 #: The rig's nodes: all but the controller (the one under test, on another host or a user's own).
 RIG_NODES: tuple[str, ...] = tuple(n for n in GRAPH_NODES if n != CONTROLLER)
+#: The recorder: started beside the graph when a run records, not one of its nodes.
+RECORDER = "recorder"
