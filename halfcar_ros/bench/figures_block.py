@@ -45,6 +45,20 @@ def _runs(values: Any, fmt: str) -> str:
     return ", ".join(_num(v, fmt) for v in values)
 
 
+def _pct(value: Any, fmt: str) -> str:
+    """A fraction as a percentage (``n/a`` for a run that did not measure it)."""
+    return _num(100 * value, fmt) if isinstance(value, (int, float)) else "n/a"
+
+
+def _failures(failures: Any, runs: int) -> str:
+    """``; N of M runs failed (the first one's error line)``, or nothing when every run completed."""
+    if not failures:
+        return ""
+    first = str(failures[0]).replace("|", "/")
+    first = first if len(first) <= 160 else first[:157] + "..."
+    return f"; **{len(failures)} of {runs} runs failed** ({first})"
+
+
 def _goal(met: Any) -> str:
     return "**met**" if met is True else ("not met" if met is False else "")
 
@@ -62,7 +76,8 @@ def lockstep_rows(graph: Mapping[str, Any], form: str, recorded: bool) -> list[s
         f"| lockstep step, {form} processes, {what} ({len(runs)} runs of {graph['lockstep']['duration_s']:g} s) "
         f"| {_num(lock.get('ratio_median'), '.2f')}x the ping-pong (runs: "
         f"{', '.join(_num(r['ratio'], '.2f') for r in runs)}; steps "
-        f"{', '.join(_num(r['step_time_us'], '.0f') for r in runs)} us) | two-process EventsExecutor ping-pong "
+        f"{', '.join(_num(r['step_time_us'], '.0f') for r in runs)} us{_failures(lock.get('failures'), len(runs))}) "
+        "| two-process EventsExecutor ping-pong "
         f"before each run: {', '.join(_num(r['ping_pong_us'], '.0f') for r in runs)} us "
         f"| {'<= 1.3x: ' + _goal(ratio.get('met')) if not recorded else ''} |",
         f"| lockstep CPU per step, {form} processes, {what} | {_num(lock.get('cpu_us_per_step_median'), '.0f')} us "
@@ -83,14 +98,15 @@ def graph_rows(graph: Mapping[str, Any]) -> list[str]:
             key = f"[{form},{label}]"
             names = ("cores", "p99_ms", "miss_fraction", "fallback_fraction", "incomplete_bags")
             met = [goals.get(f"realtime_{name}{key}", {}).get("met") for name in names]
-            misses = ", ".join(_num(100 * m, ".3f") for m in rt.get("deadline_miss_fraction_by_run") or [])
+            misses = ", ".join(_pct(m, ".3f") for m in rt.get("deadline_miss_fraction_by_run") or [])
             complete = rt.get("recording_complete_by_run") or []
             rows.append(
                 f"| realtime 1 kHz, {form} processes, {text} ({len(rt.get('cores_by_run') or [])} runs of "
                 f"{graph['realtime']['duration_s']:g} s, recorded) | {_num(rt.get('cores'), '.2f')} cores; "
                 f"period error p99 {_num(rt.get('period_error_p99_ms'), '.3f')} ms; misses {misses} %; passive steps "
-                f"{rt.get('fallback_steps_by_run')}; bags complete {sum(bool(c) for c in complete)} of {len(complete)} "
-                f"| | cores <= 0.6: {_goal(met[0])}; p99 <= 0.2 ms: {_goal(met[1])}; misses <= 0.1 %: {_goal(met[2])}; "
+                f"{rt.get('fallback_steps_by_run')}; bags complete {sum(bool(c) for c in complete)} of {len(complete)}"
+                f"{_failures(rt.get('failures'), len(complete))} | | cores <= 0.6: {_goal(met[0])}; "
+                f"p99 <= 0.2 ms: {_goal(met[1])}; misses <= 0.1 %: {_goal(met[2])}; "
                 f"passive <= 0.5 %: {_goal(met[3])}; no message lost: {_goal(met[4])} |"
             )
     return rows
@@ -103,15 +119,18 @@ def stall_probed_row(graph: Mapping[str, Any]) -> list[str]:
         return []
     outside = [r.get("deadline_miss_fraction_outside_machine_stalls") for r in runs]
     worst = max((o for o in outside if o is not None), default=None)
-    pct = ", ".join(_num(100 * (r.get("deadline_miss_fraction") or 0), ".2f") for r in runs)
-    out = ", ".join(_num(100 * o, ".3f") if o is not None else "n/a" for o in outside)
+    pct = ", ".join(_pct(r.get("deadline_miss_fraction"), ".2f") for r in runs)
+    out = ", ".join(_pct(o, ".3f") for o in outside)
+    failed = _failures([r["failed"] for r in runs if r.get("failed")], len(runs))
     stalls = ", ".join(
         f"{r.get('machine_stalls_seen')} (max {_num(r.get('machine_stall_max_ms'), '.1f')} ms)" for r in runs
     )
     return [
         f"| realtime 1 kHz, separate processes, `--stall-probe` ({len(runs)} runs of "
-        f"{graph['realtime']['duration_s']:g} s, recorded) | misses {pct} %; outside the machine's stalls {out} % | "
-        f"the probes' stalls per run: {stalls} | outside stalls <= 0.1 %: {_goal(_at_most(worst, 0.001))} |"
+        f"{graph['realtime']['duration_s']:g} s, recorded) | misses {pct} %; outside the machine's stalls {out} %"
+        f"{failed} | "
+        f"the probes' stalls per run: {stalls} "
+        f"| outside stalls <= 0.1 %: {_goal(False if failed else _at_most(worst, 0.001))} |"
     ]
 
 
@@ -128,7 +147,8 @@ def two_host_rows(section: Mapping[str, Any]) -> list[str]:
             f"| two hosts, lockstep step, {form} ({runs} runs of {_num(lock.get('duration_s'), 'g')} s) "
             f"| {_num(lock.get('step_over_two_host_ping_pong'), '.2f')}x the two-host ping-pong (runs: "
             f"{_runs(lock.get('ratio_by_run') or [], '.2f')}; steps "
-            f"{_runs(lock.get('step_time_us_by_run') or [], '.0f')} us) | two-host ping-pong before each run: "
+            f"{_runs(lock.get('step_time_us_by_run') or [], '.0f')} us{_failures(lock.get('failures'), runs)}) "
+            "| two-host ping-pong before each run: "
             f"{_runs(lock.get('ping_pong_us_by_run') or [], '.0f')} us "
             f"| <= 1.5x: {_goal(lock.get('goal_met'))} |"
         )
@@ -137,7 +157,7 @@ def two_host_rows(section: Mapping[str, Any]) -> list[str]:
         f"{_num(rt.get('command_timeout_ms'), 'g')} ms) | command age p50 / p99 / max "
         f"{_num(rt.get('command_age_p50_ms'), '.0f')} / {_num(rt.get('command_age_p99_ms'), '.0f')} / "
         f"{_num(rt.get('command_age_max_ms'), '.0f')} ms; passive steps {rt.get('fallback_steps')} of "
-        f"{_num(rt.get('ticks'), '.0f')} | | |"
+        f"{_num(rt.get('ticks'), '.0f')}{_failures([rt['failed']] if rt.get('failed') else [], 1)} | | |"
     )
     return rows
 

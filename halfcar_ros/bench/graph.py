@@ -19,6 +19,10 @@ composed in one process (``--composed``):
   is the figure, every run's is listed); and a few runs with ``--stall-probe``, which say how many
   misses were the machine's.
 
+A run that fails (a node that could not keep up with an overloaded machine) is a figure like the
+others: its error line is listed beside its form's figures, which leave it out of the lockstep
+medians, and that form's goals are not met.  Only a run that writes no summary ends the section.
+
 Goals: lockstep CPU <= 400 us per step over the graph's processes (without the recorder, as
 the figure it improves on); realtime <= 0.6 cores with the recorder; lockstep step <= 1.3 x the
 two-process EventsExecutor ping-pong (without the recorder); realtime p99 period error <= 0.2 ms
@@ -34,6 +38,7 @@ import os
 import subprocess
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -78,10 +83,20 @@ def _params_file() -> str:
 
 
 def run_graph(
-    mode: str, duration: float, domain: int, composed: bool = False, stall_probe: bool = False, record: bool = True
+    mode: str,
+    duration: float,
+    domain: int,
+    composed: bool = False,
+    stall_probe: bool = False,
+    record: bool = True,
+    extra: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """One ``run_graph`` run: the plant's summary, with the run's ``cpu`` and ``recording`` and,
-    with ``stall_probe``, its ``machine_stalls``."""
+    """One ``run_graph`` run: the plant's summary, with the run's ``cpu``, ``recording`` and ``failed``
+    (None, or the run's error line from ``summary.json``) and, with ``stall_probe``, its ``machine_stalls``.
+
+    A run that fails (on an overloaded machine: a node that could not keep up) is a measurement like
+    any other; only a run that wrote no summary raises (the bench cannot measure it).
+    """
     from halfcar_ros.graph.processes import package_lib_dir
 
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
@@ -92,18 +107,20 @@ def run_graph(
                 "--params", _params_file(), "--controller", "composite", "--mode", mode,
                 "--duration", str(float(duration)), "--out", str(out), "--domain-id", str(domain),
                 "--record" if record else "--no-record", "--quiet", *(["--composed"] if composed else []),
-                *(["--stall-probe"] if stall_probe else []),
+                *(["--stall-probe"] if stall_probe else []), *extra,
             ],
             capture_output=True,
             text=True,
             timeout=600,
         )  # fmt: skip
-        if result.returncode != 0:
-            raise RuntimeError(f"run_graph {mode} failed: {result.stderr.strip()}")
-        summary = json.loads((out / "logs" / "summary.json" if record else out / "summary.json").read_text())
-    plant: dict[str, Any] = summary["nodes"]["plant_simulator"]
+        path = out / "logs" / "summary.json" if record else out / "summary.json"
+        if not path.is_file():
+            raise RuntimeError(f"run_graph {mode} failed and wrote no summary: {result.stderr.strip()[-2000:]}")
+        summary = json.loads(path.read_text())
+    plant: dict[str, Any] = dict(summary["nodes"].get("plant_simulator") or {})
     plant["cpu"] = summary["run"].get("cpu")
     plant["recording_complete"] = (summary["run"].get("recording") or {}).get("complete")
+    plant["failed"] = None if result.returncode == 0 else (summary["run"].get("error") or f"exit {result.returncode}")
     if "machine_stalls" in summary:
         plant["machine_stalls"] = summary["machine_stalls"]
     return plant
@@ -115,29 +132,43 @@ def lockstep(form: str, seconds: float, runs: int, pings: int, record: bool) -> 
     for _ in range(runs):
         baseline = ping_pong("events", True, DOMAIN_BASE + 6, pings)
         plant = run_graph("lockstep", seconds, DOMAIN_BASE + 5, composed=form == "composed", record=record)
-        cpu = plant["cpu"] or {}
-        rows.append({
-            "ping_pong_us": baseline["median_us"],
-            "ping_pong_cpu_us_per_round_trip": baseline["cpu_us_per_round_trip"],
-            "step_time_us": float(plant["step_time_us"]),
-            "ratio": float(plant["step_time_us"]) / baseline["median_us"],
-            "cpu_us_per_step": cpu.get("per_step_us"),
-            "cpu_s_by_process": cpu.get("by_process"),
-            "recording_complete": plant["recording_complete"],
-        })  # fmt: skip
-    ratios = [row["ratio"] for row in rows]
-    per_step = [float(row["cpu_us_per_step"] or "nan") for row in rows]
-    median = rows[int(np.argsort(ratios)[len(ratios) // 2])]
-    steps = seconds * 1000.0  # the params file's 1 kHz
+        rows.append(lockstep_row(plant, baseline))
+    return lockstep_figure(rows, seconds * 1000.0)  # the params file's 1 kHz
+
+
+def lockstep_row(plant: dict[str, Any], baseline: dict[str, Any]) -> dict[str, Any]:
+    """One lockstep run beside the ping-pong right before it; a failed run has no step time and no CPU figure."""
+    failed = plant.get("failed")
+    cpu = plant.get("cpu") or {}
+    step = None if failed else float(plant["step_time_us"])
     return {
-        "ratio_median": float(np.median(ratios)),
-        "cpu_us_per_step_median": float(np.median(per_step)),
+        "ping_pong_us": baseline["median_us"],
+        "ping_pong_cpu_us_per_round_trip": baseline["cpu_us_per_round_trip"],
+        "step_time_us": step,
+        "ratio": None if step is None else step / baseline["median_us"],
+        "cpu_us_per_step": None if failed else cpu.get("per_step_us"),
+        "cpu_s_by_process": None if failed else cpu.get("by_process"),
+        "recording_complete": plant.get("recording_complete"),
+        "failed": failed,
+    }
+
+
+def lockstep_figure(rows: list[dict[str, Any]], steps: float) -> dict[str, Any]:
+    """The medians over the runs that completed (None if none did); ``failures``: the others' error lines."""
+    done = [row for row in rows if row["failed"] is None]
+    ratios = [row["ratio"] for row in done]
+    median = done[int(np.argsort(ratios)[len(ratios) // 2])] if done else None
+    per_step = [float(row["cpu_us_per_step"] or "nan") for row in done]
+    return {
+        "ratio_median": float(np.median(ratios)) if done else None,
+        "cpu_us_per_step_median": float(np.median(per_step)) if done else None,
         "ping_pong_cpu_us_per_round_trip_median": float(
             np.median([row["ping_pong_cpu_us_per_round_trip"] for row in rows])
         ),
         "cpu_us_per_step_by_process": {
-            name: round(1e6 * cpu / steps, 1) for name, cpu in (median["cpu_s_by_process"] or {}).items()
+            name: round(1e6 * cpu / steps, 1) for name, cpu in ((median or {}).get("cpu_s_by_process") or {}).items()
         },
+        "failures": [row["failed"] for row in rows if row["failed"] is not None],
         "runs": rows,
     }
 
@@ -148,8 +179,15 @@ def realtime(form: str, seconds: float, runs: int, hogs: int) -> dict[str, Any]:
     with Hogs(hogs):
         for _ in range(runs):
             found.append(run_graph("realtime", seconds, DOMAIN_BASE + 7, composed=form == "composed"))
-    misses = [float(r.get("deadline_miss_fraction") or 0.0) for r in found]
-    median = found[int(np.argsort(misses)[len(misses) // 2])]
+    return realtime_figure(found)
+
+
+def realtime_figure(found: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run with the median miss fraction (a run with none counts as the worst), every run's figures and
+    the failed runs' error lines.  A failed run's figures are what its plant measured until it ended."""
+    misses = [r.get("deadline_miss_fraction") for r in found]
+    order = [float("inf") if m is None else float(m) for m in misses]
+    median = found[int(np.argsort(order)[len(order) // 2])]
     out: dict[str, Any] = {key: median.get(key) for key in REALTIME_KEYS}
     out["cores"] = (median.get("cpu") or {}).get("cores")
     out["fallback_fraction"] = _fraction(median.get("fallback_steps"), median.get("ticks"))
@@ -159,6 +197,7 @@ def realtime(form: str, seconds: float, runs: int, hogs: int) -> dict[str, Any]:
     out["period_error_p99_ms_by_run"] = [r.get("period_error_p99_ms") for r in found]
     out["fallback_steps_by_run"] = [r.get("fallback_steps") for r in found]
     out["recording_complete_by_run"] = [r.get("recording_complete") for r in found]
+    out["failures"] = [r["failed"] for r in found if r.get("failed")]
     return out
 
 
@@ -186,38 +225,47 @@ def stall_probed(seconds: float, runs: int) -> dict[str, Any]:
             "machine_stalls_seen": stalls.get("gaps"),
             "machine_stall_max_ms": stalls.get("gap_max_ms"),
             "probe_gap_coverage": stalls.get("probe_gap_coverage"),
+            "failed": plant.get("failed"),
         })  # fmt: skip
     return {"runs": rows}
 
 
 def verdicts(results: dict[str, Any]) -> dict[str, Any]:
-    """Each goal: the figure (the default form's, and the composed form's), the bound, met or not."""
+    """Each goal: the figure (the default form's, and the composed form's), the bound, met or not.
+
+    A goal is not met when its runs include a failed one (``failed_runs``), whatever the others show.
+    """
     lock, rt = results["lockstep"], results["realtime"]
-    out: dict[str, Any] = {}
+    out: dict[str, tuple[Any, float, int]] = {}
     for form in FORMS:
+        failed = len(lock[form].get("failures") or [])
         out[f"lockstep_cpu_us_per_step[{form}]"] = (
             lock[form]["cpu_us_per_step_median"],
             GOALS["lockstep_cpu_us_per_step_max"],
+            failed,
         )
-        out[f"lockstep_over_ping_pong[{form}]"] = (lock[form]["ratio_median"], GOALS["lockstep_over_ping_pong_max"])
+        out[f"lockstep_over_ping_pong[{form}]"] = (
+            lock[form]["ratio_median"],
+            GOALS["lockstep_over_ping_pong_max"],
+            failed,
+        )
         for hogs in ("alone", "two_hogs"):
             run = rt[f"{form}_{hogs}"]
-            out[f"realtime_cores[{form},{hogs}]"] = (run["cores"], GOALS["realtime_cores_max"])
-            out[f"realtime_p99_ms[{form},{hogs}]"] = (run["period_error_p99_ms"], GOALS["realtime_p99_ms_max"])
-            out[f"realtime_miss_fraction[{form},{hogs}]"] = (
-                run["deadline_miss_fraction"],
-                GOALS["realtime_miss_fraction_max"],
-            )
-            out[f"realtime_fallback_fraction[{form},{hogs}]"] = (
-                run.get("fallback_fraction"),
-                GOALS["realtime_fallback_fraction_max"],
-            )
+            key = f"[{form},{hogs}]"
+            failed = len(run.get("failures") or [])
             complete = run.get("recording_complete_by_run") or [None]
-            out[f"realtime_incomplete_bags[{form},{hogs}]"] = (
-                sum(c is not True for c in complete),
-                GOALS["realtime_incomplete_bags_max"],
-            )
-    return {name: {"value": v, "max": bound, "met": v is not None and v <= bound} for name, (v, bound) in out.items()}
+            for name, value, bound in (
+                ("cores", run["cores"], GOALS["realtime_cores_max"]),
+                ("p99_ms", run["period_error_p99_ms"], GOALS["realtime_p99_ms_max"]),
+                ("miss_fraction", run["deadline_miss_fraction"], GOALS["realtime_miss_fraction_max"]),
+                ("fallback_fraction", run.get("fallback_fraction"), GOALS["realtime_fallback_fraction_max"]),
+                ("incomplete_bags", sum(c is not True for c in complete), GOALS["realtime_incomplete_bags_max"]),
+            ):
+                out[f"realtime_{name}{key}"] = (value, bound, failed)
+    return {
+        name: {"value": v, "max": bound, "failed_runs": failed, "met": v is not None and v <= bound and not failed}
+        for name, (v, bound, failed) in out.items()
+    }
 
 
 def run(out: str | Path | None = None, realtime_seconds: float = 30.0, quick: bool = False) -> dict[str, Any]:

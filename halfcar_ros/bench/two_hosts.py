@@ -83,7 +83,8 @@ def two_host_ping_pong(
 
 
 def two_host_run(mode: str, duration: float, *extra: str) -> dict[str, Any]:
-    """One ``run_graph --two-hosts`` run (no recorder, as the one-host bench runs); its summary."""
+    """One ``run_graph --two-hosts`` run (no recorder, as the one-host bench runs); its summary, with ``failed``
+    (None, or the run's error line).  Only a run that wrote no summary raises."""
     from halfcar_ros.graph.processes import package_lib_dir
 
     with tempfile.TemporaryDirectory(prefix="bench_two_hosts_") as tmp:
@@ -94,43 +95,52 @@ def two_host_run(mode: str, duration: float, *extra: str) -> dict[str, Any]:
              "--domain-id", str(DOMAIN_ID), "--two-hosts", "--no-record", "--quiet", *extra],
             capture_output=True, text=True, timeout=600,
         )  # fmt: skip
-        if result.returncode != 0:
-            raise LinkError(f"run_graph --two-hosts {mode} failed: {result.stderr.strip()[-2000:]}")
-        summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
+        path = out / "summary.json"
+        if not path.is_file():
+            raise LinkError(
+                f"run_graph --two-hosts {mode} failed and wrote no summary: {result.stderr.strip()[-2000:]}"
+            )
+        summary: dict[str, Any] = json.loads(path.read_text())
+    summary["failed"] = None if result.returncode == 0 else (summary["run"].get("error") or f"exit {result.returncode}")
     return summary
 
 
-def _lockstep_figure(pairs: list[dict[str, float]], duration_s: float) -> dict[str, Any]:
-    ratios = [p["ratio"] for p in pairs]
-    ratio = float(statistics.median(ratios))
+def lockstep_figure(pairs: list[dict[str, Any]], duration_s: float) -> dict[str, Any]:
+    """The median ratio over the runs that completed; the goal is not met when a run failed (``failures``)."""
+    ratios = [p["ratio"] for p in pairs if p["failed"] is None]
+    failures = [p["failed"] for p in pairs if p["failed"] is not None]
+    ratio = float(statistics.median(ratios)) if ratios else None
     return {
         "duration_s": duration_s,
         "step_time_us_by_run": [p["step_time_us"] for p in pairs],
         "ping_pong_us_by_run": [p["ping_pong_us"] for p in pairs],
-        "ratio_by_run": ratios,
+        "ratio_by_run": [p["ratio"] for p in pairs],
         "step_over_two_host_ping_pong": ratio,
+        "failures": failures,
         "goal_ratio_max": 1.5,
-        "goal_met": ratio <= 1.5,
+        "goal_met": ratio is not None and ratio <= 1.5 and not failures,
     }
 
 
 def run_benchmark(quick: bool = False) -> dict[str, Any]:
     """The ``two_hosts`` section of ``make bench`` (see the module docstring)."""
     pings, lock_s, rt_s = (300, 1.0, 3.0) if quick else (PINGS, 5.0, 10.0)
-    pairs: dict[str, list[dict[str, float]]] = {form: [] for form in FORMS}
+    pairs: dict[str, list[dict[str, Any]]] = {form: [] for form in FORMS}
     for _ in range(1 if quick else LOCKSTEP_RUNS):
         rtt = two_host_ping_pong(pings)["median_us"]
         for form, extra in FORMS.items():
-            plant = two_host_run("lockstep", lock_s, *extra)["nodes"]["plant_simulator"]
-            step = float(plant["step_time_us"])
-            pairs[form].append({"ping_pong_us": rtt, "step_time_us": step, "ratio": step / rtt})
+            run = two_host_run("lockstep", lock_s, *extra)
+            step = None if run["failed"] else float(run["nodes"]["plant_simulator"]["step_time_us"])
+            ratio = None if step is None else step / rtt
+            pairs[form].append({"ping_pong_us": rtt, "step_time_us": step, "ratio": ratio, "failed": run["failed"]})
     realtime = two_host_run("realtime", rt_s)
-    plant = realtime["nodes"]["plant_simulator"]
-    verdict = realtime["two_hosts"].get("link_verdict") or {}
+    plant = realtime["nodes"].get("plant_simulator") or {}
+    verdict = (realtime.get("two_hosts") or {}).get("link_verdict") or {}
     return {
-        "lockstep": _lockstep_figure(pairs["separate"], lock_s),
-        "lockstep_composed": _lockstep_figure(pairs["composed"], lock_s),
+        "lockstep": lockstep_figure(pairs["separate"], lock_s),
+        "lockstep_composed": lockstep_figure(pairs["composed"], lock_s),
         "realtime": {
+            "failed": realtime["failed"],
             "duration_s": rt_s,
             "command_timeout_ms": verdict.get("command_timeout_ms"),
             **{key: plant.get(key) for key in REALTIME_KEYS},

@@ -98,3 +98,19 @@ def test_the_pages_have_their_markers_once() -> None:
     ):
         text = path.read_text(encoding="utf-8")
         assert text.count(begin) == 1 and text.count(end) == 1 and text.index(begin) < text.index(end), path
+
+
+def test_failed_runs_are_named_beside_their_figures() -> None:
+    graph = {
+        "lockstep": {"duration_s": 5.0, "separate": {"ratio_median": 1.25, "failures": ["lockstep timeout: no command"],
+                     "runs": [{"ratio": 1.25, "ping_pong_us": 300.0, "step_time_us": 375.0},
+                              {"ratio": None, "ping_pong_us": 310.0, "step_time_us": None}]}},
+        "realtime": {"duration_s": 30.0, "separate_alone": {
+            "cores": 1.7, "deadline_miss_fraction_by_run": [0.02, None], "cores_by_run": [1.7, None],
+            "recording_complete_by_run": [True, False], "failures": ["the plant finished but power_monitor | x"]}},
+        "goals": {"lockstep_over_ping_pong[separate]": {"met": False}},
+    }  # fmt: skip
+    text = "\n".join(figures_block.graph_rows(graph))
+    assert "steps 375, n/a us; **1 of 2 runs failed** (lockstep timeout: no command))" in text
+    assert "misses 2.000, n/a %" in text
+    assert "bags complete 1 of 2; **1 of 2 runs failed** (the plant finished but power_monitor / x)" in text
