@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import IO
 
 from halfcar_ros.cli.common import UsageError
+from halfcar_ros.graph.busy import EXTENSION_S, BusyWatch
 from halfcar_ros.nodes.reports import read_summary
 from halfcar_ros.nodes.teardown import FAULTHANDLER_TIMEOUT_LINE, TEARDOWN_HUNG_TEXT
 
@@ -185,8 +186,26 @@ def launch(
     return proc
 
 
-def stop(procs: Sequence[Proc], grace_int: float = SIGINT_GRACE_S, grace_term: float = SIGTERM_GRACE_S) -> None:
-    """SIGINT every running process, then SIGTERM, then SIGKILL, waiting a grace period each time."""
+def late_stop_text(names: Sequence[str], after_s: float, grace_s: float) -> str:
+    """The warning of a stop that waited beyond the SIGINT grace for processes still working."""
+    return (
+        f"{', '.join(names)} stopped {after_s:.1f} s after its SIGINT, beyond the {grace_s:g} s grace: still "
+        "working through what it had queued (the machine did not keep up); run_graph waited for it"
+    )
+
+
+def stop(
+    procs: Sequence[Proc],
+    grace_int: float = SIGINT_GRACE_S,
+    grace_term: float = SIGTERM_GRACE_S,
+    notices: list[str] | None = None,
+) -> None:
+    """SIGINT every running process, then SIGTERM, then SIGKILL, waiting a grace period each time.
+
+    A process still working when the SIGINT grace ends (a recorder writing its queue:
+    :class:`~halfcar_ros.graph.busy.BusyWatch`) is waited for up to ``busy.EXTENSION_S`` longer,
+    with a line in ``notices`` (:func:`late_stop_text`), before it gets SIGTERM.
+    """
     for sig, grace in ((signal.SIGINT, grace_int), (signal.SIGTERM, grace_term), (signal.SIGKILL, 5.0)):
         alive = [p for p in procs if p.poll() is None]
         if not alive:
@@ -194,6 +213,19 @@ def stop(procs: Sequence[Proc], grace_int: float = SIGINT_GRACE_S, grace_term: f
         for p in alive:
             with contextlib.suppress(ProcessLookupError):
                 p.popen.send_signal(sig)
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+        watch = BusyWatch()
+        sent = time.monotonic()
+        extended: set[str] = set()
+        while any(p.poll() is None for p in alive):
+            running = [p for p in alive if p.poll() is None]
+            if sig == signal.SIGINT:
+                watch.sample([p.popen.pid for p in running])
+            late = time.monotonic() - sent - grace
+            if late >= 0:
+                working = [p.name for p in running if watch.busy(p.popen.pid)] if sig == signal.SIGINT else []
+                if not working or late > EXTENSION_S:
+                    break
+                extended.update(working)
             time.sleep(0.05)
+        if extended and notices is not None:
+            notices.append(late_stop_text(sorted(extended), time.monotonic() - sent, grace))

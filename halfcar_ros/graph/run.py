@@ -115,7 +115,7 @@ class Run:
         self.placement: TwoHosts | None = None
         self.link_schedule: LinkSchedule | None = None
         #: what supervise noted (a far-side process that the run's end did not reach)
-        self.supervise_notices: list[str] = []
+        self.ending_notices: list[str] = []
         self.link_removed: list[str] = []
         self.external: ExternalController | None = None
         if plan.external is not None:
@@ -196,7 +196,7 @@ class Run:
         far_side = [p for p in graph if placement.side(p.name) != rig] if placement is not None else []
         return supervise(
             graph, self.log_dir, progress, started, self.plan.timeout_s, interrupted, self.injector, observers,
-            far_side, self.supervise_notices,
+            far_side, self.ending_notices,
         )  # fmt: skip
 
     def open_link(self) -> None:
@@ -247,13 +247,13 @@ class Run:
 
     def stop_all(self) -> None:
         """The graph, then the probes, then the recorder (which then closes its bag)."""
-        stop([p for p in self.procs if p is not self.recorder])
+        stop([p for p in self.procs if p is not self.recorder], notices=self.ending_notices)
         stop_stall_probes(self.probes)
         if self.external is not None:
             self.external.stop()
         recorder = self.recorder
         if recorder is not None:
-            stop([recorder])
+            stop([recorder], notices=self.ending_notices)
             if self.failure is None and recorder.succeeded() is False and not recorder.killed:
                 self.failure = f"recorder {recorder.ended()}: {recorder.error_line()}"
         for p in self.procs:
@@ -287,7 +287,7 @@ class Run:
                 f"({shm['freed_bytes'] / 1e6:.1f} MB)",
                 flush=True,
             )
-        notices = [*plan.warnings, *self.injector.not_done(), *self.supervise_notices]
+        notices = [*plan.warnings, *self.injector.not_done(), *self.ending_notices]
         two_hosts = self.two_hosts_record(final_dir, notices)
         record = RunRecord(
             params=plan.params,

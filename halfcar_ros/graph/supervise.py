@@ -12,12 +12,14 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from halfcar_ros.graph.busy import EXTENSION_S, BusyWatch
 from halfcar_ros.graph.faults import FaultInjector
 from halfcar_ros.graph.processes import Proc
 from halfcar_ros.nodes.reports import PROGRESS, RECORDING, STARTED, EventReader, events_path
 
 RECORDER_READY_TIMEOUT_S = 30.0
-#: After the plant has finished, how long the other nodes get to finish by themselves [s].
+#: After the plant has finished, how long the other nodes get to finish by themselves [s]; one still
+#: working then (:mod:`~halfcar_ros.graph.busy`) gets up to ``busy.EXTENSION_S`` more.
 FINISH_GRACE_S = 15.0
 #: How often the supervisor looks [s].
 POLL_S = 0.05
@@ -62,6 +64,14 @@ def wait_ready(recorder: Proc, folder: Path, interrupted: Callable[[], bool]) ->
     return f"recorder did not report 'recording' within {RECORDER_READY_TIMEOUT_S:g} s"
 
 
+def late_finish_text(names: Sequence[str], after_s: float, grace_s: float) -> str:
+    """The warning of a run whose nodes were still working when the finish grace ran out (and then finished)."""
+    return (
+        f"{', '.join(names)} finished {after_s:.1f} s after the plant, beyond the {grace_s:g} s grace: still "
+        "working through the messages received (the machine did not keep up); run_graph waited for it"
+    )
+
+
 def supervise(
     graph: list[Proc],
     folder: Path,
@@ -81,11 +91,15 @@ def supervise(
     ``far_side``: the processes across a two-host link from the plant (the ECU's controller).  Over a
     link that does not carry the streams, not even the end of the run may reach them (no state, no
     sign of the plant's leaving); still running ``finish_grace_s`` after the plant finished, they are
-    left for run_graph to stop, with a line in ``notices``, instead of failing the run.
+    left for run_graph to stop, with a line in ``notices``, instead of failing the run.  A process still
+    working when the grace ends (:class:`~halfcar_ros.graph.busy.BusyWatch`) is waited for, up to
+    ``busy.EXTENSION_S`` longer, with a line in ``notices`` (:func:`late_finish_text`).
     """
     plant = next(p for p in graph if "plant_simulator" in p.hosts)
     plant_events = EventReader(events_path(folder, "plant_simulator"))
     plant_done_at: float | None = None
+    busy = BusyWatch()
+    extended: set[str] = set()
     while True:
         if interrupted():
             return "interrupted"
@@ -102,18 +116,33 @@ def supervise(
         if plant.succeeded() and plant_done_at is None:
             plant_done_at = time.monotonic()
         if all(p.poll() is not None for p in graph):
+            if extended and notices is not None and plant_done_at is not None:
+                notices.append(late_finish_text(sorted(extended), time.monotonic() - plant_done_at, finish_grace_s))
             return None
-        if plant_done_at is not None and time.monotonic() - plant_done_at > finish_grace_s:
+        if plant_done_at is not None:
             waiting = [p for p in graph if p.poll() is None]
-            names = ", ".join(p.name for p in waiting)
-            if all(p in far_side for p in waiting):
-                if notices is not None:
-                    notices.append(
-                        f"{names}, across the link, had not stopped {finish_grace_s:g} s after the plant finished: "
-                        "the run's end did not reach it over the link; run_graph stopped it (SIGINT)"
+            busy.sample([p.popen.pid for p in waiting])
+            late = time.monotonic() - plant_done_at - finish_grace_s
+            working = [p.name for p in waiting if busy.busy(p.popen.pid)] if late > 0 else []
+            if working and late <= EXTENSION_S:
+                if not set(working) <= extended and not progress.quiet:
+                    print(
+                        f"[run_graph] {', '.join(working)} still working {finish_grace_s:g} s after the plant "
+                        f"finished; waiting for it (at most {EXTENSION_S:g} s more)",
+                        flush=True,
                     )
-                return None
-            return f"the plant finished but {names} did not stop within {finish_grace_s:g} s"
+                extended.update(working)
+            elif late > 0:
+                names = ", ".join(p.name for p in waiting)
+                if all(p in far_side for p in waiting):
+                    if notices is not None:
+                        notices.append(
+                            f"{names}, across the link, had not stopped {finish_grace_s:g} s after the plant "
+                            "finished: the run's end did not reach it over the link; run_graph stopped it (SIGINT)"
+                        )
+                    return None
+                longer = f" ({late + finish_grace_s:.0f} s, still working after {finish_grace_s:g})" if extended else ""
+                return f"the plant finished but {names} did not stop within {finish_grace_s:g} s{longer}"
         if time.monotonic() - started > timeout_s:
             return f"the run did not finish within {timeout_s:g} s (--timeout)"
         time.sleep(POLL_S)

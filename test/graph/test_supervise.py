@@ -13,7 +13,7 @@ import pytest
 from halfcar_ros.core.params import load_params
 from halfcar_ros.graph.processes import Proc
 from halfcar_ros.graph.summary import RunRecord, write_run_summary
-from halfcar_ros.graph.supervise import Progress, supervise
+from halfcar_ros.graph.supervise import Progress, late_finish_text, supervise
 
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml"
 
@@ -145,3 +145,30 @@ def test_a_far_side_process_the_end_did_not_reach_is_left_to_stop_with_a_notice(
         ]
     else:
         assert got == "the plant finished but controller did not stop within 0.3 s" and notices == []
+
+
+def test_a_node_still_working_when_the_grace_ends_is_waited_for_with_a_notice(tmp_path: Path) -> None:
+    """On a machine that did not keep up, the power monitor still answers received states after the grace: the
+    run waits for it (its CPU time grows) and says so, instead of failing and losing its rows."""
+    plant = _fake_node(tmp_path, "plant_simulator", 0, ["[INFO] [1.0] [plant_simulator]: summary: steps 50"], 0)
+    (tmp_path / "power_monitor.summary.json").write_text(json.dumps({"node": "power_monitor", "exit_code": 0}))
+    log_path = tmp_path / "power_monitor.log"
+    log = log_path.open("wb")
+    script = "import time\nuntil = time.monotonic() + 2.0\nwhile time.monotonic() < until:\n    pass\n"
+    working = Proc("power_monitor", subprocess.Popen([sys.executable, "-c", script]), log_path, log)
+    notices: list[str] = []
+    started = time.monotonic()
+    try:
+        got = supervise(
+            [plant, working], tmp_path, Progress(0.05, quiet=True), started, 60.0, lambda: False,
+            notices=notices, finish_grace_s=0.3,
+        )  # fmt: skip
+    finally:
+        working.popen.kill()
+        working.popen.wait()
+        for p in (plant, working):
+            p.log.close()
+    assert got is None
+    assert working.popen.returncode == 0  # it finished by itself
+    assert len(notices) == 1 and notices[0].startswith("power_monitor finished "), notices
+    assert notices[0].endswith(late_finish_text(["power_monitor"], 0.0, 0.3).split(" s after the plant", 1)[1])

@@ -1,0 +1,59 @@
+"""Whether a process is still working: real child processes that burn a CPU, sleep, or work through a child."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from halfcar_ros.graph.busy import BusyWatch, cpu_seconds
+
+SPIN = "while True: pass"
+
+
+@pytest.fixture
+def children() -> Iterator[list[subprocess.Popen[bytes]]]:
+    started: list[subprocess.Popen[bytes]] = []
+    yield started
+    for popen in started:
+        popen.kill()
+        popen.wait()
+
+
+def _watch(pids: list[int], seconds: float = 1.2) -> BusyWatch:
+    watch = BusyWatch()
+    until = time.monotonic() + seconds
+    while time.monotonic() < until:
+        watch.sample(pids)
+        time.sleep(0.05)
+    return watch
+
+
+def test_a_spinning_process_is_busy_a_sleeping_one_is_not_and_children_count(
+    children: list[subprocess.Popen[bytes]],
+) -> None:
+    spinning = subprocess.Popen([sys.executable, "-c", SPIN])
+    sleeping = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    # the work is the shell's child's (``; true`` keeps the shell from exec-ing it)
+    parent = subprocess.Popen(["sh", "-c", f"{sys.executable} -c '{SPIN}'; true"])
+    children += [spinning, sleeping, parent]
+    time.sleep(0.3)  # the sleeping one's start-up (imports) is CPU too
+    watch = _watch([spinning.pid, sleeping.pid, parent.pid])
+    assert watch.busy(spinning.pid) and watch.busy(parent.pid)
+    assert not watch.busy(sleeping.pid)
+    assert not watch.busy(12345678)  # never sampled
+
+
+def test_the_cpu_time_of_a_gone_process_is_none(children: list[subprocess.Popen[bytes]]) -> None:
+    done = subprocess.Popen([sys.executable, "-c", "pass"])
+    done.wait()
+    assert cpu_seconds(done.pid) is None
+    spinning = subprocess.Popen([sys.executable, "-c", SPIN])
+    children.append(spinning)
+    first = cpu_seconds(spinning.pid)
+    time.sleep(0.5)
+    later = cpu_seconds(spinning.pid)
+    assert first is not None and later is not None and later > first

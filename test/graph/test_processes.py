@@ -1,0 +1,61 @@
+"""Stopping the run's processes in stages: a process still working after its SIGINT is waited for, one that
+ignores it gets SIGTERM after the grace."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from halfcar_ros.graph.processes import Proc, stop
+
+#: On SIGINT: work (a busy CPU) for 1.5 s, then exit 0; as a recorder writes what it has queued.
+WORKS_ON = """
+import signal, sys, time
+def finish(*_):
+    until = time.monotonic() + 1.5
+    while time.monotonic() < until:
+        pass
+    sys.exit(0)
+signal.signal(signal.SIGINT, finish)
+print("ready", flush=True)
+time.sleep(60)
+"""
+#: Ignores SIGINT and waits.
+IGNORES = """
+import signal, time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+print("ready", flush=True)
+time.sleep(60)
+"""
+
+
+def _proc(tmp_path: Path, name: str, script: str) -> Proc:
+    popen = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE)
+    assert popen.stdout is not None and popen.stdout.readline() == b"ready\n"  # its handler is in place
+    log_path = tmp_path / f"{name}.log"
+    return Proc(name, popen, log_path, log_path.open("wb"))
+
+
+def test_a_process_working_after_its_sigint_is_waited_for_beyond_the_grace(tmp_path: Path) -> None:
+    working = _proc(tmp_path, "recorder", WORKS_ON)
+    notices: list[str] = []
+    try:
+        stop([working], grace_int=0.3, grace_term=5.0, notices=notices)
+    finally:
+        working.log.close()
+    assert working.popen.returncode == 0  # it finished by itself, not by SIGTERM
+    assert len(notices) == 1 and notices[0].startswith("recorder stopped "), notices
+    assert "beyond the 0.3 s grace: still working" in notices[0]
+
+
+def test_a_process_that_ignores_sigint_and_waits_gets_sigterm_after_the_grace(tmp_path: Path) -> None:
+    waiting = _proc(tmp_path, "recorder", IGNORES)
+    notices: list[str] = []
+    try:
+        stop([waiting], grace_int=0.3, grace_term=5.0, notices=notices)
+    finally:
+        waiting.log.close()
+    assert waiting.popen.returncode == -signal.SIGTERM
+    assert notices == []
