@@ -2,7 +2,8 @@
 
     python -m halfcar_ros.bench --out bench [--quick] [--only offline,bag,graph,recorder,two_hosts]
 
-Writes ``bench/results.json`` and ``bench/results.md``.  Figures are ratios against a baseline
+Writes ``bench/results.json``, ``bench/results.md`` and ``bench/bench.png``
+(:mod:`~halfcar_ros.bench.plot`).  Figures are ratios against a baseline
 run in the same process and minute (a bare plant step, rosbags' reader, the rclpy ping-pong
 floor), because absolute times on shared 2-core machines move with the load; the load average at
 the start and the end of every section is recorded next to it.
@@ -20,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from halfcar_ros import __version__
-from halfcar_ros.bench import figures_block
+from halfcar_ros.bench import figures_block, plot
 from halfcar_ros.cli.common import OneLineParser
 from halfcar_ros.core.params import Params, defaults
 from halfcar_ros.core.plant import PlantRunner
@@ -127,6 +128,7 @@ def run(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     results["machine"]["load_before"] = load_average()
     measured_at = figures_block.commit(ROOT)
+    results["machine"]["commit"] = measured_at
     for name in wanted:
         print(f"[bench {time.monotonic() - started:6.1f} s] {name} ...", flush=True)
         load_before = load_average()
@@ -142,8 +144,12 @@ def run(argv: list[str] | None = None) -> int:
     (out / "results.md").write_text(render_markdown(results), encoding="utf-8")
     print((out / "results.md").read_text(encoding="utf-8"))
     failed = [n for n, s in results["sections"].items() if "error" in s]
-    if not failed and set(wanted) == set(SECTIONS) and not args.quick:  # a whole run: the pages' figures
+    whole = not failed and set(wanted) == set(SECTIONS) and not args.quick
+    if whole:  # a whole run: the pages' figures
         _write_pages(results, measured_at)
+    print(f"[bench] figure: {plot.draw(results, out / 'bench.png', measured_at)}", flush=True)
+    if whole:
+        plot.draw(results, ROOT / "doc" / "figures" / "bench.png", measured_at)
     return 1 if failed else 0
 
 
