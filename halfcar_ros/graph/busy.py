@@ -67,3 +67,11 @@ class BusyWatch:
         if t1 - t0 < self.window_s / 4:
             return False
         return (c1 - c0) / (t1 - t0) >= self.share
+
+
+def waited_text(names: list[str], after_s: float, since: str, grace_s: float) -> str:
+    """The warning of a wait beyond a grace for processes still working (``since``: what the grace counts from)."""
+    return (
+        f"{', '.join(names)} ended {after_s:.1f} s after {since}, beyond the {grace_s:g} s grace: still working "
+        "through what it had received (the machine did not keep up); run_graph waited for it"
+    )

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import IO
 
 from halfcar_ros.cli.common import UsageError
-from halfcar_ros.graph.busy import EXTENSION_S, BusyWatch
+from halfcar_ros.graph.busy import EXTENSION_S, BusyWatch, waited_text
 from halfcar_ros.nodes.reports import read_summary
 from halfcar_ros.nodes.teardown import FAULTHANDLER_TIMEOUT_LINE, TEARDOWN_HUNG_TEXT
 
@@ -186,14 +186,6 @@ def launch(
     return proc
 
 
-def late_stop_text(names: Sequence[str], after_s: float, grace_s: float) -> str:
-    """The warning of a stop that waited beyond the SIGINT grace for processes still working."""
-    return (
-        f"{', '.join(names)} stopped {after_s:.1f} s after its SIGINT, beyond the {grace_s:g} s grace: still "
-        "working through what it had queued (the machine did not keep up); run_graph waited for it"
-    )
-
-
 def stop(
     procs: Sequence[Proc],
     grace_int: float = SIGINT_GRACE_S,
@@ -204,7 +196,7 @@ def stop(
 
     A process still working when the SIGINT grace ends (a recorder writing its queue:
     :class:`~halfcar_ros.graph.busy.BusyWatch`) is waited for up to ``busy.EXTENSION_S`` longer,
-    with a line in ``notices`` (:func:`late_stop_text`), before it gets SIGTERM.
+    with a line in ``notices`` (:func:`~halfcar_ros.graph.busy.waited_text`), before it gets SIGTERM.
     """
     for sig, grace in ((signal.SIGINT, grace_int), (signal.SIGTERM, grace_term), (signal.SIGKILL, 5.0)):
         alive = [p for p in procs if p.poll() is None]
@@ -228,4 +220,4 @@ def stop(
                 extended.update(working)
             time.sleep(0.05)
         if extended and notices is not None:
-            notices.append(late_stop_text(sorted(extended), time.monotonic() - sent, grace))
+            notices.append(waited_text(sorted(extended), time.monotonic() - sent, "its SIGINT", grace))

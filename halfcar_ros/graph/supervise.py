@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from halfcar_ros.graph.busy import EXTENSION_S, BusyWatch
+from halfcar_ros.graph.busy import EXTENSION_S, BusyWatch, waited_text
 from halfcar_ros.graph.faults import FaultInjector
 from halfcar_ros.graph.processes import Proc
 from halfcar_ros.nodes.reports import PROGRESS, RECORDING, STARTED, EventReader, events_path
@@ -64,14 +64,6 @@ def wait_ready(recorder: Proc, folder: Path, interrupted: Callable[[], bool]) ->
     return f"recorder did not report 'recording' within {RECORDER_READY_TIMEOUT_S:g} s"
 
 
-def late_finish_text(names: Sequence[str], after_s: float, grace_s: float) -> str:
-    """The warning of a run whose nodes were still working when the finish grace ran out (and then finished)."""
-    return (
-        f"{', '.join(names)} finished {after_s:.1f} s after the plant, beyond the {grace_s:g} s grace: still "
-        "working through the messages received (the machine did not keep up); run_graph waited for it"
-    )
-
-
 def supervise(
     graph: list[Proc],
     folder: Path,
@@ -93,7 +85,7 @@ def supervise(
     sign of the plant's leaving); still running ``finish_grace_s`` after the plant finished, they are
     left for run_graph to stop, with a line in ``notices``, instead of failing the run.  A process still
     working when the grace ends (:class:`~halfcar_ros.graph.busy.BusyWatch`) is waited for, up to
-    ``busy.EXTENSION_S`` longer, with a line in ``notices`` (:func:`late_finish_text`).
+    ``busy.EXTENSION_S`` longer, with a line in ``notices`` (:func:`~halfcar_ros.graph.busy.waited_text`).
     """
     plant = next(p for p in graph if "plant_simulator" in p.hosts)
     plant_events = EventReader(events_path(folder, "plant_simulator"))
@@ -117,7 +109,11 @@ def supervise(
             plant_done_at = time.monotonic()
         if all(p.poll() is not None for p in graph):
             if extended and notices is not None and plant_done_at is not None:
-                notices.append(late_finish_text(sorted(extended), time.monotonic() - plant_done_at, finish_grace_s))
+                notices.append(
+                    waited_text(
+                        sorted(extended), time.monotonic() - plant_done_at, "the plant finished", finish_grace_s
+                    )
+                )
             return None
         if plant_done_at is not None:
             waiting = [p for p in graph if p.poll() is None]

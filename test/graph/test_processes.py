@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from halfcar_ros.graph.processes import Proc, stop
 
 #: On SIGINT: work (a busy CPU) for 1.5 s, then exit 0; as a recorder writes what it has queued.
@@ -38,24 +40,19 @@ def _proc(tmp_path: Path, name: str, script: str) -> Proc:
     return Proc(name, popen, log_path, log_path.open("wb"))
 
 
-def test_a_process_working_after_its_sigint_is_waited_for_beyond_the_grace(tmp_path: Path) -> None:
-    working = _proc(tmp_path, "recorder", WORKS_ON)
+@pytest.mark.parametrize(("script", "returncode", "waited"), [(WORKS_ON, 0, True), (IGNORES, -signal.SIGTERM, False)])
+def test_a_process_still_working_after_its_sigint_is_waited_for_one_that_waits_gets_sigterm(
+    tmp_path: Path, script: str, returncode: int, waited: bool
+) -> None:
+    proc = _proc(tmp_path, "recorder", script)
     notices: list[str] = []
     try:
-        stop([working], grace_int=0.3, grace_term=5.0, notices=notices)
+        stop([proc], grace_int=0.3, grace_term=5.0, notices=notices)
     finally:
-        working.log.close()
-    assert working.popen.returncode == 0  # it finished by itself, not by SIGTERM
-    assert len(notices) == 1 and notices[0].startswith("recorder stopped "), notices
-    assert "beyond the 0.3 s grace: still working" in notices[0]
-
-
-def test_a_process_that_ignores_sigint_and_waits_gets_sigterm_after_the_grace(tmp_path: Path) -> None:
-    waiting = _proc(tmp_path, "recorder", IGNORES)
-    notices: list[str] = []
-    try:
-        stop([waiting], grace_int=0.3, grace_term=5.0, notices=notices)
-    finally:
-        waiting.log.close()
-    assert waiting.popen.returncode == -signal.SIGTERM
-    assert notices == []
+        proc.log.close()
+    assert proc.popen.returncode == returncode  # working: it finished by itself, not by SIGTERM
+    if waited:
+        assert len(notices) == 1 and notices[0].startswith("recorder ended "), notices
+        assert "s after its SIGINT, beyond the 0.3 s grace: still working" in notices[0]
+    else:
+        assert notices == []

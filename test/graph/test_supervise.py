@@ -11,9 +11,10 @@ from pathlib import Path
 import pytest
 
 from halfcar_ros.core.params import load_params
+from halfcar_ros.graph.busy import waited_text
 from halfcar_ros.graph.processes import Proc
 from halfcar_ros.graph.summary import RunRecord, write_run_summary
-from halfcar_ros.graph.supervise import Progress, late_finish_text, supervise
+from halfcar_ros.graph.supervise import Progress, supervise
 
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml"
 
@@ -170,5 +171,6 @@ def test_a_node_still_working_when_the_grace_ends_is_waited_for_with_a_notice(tm
             p.log.close()
     assert got is None
     assert working.popen.returncode == 0  # it finished by itself
-    assert len(notices) == 1 and notices[0].startswith("power_monitor finished "), notices
-    assert notices[0].endswith(late_finish_text(["power_monitor"], 0.0, 0.3).split(" s after the plant", 1)[1])
+    assert len(notices) == 1 and notices[0].startswith("power_monitor ended "), notices
+    expected = waited_text(["power_monitor"], 0.0, "the plant finished", 0.3)
+    assert notices[0].endswith(expected.split(" s after ", 1)[1])
