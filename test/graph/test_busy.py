@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from halfcar_ros.graph.busy import BusyWatch, cpu_seconds
+from halfcar_ros.graph.busy import BusyWatch, thread_states
 
 SPIN = "while True: pass"
 
@@ -47,13 +47,16 @@ def test_a_spinning_process_is_busy_a_sleeping_one_is_not_and_children_count(
     assert not watch.busy(12345678)  # never sampled
 
 
-def test_the_cpu_time_of_a_gone_process_is_none(children: list[subprocess.Popen[bytes]]) -> None:
+def test_the_states_of_a_gone_process_are_none_and_a_spinning_one_is_runnable(
+    children: list[subprocess.Popen[bytes]],
+) -> None:
     done = subprocess.Popen([sys.executable, "-c", "pass"])
     done.wait()
-    assert cpu_seconds(done.pid) is None
+    assert thread_states(done.pid) is None
     spinning = subprocess.Popen([sys.executable, "-c", SPIN])
     children.append(spinning)
-    first = cpu_seconds(spinning.pid)
-    time.sleep(0.5)
-    later = cpu_seconds(spinning.pid)
-    assert first is not None and later is not None and later > first
+    seen: set[str] = set()
+    for _ in range(40):  # runnable whenever it is looked at, whether or not it has a CPU at that moment
+        seen |= thread_states(spinning.pid) or set()
+        time.sleep(0.01)
+    assert "R" in seen
