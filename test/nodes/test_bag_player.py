@@ -158,6 +158,7 @@ def test_rate_offset_filter_and_clock(run_bag: Path, ros_context: Any) -> None:
     executor = make_executor(context)
     executor.add_node(collector.node)
     walls: dict[float, float] = {}
+    loops: dict[float, float] = {}  # the playing loop's own wall time
     try:
         for rate in (1.0, 0.0):
             for blobs in (*collector.blobs.values(), *collector.times.values()):
@@ -168,6 +169,7 @@ def test_rate_offset_filter_and_clock(run_bag: Path, ros_context: Any) -> None:
             start = time.monotonic()
             player.play(executor, lambda: False)
             walls[rate] = time.monotonic() - start
+            loops[rate] = float(player.summary()["play_wall_s"])
             assert player.exit_code == 0, player.error
             assert spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 501, 10.0)
             assert player.flush(5.0)
@@ -190,7 +192,9 @@ def test_rate_offset_filter_and_clock(run_bag: Path, ros_context: Any) -> None:
         executor.shutdown()
     print(f"0.5 s of bag: rate 1.0 took {walls[1.0]:.3f} s, rate 0 {walls[0.0]:.3f} s")
     assert 0.4 < walls[1.0] < 2.0
-    assert walls[0.0] < walls[1.0] / 2
+    # rate 1 waits for each row's time (0.5 s of bag), rate 0 for none; compared on the playing loop alone,
+    # not on the whole play with its set-up (beside two hogs on a throttled VM: 0.33 s against 0.63 s)
+    assert loops[0.0] < loops[1.0] / 2, loops
 
 
 def _env(domain: int) -> dict[str, str]:

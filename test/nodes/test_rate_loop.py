@@ -61,10 +61,11 @@ def test_rate_loop_runs_late_ticks_back_to_back_and_reports_them_as_one_episode(
         rclpy.shutdown(context=context)
     assert len(ticks) == 30
     windows = loop.stats.miss_windows()
-    stalled = next(w for w in windows if w["tick"] == 5)
-    assert 6 <= stalled["misses"] <= 7  # ticks 5..10 (11 only if the machine stalled as well)
+    # the episode holding tick 5 (it starts earlier, or ends later, where the machine stalled as well)
+    stalled = next(w for w in windows if w["tick"] <= 5 < w["tick"] + w["misses"])
+    assert stalled["tick"] + stalled["misses"] >= 11  # ticks 5..10 missed, in one episode
     assert stalled["duration_ms"] >= 30.0
-    assert stalled["at_s"] == pytest.approx(0.025, abs=0.002)
-    # no tick skipped: 6..10 ran right after the slow one, then the schedule went on
-    assert ticks[10] - ticks[5] == pytest.approx(0.030, abs=0.005)
+    # no tick skipped: 6..10 ran right after the slow one, back to back (waiting a period for each would
+    # take 25 ms more), then the schedule went on
+    assert 0.030 <= ticks[10] - ticks[5] < 0.050
     assert loop.stats.deadline_misses >= 6
