@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -16,10 +19,12 @@ SPIN = "while True: pass"
 
 @pytest.fixture
 def children() -> Iterator[list[subprocess.Popen[bytes]]]:
+    """The processes a test starts, each in a session of its own: killed with everything they started."""
     started: list[subprocess.Popen[bytes]] = []
     yield started
     for popen in started:
-        popen.kill()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(popen.pid, signal.SIGKILL)  # a shell's spinning child too, not only the shell
         popen.wait()
 
 
@@ -35,10 +40,10 @@ def _watch(pids: list[int], seconds: float = 1.2) -> BusyWatch:
 def test_a_spinning_process_is_busy_a_sleeping_one_is_not_and_children_count(
     children: list[subprocess.Popen[bytes]],
 ) -> None:
-    spinning = subprocess.Popen([sys.executable, "-c", SPIN])
-    sleeping = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    spinning = subprocess.Popen([sys.executable, "-c", SPIN], start_new_session=True)
+    sleeping = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], start_new_session=True)
     # the work is the shell's child's (``; true`` keeps the shell from exec-ing it)
-    parent = subprocess.Popen(["sh", "-c", f"{sys.executable} -c '{SPIN}'; true"])
+    parent = subprocess.Popen(["sh", "-c", f"{sys.executable} -c '{SPIN}'; true"], start_new_session=True)
     children += [spinning, sleeping, parent]
     time.sleep(0.3)  # the sleeping one's start-up (imports) is CPU too
     watch = _watch([spinning.pid, sleeping.pid, parent.pid])
@@ -53,7 +58,7 @@ def test_the_states_of_a_gone_process_are_none_and_a_spinning_one_is_runnable(
     done = subprocess.Popen([sys.executable, "-c", "pass"])
     done.wait()
     assert thread_states(done.pid) is None
-    spinning = subprocess.Popen([sys.executable, "-c", SPIN])
+    spinning = subprocess.Popen([sys.executable, "-c", SPIN], start_new_session=True)
     children.append(spinning)
     seen: set[str] = set()
     for _ in range(40):  # runnable whenever it is looked at, whether or not it has a CPU at that moment
