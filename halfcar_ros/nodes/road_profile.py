@@ -67,6 +67,7 @@ class RoadProfileNode(HalfcarNode):
         self.plant_k = -1
         self.plant_seen = False
         self.poll_s = POLL_S
+        self.next_end_check = 0.0  # every row out: when to look again for the run's end (time.monotonic)
         self.usage.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
 
     def wait_timeout_s(self) -> float:
@@ -76,6 +77,8 @@ class RoadProfileNode(HalfcarNode):
         """Publish the next burst when fewer than the lead are left ahead of the plant's step."""
         if self.done:
             return
+        if self.next_k > self.n_steps and time.monotonic() < self.next_end_check:
+            return  # every row out: the end is looked for every POLL_DONE_S (sharing a loop, it wakes every step)
         self.read_clock()
         if self.next_k == 0:
             if self.pub.publisher.get_subscription_count() < 1:
@@ -115,6 +118,7 @@ class RoadProfileNode(HalfcarNode):
             self.log("info", f"the plant's {CLOCK_TOPIC} is gone at step {max(self.plant_k, 0)}; exiting")
             self.finish()
         self.poll_s = POLL_DONE_S
+        self.next_end_check = time.monotonic() + POLL_DONE_S
 
     def publish_until(self, k_max: int) -> None:
         """Publish every row not yet published up to ``min(k_max, N)``."""

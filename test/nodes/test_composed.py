@@ -8,7 +8,10 @@ the power monitor, so their work never delays the plant's answer to a command.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import time
+from collections.abc import Iterator
 from typing import Any
 
 from halfcar_ros.core.params import load_params
@@ -72,3 +75,96 @@ def test_the_plant_takes_its_turn_before_the_timed_nodes() -> None:
         for turn, waited in zip(turns, waited_on_command, strict=False)
         if not waited and len(turn) == 3
     )
+
+
+@contextlib.contextmanager
+def four_nodes(domain: int, duration: float) -> Iterator[tuple[Composed, list[Any], Any]]:
+    """road, power monitor, controller and plant (lockstep, composite) in one Composed loop, as
+    graph_container makes it; yields the loop, the nodes (plant last) and the run's parameters."""
+    import rclpy
+
+    from halfcar_ros.nodes.controller import ControllerNode
+    from halfcar_ros.nodes.plant_simulator import PlantSimulatorNode
+    from halfcar_ros.nodes.power_monitor import PowerMonitorNode
+    from halfcar_ros.nodes.road_profile import RoadProfileNode
+
+    overrides: dict[str, object] = {"sim.duration": duration, "controller.algorithm": "composite"}
+    params = load_params(CONFIG, overrides=overrides)
+    args = ["--ros-args", "--params-file", CONFIG, *(a for k, v in overrides.items() for a in ("-p", f"{k}:={v}"))]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context, domain_id=domain)
+    nodes: list[Any] = []
+    executor = make_executor(context)
+    try:
+        for cls in (RoadProfileNode, PowerMonitorNode, ControllerNode, PlantSimulatorNode):
+            nodes.append(cls(context=context, params_source=CONFIG))
+            executor.add_node(nodes[-1])
+        yield Composed(context, executor, nodes), nodes, params
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_a_turn_that_moved_messages_is_followed_by_one_without_a_wait_and_an_idle_turn_waits() -> None:
+    """Four nodes in one loop, lockstep: after the start, the plant's command is in its reader when the
+    turn that published it ends, so a step needs no ``rcl_wait``; with nothing to move (the run over),
+    every turn waits (the loop does not spin)."""
+    with four_nodes(88, 0.5) as (composed, nodes, params):
+        plant = nodes[-1]
+        waits = 0
+        real_wait = composed.waiter.wait
+
+        def counted_wait(subscriptions: Any, timeout_s: float) -> None:
+            nonlocal waits
+            waits += 1
+            real_wait(subscriptions, timeout_s)
+
+        composed.waiter.wait = counted_wait  # type: ignore[method-assign]
+        turns = 0
+        while not plant.done:
+            composed.step(timeout_s=0.05, service_every_s=0.0)
+            turns += 1
+            if not plant.gate.started:
+                waits = turns = 0  # counted from the start: discovery and the preload are not steps
+        assert plant.steps_done == params.sim.steps
+        assert turns >= params.sim.steps
+        assert waits < params.sim.steps // 10, (waits, turns)
+        # the others end once they have answered the plant's last state; then no turn moves a
+        # message, and each one waits (at most its timeout) instead of spinning
+        while not all(node.done for node in nodes):
+            composed.step(timeout_s=0.05, service_every_s=0.0)
+        composed.step(timeout_s=0.01, service_every_s=0.0)  # after the turn that moved the last message
+        waits = 0
+        for _ in range(5):
+            composed.step(timeout_s=0.01, service_every_s=0.0)
+        assert waits == 5
+
+
+def test_sharing_a_loop_the_road_looks_for_the_end_of_the_run_every_poll_done_s_not_every_turn() -> None:
+    """Every row out (a run shorter than the preload), the road still has a turn every step; it looks
+    at the graph (is the plant's /clock still there?) at most once per POLL_DONE_S of them."""
+    from halfcar_ros.nodes.road_profile import POLL_DONE_S
+
+    with four_nodes(89, 1.0) as (composed, nodes, params):
+        road, plant = nodes[0], nodes[-1]
+        looks = 0
+        real_count = road.count_publishers
+
+        def counted(topic: str) -> int:
+            nonlocal looks
+            looks += 1
+            return int(real_count(topic))
+
+        road.count_publishers = counted
+        turns = 0
+        started = time.monotonic()
+        while not road.done:
+            composed.step(timeout_s=0.05, service_every_s=0.0)
+            turns += plant.gate.started
+        elapsed = time.monotonic() - started
+        assert road.next_k == params.sim.steps + 1 and plant.steps_done == params.sim.steps
+        assert turns >= params.sim.steps
+        assert 1 <= looks <= elapsed / POLL_DONE_S + 2, (looks, turns, elapsed)
