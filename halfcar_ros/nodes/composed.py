@@ -35,13 +35,14 @@ class Composed:
         self.context = context
         self.executor = executor
         self.nodes = list(nodes)
+        shared = len(self.nodes) > 1
         for node in self.nodes:
-            node.shares_loop = len(self.nodes) > 1
+            node.shares_loop = shared
         self.waiter = InputWait(context)
         self._serviced = time.perf_counter()
         #: whether the last turn moved a message: the next one then takes its inputs without waiting
         self._moved = False
-        self._skips_waits = len(self.nodes) > 1
+        self._skips_waits = shared
 
     def step(self, timeout_s: float = 0.05, service_every_s: float = SERVICE_PERIOD_S) -> None:
         """One wait (until an input of any node has a message, at most ``timeout_s``), then every node's turn:

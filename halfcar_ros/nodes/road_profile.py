@@ -33,6 +33,7 @@ from halfcar_ros.core.roads import make_road, road_coverage_warning
 from halfcar_ros.nodes.base import HalfcarNode
 from halfcar_ros.nodes.polling import take_messages
 from halfcar_ros.nodes.runner import run_node
+from halfcar_ros.nodes.wait_loop import Every
 from halfcar_ros.topics import CLOCK_TOPIC, REALTIME_ROAD_LEAD, ROAD, ROAD_PRELOAD_ROWS, decode_clock
 
 #: lockstep: rows kept published ahead of the plant's step (well below the QoS depth).
@@ -67,7 +68,7 @@ class RoadProfileNode(HalfcarNode):
         self.plant_k = -1
         self.plant_seen = False
         self.poll_s = POLL_S
-        self.next_end_check = 0.0  # every row out: when to look again for the run's end (time.monotonic)
+        self.end_checks = Every(POLL_DONE_S)  # every row out: how often the run's end is looked for
         self.usage.cpu_first_message = time.process_time()  # no per-step message: count the CPU from here
 
     def wait_timeout_s(self) -> float:
@@ -77,7 +78,7 @@ class RoadProfileNode(HalfcarNode):
         """Publish the next burst when fewer than the lead are left ahead of the plant's step."""
         if self.done:
             return
-        if self.next_k > self.n_steps and time.monotonic() < self.next_end_check:
+        if self.next_k > self.n_steps and not self.end_checks.due(time.monotonic()):
             return  # every row out: the end is looked for every POLL_DONE_S (sharing a loop, it wakes every step)
         self.read_clock()
         if self.next_k == 0:
@@ -118,7 +119,6 @@ class RoadProfileNode(HalfcarNode):
             self.log("info", f"the plant's {CLOCK_TOPIC} is gone at step {max(self.plant_k, 0)}; exiting")
             self.finish()
         self.poll_s = POLL_DONE_S
-        self.next_end_check = time.monotonic() + POLL_DONE_S
 
     def publish_until(self, k_max: int) -> None:
         """Publish every row not yet published up to ``min(k_max, N)``."""
