@@ -18,10 +18,12 @@ from halfcar_ros.graph.processes import package_lib_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "halfcar.yaml"
-# 12 s: the restarted controller needs 1-4 s (start-up, discovery; longer while the plant's writer
-# still has the killed reader matched) before it answers, and must then answer > 200 states
-#: 20 s: beside two CPU hogs on a throttled VM the restarted controller took 8 s to start
-ARGS = ["--ros-args", "--params-file", str(CONFIG), "-p", "sim.mode:=realtime", "-p", "sim.duration:=20.0"]
+#: The plant's run is long enough for any start-up of the restarted controller (1-4 s on a calm machine,
+#: over 16 s beside two CPU hogs on a throttled VM); the test stops the graph with SIGINT once the loop has
+#: closed again.
+ARGS = ["--ros-args", "--params-file", str(CONFIG), "-p", "sim.mode:=realtime", "-p", "sim.duration:=90.0"]
+#: How long the restarted controller may take to close the loop [s].
+RECONNECT_TIMEOUT_S = 75.0
 
 
 def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
@@ -50,13 +52,20 @@ def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
         time.sleep(2.5)
         procs["controller"].send_signal(signal.SIGKILL)
         killed_at = time.monotonic() - started
+        seen = len(plant_log.read_bytes())  # the plant's log from the kill on
         procs["controller"].wait(timeout=10)
         time.sleep(1.5)
         restarted_at = time.monotonic() - started
         procs["controller_2"] = start("controller", "controller_2")
-        assert procs["plant_simulator"].wait(timeout=60) == 0, plant_log.read_text()
-        for name in ("power_monitor", "road_profile", "controller_2"):
-            assert procs[name].wait(timeout=30) == 0, (tmp_path / f"{name}.log").read_text()
+        deadline = time.monotonic() + RECONNECT_TIMEOUT_S
+        while b"command back" not in plant_log.read_bytes()[seen:] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert b"command back" in plant_log.read_bytes()[seen:], plant_log.read_text()
+        time.sleep(0.5)  # the loop closed for a while
+        for name in ("plant_simulator", "power_monitor", "road_profile", "controller_2"):
+            procs[name].send_signal(signal.SIGINT)
+        for name in ("plant_simulator", "power_monitor", "road_profile", "controller_2"):
+            assert procs[name].wait(timeout=60) == 0, (tmp_path / f"{name}.log").read_text()
     finally:
         for proc in procs.values():
             if proc.poll() is None:
@@ -64,13 +73,13 @@ def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
         for log in logs.values():
             log.close()
     plant = json.loads((tmp_path / "plant_simulator.summary.json").read_text())
-    assert plant["steps_done"] == 20000  # kept running through the fault
     windows = plant["fallback_windows"]
     # one fallback window covers the outage: it starts within command_timeout (+ scheduling slack)
     # after the kill and lasts at least until the new controller could have answered
     outage = [w for w in windows if w[0] <= killed_at + 0.5 and w[1] >= restarted_at - 0.2]
     assert outage, (killed_at, restarted_at, windows)
     assert plant["fallback_steps"] >= 1000 * (restarted_at - killed_at - 0.6)
+    assert plant["t_end"] > outage[0][1] and plant["steps_done"] > 0  # kept running through the fault, and past it
     # the loop closed again: the restarted controller answered states and the plant applied them (how many
     # is its start-up's time: 195 steps beside two hogs on a throttled VM)
     second = json.loads((tmp_path / "controller.summary.json").read_text())  # written by the second one
