@@ -12,7 +12,8 @@ plant's ``/clock`` (which it reads itself, every :data:`POLL_S`; no per-step mes
   in lockstep (all of a run of up to 8 s at 1 kHz), 0 .. :data:`~halfcar_ros.topics.REALTIME_ROAD_LEAD`
   - 1 in realtime; the plant waits for them before it starts;
 * then, whenever fewer than the lead (lockstep :data:`LEAD`, realtime ``REALTIME_ROAD_LEAD``) rows
-  are left ahead of the plant's step, the next :data:`BATCH` rows at once.
+  are left ahead of the plant's step, the next :data:`BATCH` rows at once; sharing a loop (composed),
+  a few rows per wake instead, and in realtime one per tick while the lead is full.
 
 In realtime the lead is a second of road: a road_profile starved for less than that never makes
 the plant hold the road.  The node stays, every row out, until the plant's final step (its
@@ -40,7 +41,8 @@ from halfcar_ros.topics import CLOCK_TOPIC, REALTIME_ROAD_LEAD, ROAD, ROAD_PRELO
 LEAD = 100
 #: Rows published per burst.
 BATCH = 100
-#: Sharing a loop with other nodes: rows published per wake (it is called every tick).
+#: Sharing a loop with other nodes: rows published per wake at most (it is called every tick or turn);
+#: sharing a realtime loop, one row per wake (per tick: what the plant takes) while the lead is full.
 SHARED_WAKE_ROWS = 5
 #: How often the plant's step is read from its /clock [s].
 POLL_S = 0.005
@@ -87,11 +89,23 @@ class RoadProfileNode(HalfcarNode):
             self.publish_until(self.preload - 1)
         target = self.plant_k + self.lead + BATCH - 1
         if self.shares_loop:  # a few rows at every wake (every tick) instead of a burst that holds up the loop
-            self.publish_until(min(target, self.next_k + SHARED_WAKE_ROWS - 1))
+            self.publish_until(min(target, self.next_k + self.rows_per_shared_wake() - 1))
         elif self.next_k <= self.plant_k + self.lead:
             self.publish_until(target)
         if self.next_k > self.n_steps:
             self.wait_for_the_end()
+
+    def rows_per_shared_wake(self) -> int:
+        """Sharing a loop: how many rows this wake may publish.
+
+        In realtime one, while the lead is full: the plant's step is known from its ``/clock``, which
+        comes every ``clock_publish_every`` ticks, and the rows that each one makes due would otherwise
+        all go out in the next few ticks, on top of their work; one per tick keeps every tick's work
+        the same.  Below the lead (it fell short), and in lockstep, :data:`SHARED_WAKE_ROWS`.
+        """
+        if self.lockstep or self.next_k <= self.plant_k + self.lead:
+            return SHARED_WAKE_ROWS
+        return 1
 
     def read_clock(self) -> None:
         """The plant's step from the newest ``/clock`` taken (and, in lockstep, this node's sim time)."""

@@ -78,8 +78,8 @@ def test_the_plant_takes_its_turn_before_the_timed_nodes() -> None:
 
 
 @contextlib.contextmanager
-def four_nodes(domain: int, duration: float) -> Iterator[tuple[Composed, list[Any], Any]]:
-    """road, power monitor, controller and plant (lockstep, composite) in one Composed loop, as
+def four_nodes(domain: int, duration: float, mode: str = "lockstep") -> Iterator[tuple[Composed, list[Any], Any]]:
+    """road, power monitor, controller and plant (``mode``, composite) in one Composed loop, as
     graph_container makes it; yields the loop, the nodes (plant last) and the run's parameters."""
     import rclpy
 
@@ -88,7 +88,7 @@ def four_nodes(domain: int, duration: float) -> Iterator[tuple[Composed, list[An
     from halfcar_ros.nodes.power_monitor import PowerMonitorNode
     from halfcar_ros.nodes.road_profile import RoadProfileNode
 
-    overrides: dict[str, object] = {"sim.duration": duration, "controller.algorithm": "composite"}
+    overrides: dict[str, object] = {"sim.duration": duration, "controller.algorithm": "composite", "sim.mode": mode}
     params = load_params(CONFIG, overrides=overrides)
     args = ["--ros-args", "--params-file", CONFIG, *(a for k, v in overrides.items() for a in ("-p", f"{k}:={v}"))]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
@@ -168,3 +168,29 @@ def test_sharing_a_loop_the_road_looks_for_the_end_of_the_run_every_poll_done_s_
         assert road.next_k == params.sim.steps + 1 and plant.steps_done == params.sim.steps
         assert turns >= params.sim.steps
         assert 1 <= looks <= elapsed / POLL_DONE_S + 2, (looks, turns, elapsed)
+
+
+def test_sharing_a_realtime_loop_the_road_sends_one_row_per_tick_while_its_lead_is_full() -> None:
+    """Realtime, four nodes on the plant's rate loop: the road learns the plant's step from /clock, every
+    ``clock_publish_every`` ticks; each wake (each tick) publishes one row, more only while fewer than the
+    lead are ahead, so the rows that a /clock makes due do not pile onto the next few ticks."""
+    from halfcar_ros.nodes.road_profile import SHARED_WAKE_ROWS
+
+    with four_nodes(87, 1.5, "realtime") as (composed, nodes, params):
+        road, plant = nodes[0], nodes[-1]
+        wakes: list[tuple[int, bool]] = []  # (rows the wake published, was the road behind its lead)
+        real_wake = road.on_wake
+
+        def traced() -> None:
+            before, behind = road.next_k, road.next_k <= road.plant_k + road.lead
+            real_wake()
+            if plant.gate.started and road.next_k > before:
+                wakes.append((road.next_k - before, behind))
+
+        road.on_wake = traced
+        composed.run(lambda: False)
+        assert plant.steps_done == params.sim.steps and road.next_k == params.sim.steps + 1
+        assert plant.road_holds == 0
+        assert len(wakes) >= 50  # the run publishes rows at the plant's pace, wake by wake
+        assert all(rows <= SHARED_WAKE_ROWS for rows, _behind in wakes)
+        assert all(rows == 1 for rows, behind in wakes if not behind), sorted({r for r, b in wakes if not b})
