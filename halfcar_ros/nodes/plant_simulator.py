@@ -24,6 +24,7 @@ the node exits 0 once every reader has acknowledged it.  doc/timing-modes.md has
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections.abc import Sequence
@@ -300,9 +301,16 @@ class PlantSimulatorNode(HalfcarNode):
             self.publish_clock()
         self.state_published = True
         if t + 1e-12 >= self._next_progress:
-            self.log("info", f"progress t = {t:.3f} / {self.params.sim.duration:g} s")
-            self.status(PROGRESS, t=t)
             self._next_progress += 1.0
+            if self.rate_loop is not None:  # realtime: a log line and an event take a tick's slack, not its time
+                self.rate_loop.defer(functools.partial(self.report_progress, t))
+            else:
+                self.report_progress(t)
+
+    def report_progress(self, t: float) -> None:
+        """The once-a-second progress line and ``progress`` event (run_graph's progress bar reads it)."""
+        self.log("info", f"progress t = {t:.3f} / {self.params.sim.duration:g} s")
+        self.status(PROGRESS, t=t)
 
     def publish_clock(self) -> None:
         """``/clock`` = the current t_k."""

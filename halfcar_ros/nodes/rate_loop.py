@@ -139,6 +139,8 @@ SERVICE_PERIOD_S = 0.01
 MAX_LEAD_S = 0.0002
 #: Weight of the newest wake-up in the latency estimate.
 LEAD_GAIN = 0.05
+#: The longest a deferred job waits for a gap of half a period before a tick [s]: then it runs anyway.
+MAX_DEFER_S = 0.1
 
 
 class RateLoop:
@@ -154,6 +156,10 @@ class RateLoop:
     takes its inputs itself, in ``tick()``.  Timer slack is set to 1 ns and the garbage collector
     is frozen at the start (its collections and pauses are counted in the summary).
 
+    Work that is not the tick's (a progress report: a log line, a status event) is passed to :meth:`defer`:
+    it runs between ticks, where the next one is not near (or after :data:`MAX_DEFER_S` anyway), and at
+    the end whatever is left.
+
     Tick i is *late* by ``start_i - (t0 + i h)``; its deadline is the start of the next period, so a
     tick whose work ends after ``t0 + (i + 1) h`` is a deadline miss.  A late loop does not skip
     ticks (simulated time must keep pace with wall time): it runs them back to back, each a miss.
@@ -164,6 +170,17 @@ class RateLoop:
         self.stats = LoopStats(capacity)
         #: the current head start of a wake-up before its tick [s]
         self.lead = 0.0
+        #: deferred jobs with when they were deferred (``time.perf_counter``), oldest first
+        self.deferred: list[tuple[float, Callable[[], None]]] = []
+
+    def defer(self, job: Callable[[], None]) -> None:
+        """Run ``job`` between two ticks, not inside this one (see the class's docstring)."""
+        self.deferred.append((time.perf_counter(), job))
+
+    def run_deferred(self, now: float, gap_s: float) -> None:
+        """The oldest deferred job, if the gap before the next tick is half a period or it has waited too long."""
+        if self.deferred and (gap_s > self.period / 2 or now - self.deferred[0][0] > MAX_DEFER_S):
+            self.deferred.pop(0)[1]()
 
     def run(
         self,
@@ -183,6 +200,8 @@ class RateLoop:
         finally:
             with contextlib.suppress(ValueError):
                 gc.callbacks.remove(self.stats.on_gc)
+            while self.deferred:
+                self.deferred.pop(0)[1]()
 
     def sleep_until(self, due: float) -> None:
         """Sleep until ``lead`` before ``due``, then wait on the clock until ``due``; update ``lead``."""
@@ -215,6 +234,8 @@ class RateLoop:
             if now - serviced >= SERVICE_PERIOD_S and due - now > period / 2:
                 executor.spin_once(timeout_sec=0.0)
                 serviced = now
+            elif self.deferred:
+                self.run_deferred(now, due - now)
             self.sleep_until(due)
             start = perf()
             counted = tick()

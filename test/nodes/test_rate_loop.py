@@ -69,3 +69,42 @@ def test_rate_loop_runs_late_ticks_back_to_back_and_reports_them_as_one_episode(
     # take 25 ms more), then the schedule went on
     assert 0.030 <= ticks[10] - ticks[5] < 0.050
     assert loop.stats.deadline_misses >= 6
+
+
+def test_deferred_work_runs_between_ticks_and_what_is_left_at_the_end() -> None:
+    """A job deferred inside a tick runs after that tick, never inside one; the job of the last tick,
+    whose loop stops right after it, runs once the loop has ended."""
+    import rclpy
+
+    from halfcar_ros.nodes.rate_loop import RateLoop
+    from halfcar_ros.nodes.runner import make_executor
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=86)
+    executor = make_executor(context)
+    loop = RateLoop(500.0)
+    events: list[str] = []
+    ticks = 0
+
+    def tick() -> bool:
+        nonlocal ticks
+        events.append("start")
+        if ticks in (3, 19):
+            loop.defer(lambda k=ticks: events.append(f"job {k}"))
+        ticks += 1
+        events.append("end")
+        return True
+
+    try:
+        loop.run(executor, tick, lambda: ticks >= 20)
+    finally:
+        executor.shutdown()
+        rclpy.shutdown(context=context)
+    assert events.count("job 3") == 1 and events.count("job 19") == 1
+    assert events[-1] == "job 19" and not loop.deferred
+    inside = False
+    for event in events:  # no job between a tick's start and its end
+        assert not (inside and event.startswith("job")), events
+        inside = event == "start" or (inside and event != "end")
+    starts_before_job_3 = events[: events.index("job 3")].count("start")
+    assert starts_before_job_3 >= 4  # after the tick that deferred it (the fourth)
