@@ -200,8 +200,8 @@ class RateLoop:
         finally:
             with contextlib.suppress(ValueError):
                 gc.callbacks.remove(self.stats.on_gc)
-            while self.deferred:
-                self.deferred.pop(0)[1]()
+        while self.deferred:  # the loop ended (not by an error, which a job must not hide): the rest now
+            self.deferred.pop(0)[1]()
 
     def sleep_until(self, due: float) -> None:
         """Sleep until ``lead`` before ``due``, then wait on the clock until ``due``; update ``lead``."""
