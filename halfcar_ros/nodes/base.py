@@ -31,7 +31,7 @@ from halfcar_ros.nodes.polling import Polled, ignore_message
 from halfcar_ros.nodes.publisher import Pub
 from halfcar_ros.nodes.qos import latched_qos, qos_for, with_depth
 from halfcar_ros.nodes.rate_loop import RateLoop
-from halfcar_ros.nodes.reports import ERROR, REJECTED, EventLog, event_text
+from halfcar_ros.nodes.reports import ERROR, REJECTED, REJOINING, EventLog, event_text
 from halfcar_ros.nodes.sim_time import SIM_TIME_TOPIC, SimTimeSetter, sim_time_from_state
 from halfcar_ros.topics import LAYOUTS, PARAMETERS_TOPIC, STATUS_TOPIC, FloatArray, TopicLayout
 
@@ -82,6 +82,10 @@ class HalfcarNode(Node):
         self.done = False
         self.exit_code = EXIT_OK
         self.error: str | None = None
+        #: why this node's participant must be replaced by a new one (:mod:`~halfcar_ros.nodes.peer_probe`), or None
+        self.rejoin_reason: str | None = None
+        #: whether the runner would still build this node again on a new participant
+        self.may_rejoin = True
         #: more entries of the shutdown summary
         self.extra: dict[str, Any] = {}
         #: realtime: the node's wall-clock loop, once it runs
@@ -270,6 +274,19 @@ class HalfcarNode(Node):
         self.exit_code = EXIT_FAILED
         self.log("error", message)
         self.status(ERROR, message=message)
+        self.finish()
+
+    def request_rejoin(self, reason: str) -> None:
+        """End this node's loop so that the runner rebuilds it on a new participant (``reason``: one line why);
+        past the runner's last rejoin, only say so and go on."""
+        if self.done:
+            return
+        if not self.may_rejoin:
+            self.log("warning", f"{reason}; still so on the last new participant the process may start: going on")
+            return
+        self.rejoin_reason = reason
+        self.log("warning", f"{reason}; rejoining the graph with a new participant")
+        self.status(REJOINING, reason=reason)
         self.finish()
 
     def finish(self) -> None:

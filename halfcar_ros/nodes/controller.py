@@ -16,7 +16,9 @@ No command is computed for the final state (k = N), as in the offline loop; the 
 A realtime controller also ends when the plant's state publisher has gone, or when no state has
 come for :data:`END_GRACE_S` past the time the run's last step was due (the plant steps on the
 wall clock): over a link that loses or delays packets, state N and the plant's leaving can both
-be lost, and the plant's lease runs out only after 20 s.  In realtime its gains and T_r may be
+be lost, and the plant's lease runs out only after 20 s.  A realtime controller that hears nothing
+of the plant's, not even its latched announcement, 5 s after matching its state writer starts again
+on a new participant (:mod:`~halfcar_ros.nodes.peer_probe`).  In realtime its gains and T_r may be
 changed while it runs (``ros2 param set``; :mod:`~halfcar_ros.nodes.live_params`): a change takes
 effect from the next state it answers.
 """
@@ -29,14 +31,17 @@ from collections.abc import Sequence
 from typing import Any
 
 from rclpy.subscription import Subscription
+from std_msgs.msg import String
 
 from halfcar_ros.core.controllers import make_controller
 from halfcar_ros.nodes import hop_trace
 from halfcar_ros.nodes.base import HalfcarNode
 from halfcar_ros.nodes.live_params import LiveParameters
-from halfcar_ros.nodes.qos import latest_only_qos
+from halfcar_ros.nodes.names import PLANT
+from halfcar_ros.nodes.peer_probe import PROBE_DEPTH, PeerProbe
+from halfcar_ros.nodes.qos import latched_qos, latest_only_qos
 from halfcar_ros.nodes.runner import run_node
-from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, STATE
+from halfcar_ros.topics import COMMAND, CONTROLLER_STATE, PARAMETERS_TOPIC, STATE
 
 Row = tuple[float, ...]
 #: How often the controller looks whether the plant is still there, with no state arriving [s].
@@ -71,6 +76,10 @@ class ControllerNode(HalfcarNode):
         self.plant_seen = False
         self.last_state_at: float | None = None
         self.live = LiveParameters(self, self.controller.retune)
+        #: realtime: whether the plant's data reaches this participant (its announcement; None once a state has)
+        self.probe: PeerProbe | None = None
+        if not self.lockstep:
+            self.probe = PeerProbe(self.untaken_reader(String, PARAMETERS_TOPIC, latched_qos(PROBE_DEPTH)), PLANT)
 
     def state_qos(self) -> Any:
         return self.qos if self.lockstep else latest_only_qos()
@@ -107,6 +116,7 @@ class ControllerNode(HalfcarNode):
     def process(self, row: Row) -> None:
         k = int(row[1])
         hop_trace.mark("controller_state_taken", k)
+        self.probe = None  # the plant's data arrives
         self.last_k = k
         self.last_state_at = time.monotonic()
         if k >= self.n_steps:
@@ -142,6 +152,15 @@ class ControllerNode(HalfcarNode):
     def watch_plant(self) -> None:
         """realtime: end once the plant's state publisher has gone, or no state came past the run's end."""
         publishers = self.sub.get_publisher_count()
+        if self.probe is not None and self.probe.deaf(publishers > 0, time.monotonic()):
+            self.request_rejoin(
+                f"the plant's {STATE.name} writer has been matched for {self.probe.timeout_s:g} s and nothing of "
+                "the plant's has arrived, not even its latched announcement (a shared-memory port left by a "
+                "killed process; doc/faults.md)"
+            )
+            self.probe = None
+            if self.done:
+                return
         if publishers:
             self.plant_seen = True
         elif self.plant_seen:

@@ -7,8 +7,9 @@ classes of these names (``nodes/graph_container.py``).
 from __future__ import annotations
 
 CONTROLLER = "controller"
+PLANT = "plant_simulator"
 #: The graph's nodes in start order: the plant last, as it waits for its readers.
-GRAPH_NODES: tuple[str, ...] = ("power_monitor", CONTROLLER, "road_profile", "plant_simulator")
+GRAPH_NODES: tuple[str, ...] = ("power_monitor", CONTROLLER, "road_profile", PLANT)
 #: The rig's nodes: all but the controller (the one under test, on another host or a user's own).
 RIG_NODES: tuple[str, ...] = tuple(n for n in GRAPH_NODES if n != CONTROLLER)
 #: The recorder: started beside the graph when a run records, not one of its nodes.

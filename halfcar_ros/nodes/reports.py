@@ -27,6 +27,8 @@ REJECTED = "rejected"
 FALLBACK_START = "fallback_start"
 FALLBACK_END = "fallback_end"
 ERROR = "error"
+#: the node hears nothing from a peer that is there and starts a new participant (``reason``; nodes.peer_probe)
+REJOINING = "rejoining"
 RECORDING = "recording"  # the recorder has created its bag and subscribed
 #: a live parameter change took effect (``name``, ``old``, ``new``, and ``t``, ``k`` of the first
 #: command computed with it); the recorder records it with the run

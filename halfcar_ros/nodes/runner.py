@@ -5,11 +5,14 @@ loader *before* ``rclpy.init`` (a bad value is one line and exit code 2, never r
 take SCHED_FIFO where the node runs realtime; start rclpy with SIGINT/SIGTERM turned into a clean
 stop; build the node; run it (an ``EventsExecutor`` spun in our own loop, or in realtime the
 node's :class:`~halfcar_ros.nodes.rate_loop.RateLoop`); wait for the last acknowledgements; log
-and write the summary; tear down under a watchdog.
+and write the summary; tear down under a watchdog.  A node that hears nothing from a peer that is
+there (:mod:`~halfcar_ros.nodes.peer_probe`) is built again on a new participant, at most
+:data:`MAX_REJOINS` times (then it goes on with the last one, as it would without the probe).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -35,6 +38,9 @@ from halfcar_ros.nodes.reports import write_summary
 from halfcar_ros.nodes.ros_args import RosArgs, help_requested, parse_ros_args, prevalidate
 from halfcar_ros.nodes.scheduling import auto_cpus, drop_realtime_priority, fifo_priority, take_cpus, take_fifo
 from halfcar_ros.nodes.teardown import shutdown_quietly
+
+#: How many times a process's nodes may start again on a new participant (:mod:`~halfcar_ros.nodes.peer_probe`).
+MAX_REJOINS = 3
 
 
 class StopFlag:
@@ -66,15 +72,21 @@ def error_line(prog: str, text: object) -> None:
     print(f"{prog}: error: {one_line(text)}", file=sys.stderr, flush=True)
 
 
-def init_rclpy(args: Sequence[str]) -> tuple[Context, StopFlag]:
-    """``rclpy.init`` on a new Context without rclpy's signal handlers; SIGINT/SIGTERM set the flag.
+def new_context(args: Sequence[str]) -> Context:
+    """``rclpy.init`` on a new Context (a new DDS participant) without rclpy's signal handlers.
 
     The process's DDS profile is set first (:func:`halfcar_ros.nodes.middleware.use_halfcar_dds_profile`).
     """
     use_halfcar_dds_profile()
-    stop = StopFlag()
     context = Context()
     rclpy.init(args=list(args), context=context, signal_handler_options=SignalHandlerOptions.NO)
+    return context
+
+
+def init_rclpy(args: Sequence[str]) -> tuple[Context, StopFlag]:
+    """:func:`new_context`, with SIGINT/SIGTERM setting the returned flag."""
+    context = new_context(args)
+    stop = StopFlag()
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     return context, stop
@@ -213,18 +225,30 @@ def run_nodes(
         return EXIT_BAD_INPUT
     nodes: list[HalfcarNode] = []
     executor: Executor | None = None
+    retired: list[Context] = []  # the participants left by rejoins: shut down at the end
     code = EXIT_OK
     try:
-        for name, factory in factories.items():
-            node = build_node(name, factory, ros_args, context)
-            if node is None:
-                return EXIT_BAD_INPUT
-            nodes.append(node)
-        executor = make_executor(context)
-        for node in nodes:
-            executor.add_node(node)
-            start_line(node, sched_note)
+        built = build_nodes(factories, ros_args, context)
+        if built is None:
+            return EXIT_BAD_INPUT
+        nodes, executor = built, make_executor(context)
+        start_lines(nodes, executor, sched_note)
         run_loop(nodes, executor, context, stop)
+        while wants_rejoin(nodes, stop):
+            retire(executor, nodes)  # first: a node's name has one /rosout publisher per process
+            retired.append(context)  # open until the end: the new participant takes new ports, not these
+            fresh = new_context(args)
+            nodes = []
+            built = build_nodes(factories, ros_args, fresh)
+            if built is None:
+                context = fresh
+                return EXIT_BAD_INPUT
+            context, nodes, executor = fresh, built, make_executor(fresh)
+            for node in nodes:
+                node.extra["rejoins"] = len(retired)
+                node.may_rejoin = len(retired) < MAX_REJOINS
+            start_lines(nodes, executor, sched_note)
+            run_loop(nodes, executor, context, stop)
         if priority:
             drop_realtime_priority()  # the run is over: the end and the teardown need no SCHED_FIFO
         for node in nodes:
@@ -234,8 +258,43 @@ def run_nodes(
         code = EXIT_OK
     finally:
         failing = sys.exc_info()[0] is not None  # an exception on its way out: Python would exit 1
-        shutdown_quietly(executor, nodes, context, lambda: EXIT_FAILED if failing else code, prog)
+        shutdown_quietly(executor, nodes, [context, *retired], lambda: EXIT_FAILED if failing else code, prog)
     return code
+
+
+def build_nodes(
+    factories: Mapping[str, Callable[..., HalfcarNode]], ros_args: RosArgs, context: Context
+) -> list[HalfcarNode] | None:
+    """The process's nodes on ``context``, or None after a one-line error."""
+    nodes: list[HalfcarNode] = []
+    for name, factory in factories.items():
+        node = build_node(name, factory, ros_args, context)
+        if node is None:
+            return None
+        nodes.append(node)
+    return nodes
+
+
+def start_lines(nodes: Sequence[HalfcarNode], executor: Executor, sched_note: str) -> None:
+    """The nodes on the executor, each with its start-up line."""
+    for node in nodes:
+        executor.add_node(node)
+        start_line(node, sched_note)
+
+
+def wants_rejoin(nodes: Sequence[HalfcarNode], stop: StopFlag) -> bool:
+    """Whether the loop ended for a new participant (:mod:`~halfcar_ros.nodes.peer_probe`): every node of the
+    process is then built again on it (a container's nodes share one participant, and hear each other in it)."""
+    return not stop.set and any(node.rejoin_reason for node in nodes)
+
+
+def retire(executor: Executor, nodes: Sequence[HalfcarNode]) -> None:
+    """The executor and the nodes of a participant left by a rejoin, destroyed (its context stays to the end)."""
+    with contextlib.suppress(Exception):
+        executor.shutdown()
+    for node in nodes:
+        with contextlib.suppress(Exception):
+            node.destroy_node()
 
 
 def start_line(node: HalfcarNode, sched_note: str) -> None:

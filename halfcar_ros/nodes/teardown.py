@@ -66,7 +66,8 @@ class TeardownWatchdog:
 
 
 def shutdown_quietly(executor: Any, nodes: Any, context: Any, code: Callable[[], int], what: str) -> None:
-    """Shut the executor down, destroy the node(s), shut rclpy down: each step even if the one before failed.
+    """Shut the executor down, destroy the node(s), shut rclpy down on the context(s): each step even if the one
+    before failed.
 
     Under a :class:`TeardownWatchdog` (exit code ``code()``, name ``what`` in its line).
     """
@@ -81,7 +82,8 @@ def shutdown_quietly(executor: Any, nodes: Any, context: Any, code: Callable[[],
             with contextlib.suppress(Exception):
                 if node is not None:
                     node.destroy_node()
-        with contextlib.suppress(Exception):
-            rclpy.shutdown(context=context)
+        for each in context if isinstance(context, (list, tuple)) else [context]:
+            with contextlib.suppress(Exception):
+                rclpy.shutdown(context=each)
     finally:
         watchdog.cancel()

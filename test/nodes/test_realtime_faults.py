@@ -60,7 +60,8 @@ def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
         deadline = time.monotonic() + RECONNECT_TIMEOUT_S
         while b"command back" not in plant_log.read_bytes()[seen:] and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert b"command back" in plant_log.read_bytes()[seen:], plant_log.read_text()
+        restarted_log = tmp_path / "controller_2.log"
+        assert b"command back" in plant_log.read_bytes()[seen:], plant_log.read_text() + restarted_log.read_text()
         time.sleep(0.5)  # the loop closed for a while
         for name in ("plant_simulator", "power_monitor", "road_profile", "controller_2"):
             procs[name].send_signal(signal.SIGINT)
