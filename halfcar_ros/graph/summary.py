@@ -60,6 +60,9 @@ def node_entry(folder: Path, p: Proc, node: str, warnings: list[str]) -> dict[st
         warnings.append(
             f"the recorder was killed (injected fault): the bag is incomplete; run bag_repair {folder.parent}"
         )
+    rejoined = rejoin_text(node, entry)
+    if rejoined is not None:
+        warnings.append(rejoined)
     holds = entry.get("road_holds") if node == "plant_simulator" else None
     if isinstance(holds, int) and holds > 0:
         warnings.append(
@@ -67,6 +70,18 @@ def node_entry(folder: Path, p: Proc, node: str, warnings: list[str]) -> dict[st
             "newest row) over them (road_holds)"
         )
     return entry
+
+
+def rejoin_text(node: str, entry: Mapping[str, Any]) -> str | None:
+    """The warning for a node that started again on a new participant (``rejoins``, nodes.peer_probe), or None."""
+    rejoins = entry.get("rejoins")
+    if not isinstance(rejoins, int) or rejoins <= 0:
+        return None
+    times = "once" if rejoins == 1 else f"{rejoins} times"
+    return (
+        f"{node}: heard nothing from the plant and started again on a new participant {times} (rejoins; a Fast "
+        "DDS shared-memory fault after a SIGKILL, doc/faults.md)"
+    )
 
 
 def cpu_usage(nodes: dict[str, Any]) -> dict[str, Any] | None:

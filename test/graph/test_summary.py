@@ -1,8 +1,8 @@
-"""summary.json's warnings: a realtime plant that missed more than 1 % of its ticks is flagged."""
+"""summary.json's warnings: a realtime plant that missed more than 1 % of its ticks, a node that rejoined."""
 
 from __future__ import annotations
 
-from halfcar_ros.graph.summary import LATE_TICKS_WARNING, late_ticks_text
+from halfcar_ros.graph.summary import LATE_TICKS_WARNING, late_ticks_text, rejoin_text
 
 
 def test_more_than_one_percent_of_late_ticks_is_a_warning_naming_the_rate_and_the_cpu() -> None:
@@ -19,3 +19,12 @@ def test_up_to_one_percent_or_no_tick_counts_is_no_warning() -> None:
     assert late_ticks_text({"deadline_misses": 301, "ticks": 30000.0}, 1000.0, None) is not None
     assert late_ticks_text({"steps_done": 5000}, 1000.0, None) is None  # lockstep: no ticks
     assert late_ticks_text(None, 1000.0, None) is None  # a killed plant
+
+
+def test_a_node_that_started_again_on_a_new_participant_is_a_warning() -> None:
+    assert rejoin_text("controller", {"rejoins": 0}) is None
+    assert rejoin_text("controller", {"steps_done": 10}) is None
+    once = rejoin_text("controller", {"rejoins": 1})
+    assert once is not None and once.startswith("controller: heard nothing from the plant and started again on a ")
+    assert "participant once (rejoins;" in once and "doc/faults.md" in once
+    assert "participant 2 times" in (rejoin_text("controller", {"rejoins": 2}) or "")
