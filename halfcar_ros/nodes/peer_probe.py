@@ -1,10 +1,10 @@
 """Whether this process's participant receives what a peer sends: the peer's latched announcement as the probe.
 
-Fast DDS 2.14's shared-memory transport can leave a participant deaf to a peer. A process that starts
-on the ports of one SIGKILLed moments before (a controller restarted mid-run) resets the dead
-process's port while the peer's writer still holds it, and that writer may go on writing where nobody
-reads (eProsima/Fast-DDS#5053, #5469; the fix proposed there, #4737, is not in 2.14). Writers and
-readers still match: only the data never comes.
+Fast DDS 2.14's shared-memory transport can leave a participant deaf to a peer: a process that starts
+on the ports of one SIGKILLed moments before (a controller restarted mid-run), rarely. Writers and
+readers still match; only the data never comes (eProsima/Fast-DDS#5053, #5469). The fix proposed
+there (#4737, not in 2.14) traces it to the reset of the dead process's port, which removes a segment
+the peer's writer may still hold and go on writing to.
 
 Every graph node announces its parameters once, latched (reliable, transient local), on
 ``PARAMETERS_TOPIC``. A participant that can receive anything from a peer therefore has the peer's
