@@ -12,7 +12,6 @@ there (:mod:`~halfcar_ros.nodes.peer_probe`) is built again on a new participant
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import sys
@@ -37,7 +36,7 @@ from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, REALTIME_DEPTH
 from halfcar_ros.nodes.reports import write_summary
 from halfcar_ros.nodes.ros_args import RosArgs, help_requested, parse_ros_args, prevalidate
 from halfcar_ros.nodes.scheduling import auto_cpus, drop_realtime_priority, fifo_priority, take_cpus, take_fifo
-from halfcar_ros.nodes.teardown import shutdown_quietly
+from halfcar_ros.nodes.teardown import destroy_entities, shutdown_quietly
 
 #: How many times a process's nodes may start again on a new participant (:mod:`~halfcar_ros.nodes.peer_probe`).
 MAX_REJOINS = 3
@@ -228,27 +227,23 @@ def run_nodes(
     retired: list[Context] = []  # the participants left by rejoins: shut down at the end
     code = EXIT_OK
     try:
-        built = build_nodes(factories, ros_args, context)
-        if built is None:
-            return EXIT_BAD_INPUT
-        nodes, executor = built, make_executor(context)
-        start_lines(nodes, executor, sched_note)
-        run_loop(nodes, executor, context, stop)
-        while wants_rejoin(nodes, stop):
-            retire(executor, nodes)  # first: a node's name has one /rosout publisher per process
-            retired.append(context)  # open until the end: the new participant takes new ports, not these
-            fresh = new_context(args)
-            nodes = []
-            built = build_nodes(factories, ros_args, fresh)
+        while True:
+            built = build_nodes(factories, ros_args, context)
             if built is None:
-                context = fresh
                 return EXIT_BAD_INPUT
-            context, nodes, executor = fresh, built, make_executor(fresh)
+            nodes, executor = built, make_executor(context)
             for node in nodes:
-                node.extra["rejoins"] = len(retired)
+                if retired:
+                    node.extra["rejoins"] = len(retired)
                 node.may_rejoin = len(retired) < MAX_REJOINS
             start_lines(nodes, executor, sched_note)
             run_loop(nodes, executor, context, stop)
+            if not wants_rejoin(nodes, stop):
+                break
+            destroy_entities(executor, nodes)  # first: a node's name has one /rosout publisher per process
+            nodes, executor = [], None
+            retired.append(context)  # open until the end: the new participant takes new ports, not these
+            context = new_context(args)
         if priority:
             drop_realtime_priority()  # the run is over: the end and the teardown need no SCHED_FIFO
         for node in nodes:
@@ -286,15 +281,6 @@ def wants_rejoin(nodes: Sequence[HalfcarNode], stop: StopFlag) -> bool:
     """Whether the loop ended for a new participant (:mod:`~halfcar_ros.nodes.peer_probe`): every node of the
     process is then built again on it (a container's nodes share one participant, and hear each other in it)."""
     return not stop.set and any(node.rejoin_reason for node in nodes)
-
-
-def retire(executor: Executor, nodes: Sequence[HalfcarNode]) -> None:
-    """The executor and the nodes of a participant left by a rejoin, destroyed (its context stays to the end)."""
-    with contextlib.suppress(Exception):
-        executor.shutdown()
-    for node in nodes:
-        with contextlib.suppress(Exception):
-            node.destroy_node()
 
 
 def start_line(node: HalfcarNode, sched_note: str) -> None:

@@ -75,15 +75,21 @@ def shutdown_quietly(executor: Any, nodes: Any, context: Any, code: Callable[[],
 
     watchdog = TeardownWatchdog(TEARDOWN_TIMEOUT_S, code, what)
     try:
-        with contextlib.suppress(Exception):
-            if executor is not None:
-                executor.shutdown()
-        for node in nodes if isinstance(nodes, (list, tuple)) else [nodes]:
-            with contextlib.suppress(Exception):
-                if node is not None:
-                    node.destroy_node()
+        destroy_entities(executor, nodes)
         for each in context if isinstance(context, (list, tuple)) else [context]:
             with contextlib.suppress(Exception):
                 rclpy.shutdown(context=each)
     finally:
         watchdog.cancel()
+
+
+def destroy_entities(executor: Any, nodes: Any) -> None:
+    """Shut the executor down and destroy the node(s), each step even if the one before failed; the
+    context (the participant) is left as it is."""
+    with contextlib.suppress(Exception):
+        if executor is not None:
+            executor.shutdown()
+    for node in nodes if isinstance(nodes, (list, tuple)) else [nodes]:
+        with contextlib.suppress(Exception):
+            if node is not None:
+                node.destroy_node()
