@@ -51,7 +51,6 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
         "plant_simulator": [str(lib / "plant_simulator"), *graph],
         "controller": [str(lib / "controller"), *graph],
         "power_monitor": [str(lib / "power_monitor"), *graph],
-        "bag_player": [str(lib / "bag_player"), *player],
     }
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     context = rclpy.Context()
@@ -60,6 +59,15 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
     collector = Collector(context, "lockstep", [STATE.name], name="test_observer")
     procs = start_nodes(commands, env)
     try:
+        # the road comes last, once the plant's other peers are up (the power monitor subscribes the states
+        # after the controller's reader): the plant then waits on the road alone, not on a slow start-up
+        # beside other load, which would let the whole road arrive first
+        monitor_log = tmp_path / "power_monitor.log"
+        deadline = time.monotonic() + 120
+        while b"subscribed /halfcar/state" not in monitor_log.read_bytes() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        commands["bag_player"] = [str(lib / "bag_player"), *player]
+        procs.update(start_nodes({"bag_player": commands["bag_player"]}, env))
         deadline = time.monotonic() + 120
         while procs["plant_simulator"].poll() is None and time.monotonic() < deadline:
             collector.take()
