@@ -41,17 +41,23 @@ from halfcar_ros.nodes.plant_startup import StartGate
 from halfcar_ros.nodes.qos import LOCKSTEP_DEPTH, every_nth_depth, latest_only_qos
 from halfcar_ros.nodes.reports import FALLBACK_END, FALLBACK_START, PROGRESS, STARTED
 from halfcar_ros.nodes.runner import run_node
-from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, ROAD, STATE, encode_clock
+from halfcar_ros.topics import CLOCK_TOPIC, COMMAND, REALTIME_ROAD_LEAD, ROAD, STATE, encode_clock
 
 #: A validated ROAD or COMMAND row as Python floats (``Codec.decode_values``).
 Row = tuple[float, ...]
 
 #: lockstep: the watchdog's period (start-up checks, the lockstep timeout, /clock while waiting) [s].
 WATCHDOG_S = 0.05
-#: Road rows taken per step while fewer than ROAD_AHEAD are in hand (a whole burst at once would
+#: Road rows taken per step while fewer than the rows ahead are in hand (a whole burst at once would
 #: hold up the step that takes it).
 ROAD_TAKE_PER_STEP = 3
+#: lockstep: rows in hand ahead of the step; the rest wait in the reader (the road sends none during
+#: a run of up to 8 s, its preload).
 ROAD_AHEAD = 20
+#: realtime: rows in hand ahead of the tick: all the road sends (its lead and a burst), so the reader
+#: holds few.  Each of the road's publishes costs more the more unread rows a reader of it holds
+#: (Fast DDS, about 13 us more per 1000; doc/performance.md), and the road publishes at the rate.
+REALTIME_ROAD_AHEAD = 2 * REALTIME_ROAD_LEAD
 #: realtime: road rows a tick takes at most while looking for the row it needs (then it holds the road).
 ROAD_SEARCH_PER_TICK = 30
 
@@ -69,7 +75,9 @@ class PlantSimulatorNode(HalfcarNode):
         self.clock_every = int(self.local_params["clock_publish_every"])
         self.state_pub = self.publisher(STATE.name)
         self.clock_pub = self.publisher(CLOCK_TOPIC, Clock, depth=every_nth_depth(self.qos.depth, self.clock_every))
+        #: the road rows taken and not yet used, every key at or after the plant's step
         self.road_rows: dict[int, Row] = {}
+        self.road_ahead = ROAD_AHEAD if self.lockstep else REALTIME_ROAD_AHEAD
         self.last_road: Row | None = None
         self.command: Row | None = None  # lockstep: command of the current step; realtime: newest
         self.state_published = False
@@ -132,8 +140,8 @@ class PlantSimulatorNode(HalfcarNode):
         return k in self.road_rows
 
     def top_up_road(self) -> None:
-        """A few more road rows while fewer than ROAD_AHEAD are in hand (the burst spread over steps)."""
-        if len(self.road_rows) < ROAD_AHEAD:
+        """A few more road rows while fewer than ``road_ahead`` are in hand (the burst spread over steps)."""
+        if len(self.road_rows) < self.road_ahead:
             self.road_sub.poll(ROAD_TAKE_PER_STEP)
 
     # -- the loops' hooks --------------------------------------------------------------------
@@ -238,6 +246,7 @@ class PlantSimulatorNode(HalfcarNode):
         if k >= self.n_steps:
             self.finish()
             return True
+        self.top_up_road()  # after the state: the controller's answer is on its way meanwhile
         t = runner.t
         applied = self.hold.apply(k, t, self.command)
         try:
@@ -259,10 +268,7 @@ class PlantSimulatorNode(HalfcarNode):
             end = tuple(self.last_road[6:10]) if self.last_road is not None else (0.0, 0.0, 0.0, 0.0)
             self.last_road = (k * self.h, float(k), *end, *end)
             return self.last_road
-        road = self.road_rows.pop(k)
-        for old in [j for j in self.road_rows if j < k]:
-            del self.road_rows[old]
-        self.top_up_road()
+        road = self.road_rows.pop(k)  # none older is in hand: ``on_road`` turns a row behind the plant away
         self.last_road = road
         return road
 

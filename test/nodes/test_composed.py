@@ -194,3 +194,30 @@ def test_sharing_a_realtime_loop_the_road_sends_one_row_per_tick_while_its_lead_
         assert len(wakes) >= 50  # the run publishes rows at the plant's pace, wake by wake
         assert all(rows <= SHARED_WAKE_ROWS for rows, _behind in wakes)
         assert all(rows == 1 for rows, behind in wakes if not behind), sorted({r for r, b in wakes if not b})
+
+
+def test_in_realtime_the_plant_holds_the_roads_rows_and_leaves_few_in_its_reader() -> None:
+    """Realtime, four nodes on the plant's rate loop: the plant takes the road's rows into its own hand as
+    they come (a few per tick), so past the start (the preload's extra burst, taken within some 50 ticks)
+    its reader holds few unread ones; many would make each of the road's publishes cost more
+    (doc/performance.md).  The rows still reach every step in order."""
+    from halfcar_ros.nodes.plant_simulator import ROAD_TAKE_PER_STEP
+    from halfcar_ros.nodes.road_profile import SHARED_WAKE_ROWS
+
+    with four_nodes(147, 1.5, "realtime") as (composed, nodes, params):
+        road, plant = nodes[0], nodes[-1]
+        unread: list[int] = []  # rows published and neither used nor in the plant's hand, tick by tick
+        real_tick = plant.tick
+
+        def traced() -> bool:
+            counted = real_tick()
+            if plant.gate.started and not plant.done:
+                unread.append(road.next_k - plant.runner.k - len(plant.road_rows))
+            return counted
+
+        plant.tick = traced
+        composed.run(lambda: False)
+        assert plant.steps_done == params.sim.steps and plant.road_holds == 0
+        assert len(unread) >= params.sim.steps - 1
+        settled = unread[len(unread) // 5 :]
+        assert max(settled) <= SHARED_WAKE_ROWS + ROAD_TAKE_PER_STEP, (max(unread), max(settled))
