@@ -61,6 +61,9 @@ class StartGate:
 
     def ready(self) -> bool:
         plant = self.plant
+        # the preload's rows into hand as they come, while the peers match too: a reader left holding
+        # thousands of unread rows makes each of the road's publishes cost several times more
+        plant.have_road(self.preload_last)
         return (
             plant.state_pub.publisher.get_subscription_count() >= self.wait_for_subscribers
             and plant.command_sub.get_publisher_count() >= 1

@@ -44,6 +44,10 @@ BATCH = 100
 #: Sharing a loop with other nodes: rows published per wake at most (it is called every tick or turn);
 #: sharing a realtime loop, one row per wake (per tick: what the plant takes) while the lead is full.
 SHARED_WAKE_ROWS = 5
+#: Sharing a loop, the preload goes out this many rows per wake, and the plant takes each chunk before
+#: the next: a reader holding thousands of unread rows makes each publish to it cost several times
+#: more (Fast DDS; doc/performance.md).
+PRELOAD_CHUNK = 500
 #: How often the plant's step is read from its /clock [s].
 POLL_S = 0.005
 #: The same once every row is out (only the end of the run is left to notice) [s].
@@ -83,10 +87,15 @@ class RoadProfileNode(HalfcarNode):
         if self.next_k > self.n_steps and not self.end_checks.due(time.monotonic()):
             return  # every row out: the end is looked for every POLL_DONE_S (sharing a loop, it wakes every step)
         self.read_clock()
-        if self.next_k == 0:
-            if self.pub.publisher.get_subscription_count() < 1:
+        if self.next_k < self.preload:
+            if self.next_k == 0 and self.pub.publisher.get_subscription_count() < 1:
                 return  # sent live to a matched reader, not as a late joiner's repair of the preload
-            self.publish_until(self.preload - 1)
+            if self.shares_loop:  # in chunks, which the plant's turns take in between
+                self.publish_until(min(self.preload, self.next_k + PRELOAD_CHUNK) - 1)
+                if self.next_k < self.preload:
+                    return
+            else:
+                self.publish_until(self.preload - 1)
         target = self.plant_k + self.lead + BATCH - 1
         if self.shares_loop:  # a few rows at every wake (every tick) instead of a burst that holds up the loop
             self.publish_until(min(target, self.next_k + self.rows_per_shared_wake() - 1))

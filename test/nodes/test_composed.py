@@ -221,3 +221,25 @@ def test_in_realtime_the_plant_holds_the_roads_rows_and_leaves_few_in_its_reader
         assert len(unread) >= params.sim.steps - 1
         settled = unread[len(unread) // 5 :]
         assert max(settled) <= SHARED_WAKE_ROWS + ROAD_TAKE_PER_STEP, (max(unread), max(settled))
+
+
+def test_sharing_a_loop_the_road_sends_its_preload_in_chunks_the_plant_takes_in_between() -> None:
+    """Lockstep, a run longer than the preload: the road sends the preload a chunk per wake and the plant's
+    turns take each one, so no reader holds thousands of unread rows; the plant starts with all of it."""
+    from halfcar_ros.nodes.road_profile import PRELOAD_CHUNK
+    from halfcar_ros.topics import ROAD_PRELOAD_ROWS
+
+    with four_nodes(146, 10.0) as (composed, nodes, _params):
+        road, plant = nodes[0], nodes[-1]
+        unread: list[int] = []  # rows published and not in the plant's hand, before each of the road's wakes
+        real_wake = road.on_wake
+
+        def traced() -> None:
+            unread.append(road.next_k - plant.runner.k - len(plant.road_rows))
+            real_wake()
+
+        road.on_wake = traced
+        assert composed.spin_until(lambda: plant.gate.started, 60.0)
+        assert plant.gate.preload_last == ROAD_PRELOAD_ROWS - 1
+        assert max(plant.road_rows) >= plant.gate.preload_last  # it started with the whole preload in hand
+        assert max(unread) <= PRELOAD_CHUNK, max(unread)
