@@ -63,17 +63,17 @@ class StartGate:
         plant = self.plant
         # the preload's rows into hand as they come, while the peers match too: a reader left holding
         # thousands of unread rows makes each of the road's publishes cost several times more
-        plant.have_road(self.preload_last)
+        preloaded = plant.have_road(self.preload_last)
         return (
             plant.state_pub.publisher.get_subscription_count() >= self.wait_for_subscribers
             and plant.command_sub.get_publisher_count() >= 1
-            and self.road_ready()
+            and self.road_ready(preloaded)
         )
 
-    def road_ready(self) -> bool:
-        """The preload is in hand, or row 0 and :data:`ROAD_PRELOAD_WAIT_S` of waiting for the rest."""
+    def road_ready(self, preloaded: bool) -> bool:
+        """The preload is in hand (``preloaded``), or row 0 and :data:`ROAD_PRELOAD_WAIT_S` of waiting for the rest."""
         plant = self.plant
-        if plant.have_road(self.preload_last):
+        if preloaded:
             return True
         if 0 not in plant.road_rows:
             return False
