@@ -72,6 +72,8 @@ def lockstep_rows(graph: Mapping[str, Any], form: str, recorded: bool) -> list[s
     ratio = goals.get(f"lockstep_over_ping_pong[{form}]", {})
     cpu = goals.get(f"lockstep_cpu_us_per_step[{form}]", {})
     by_process = ", ".join(f"{k} {v:.0f}" for k, v in (lock.get("cpu_us_per_step_by_process") or {}).items())
+    if lock.get("cpu_over_ping_pong_cpu") is not None:
+        by_process += f"; {lock['cpu_over_ping_pong_cpu']:.2f}x the ping-pong's"
     return [
         f"| lockstep step, {form} processes, {what} ({len(runs)} runs of {graph['lockstep']['duration_s']:g} s) "
         f"| {_num(lock.get('ratio_median'), '.2f')}x the ping-pong (runs: "
@@ -81,7 +83,8 @@ def lockstep_rows(graph: Mapping[str, Any], form: str, recorded: bool) -> list[s
         f"before each run: {', '.join(_num(r['ping_pong_us'], '.0f') for r in runs)} us "
         f"| {'<= 1.3x: ' + _goal(ratio.get('met')) if not recorded else ''} |",
         f"| lockstep CPU per step, {form} processes, {what} | {_num(lock.get('cpu_us_per_step_median'), '.0f')} us "
-        f"({by_process}) | the ping-pong's CPU per round trip, both ends: "
+        f"({by_process}) "
+        "| the ping-pong's CPU per round trip, both ends: "
         f"{_num(lock.get('ping_pong_cpu_us_per_round_trip_median'), '.0f')} us "
         f"| {'<= 400 us: ' + _goal(cpu.get('met')) if not recorded else ''} |",
     ]

@@ -159,12 +159,14 @@ def lockstep_figure(rows: list[dict[str, Any]], steps: float) -> dict[str, Any]:
     ratios = [row["ratio"] for row in done]
     median = done[int(np.argsort(ratios)[len(ratios) // 2])] if done else None
     per_step = [float(row["cpu_us_per_step"] or "nan") for row in done]
+    cpu = float(np.median(per_step)) if done else None
+    pong_cpu = float(np.median([row["ping_pong_cpu_us_per_round_trip"] for row in rows]))
     return {
         "ratio_median": float(np.median(ratios)) if done else None,
-        "cpu_us_per_step_median": float(np.median(per_step)) if done else None,
-        "ping_pong_cpu_us_per_round_trip_median": float(
-            np.median([row["ping_pong_cpu_us_per_round_trip"] for row in rows])
-        ),
+        "cpu_us_per_step_median": cpu,
+        "ping_pong_cpu_us_per_round_trip_median": pong_cpu,
+        # the CPU per step in round trips' CPU: a figure the VM's speed moves far less than the microseconds
+        "cpu_over_ping_pong_cpu": None if cpu is None or not pong_cpu else cpu / pong_cpu,
         "cpu_us_per_step_by_process": {
             name: round(1e6 * cpu / steps, 1) for name, cpu in ((median or {}).get("cpu_s_by_process") or {}).items()
         },

@@ -16,7 +16,7 @@ RESULTS = {
                     "controllers": {"composite": {"realtime_factor": 55.0}}},
         "graph": {
             "lockstep": {"duration_s": 5.0, "separate": {"ratio_median": 1.25, "cpu_us_per_step_median": 390.0,
-                         "ping_pong_cpu_us_per_round_trip_median": 250.0,
+                         "ping_pong_cpu_us_per_round_trip_median": 250.0, "cpu_over_ping_pong_cpu": 1.56,
                          "cpu_us_per_step_by_process": {"plant": 120.0},
                          "runs": [{"ratio": 1.25, "ping_pong_us": 300.0, "step_time_us": 375.0}]}},
             "realtime": {"duration_s": 30.0, "separate_alone": {"cores": 0.55, "period_error_p99_ms": 0.1,
@@ -58,7 +58,7 @@ def test_the_block_carries_the_commit_every_figure_its_baseline_and_its_goal() -
     assert text.startswith("`make bench` at commit abc1234, 2026-12-16 20:00 UTC")
     assert "| offline closed loop, composite, 1 kHz | 55.0x real time | bare plant RK4 step 120x" in text
     assert "1.25x the ping-pong (runs: 1.25; steps 375 us)" in text and "<= 1.3x: **met**" in text
-    assert "390 us (plant 120)" in text and "<= 400 us: **met**" in text
+    assert "390 us (plant 120; 1.56x the ping-pong's)" in text and "<= 400 us: **met**" in text
     assert "0.55 cores" in text and "cores <= 0.6: **met**" in text
     assert "passive steps [3]; bags complete 1 of 1" in text and "passive <= 0.5 %: not met" in text
     assert "| 19.0x rosbags |" in text and ">= 10x: **met**" in text

@@ -48,6 +48,7 @@ def test_a_failed_lockstep_run_is_listed_left_out_of_the_medians_and_fails_its_g
     assert figure["failures"] == ["lockstep timeout: no command"]
     assert figure["ratio_median"] == 1.225 and figure["cpu_us_per_step_median"] == 300.0
     assert figure["cpu_us_per_step_by_process"] == {"plant_simulator": 300.0}
+    assert figure["cpu_over_ping_pong_cpu"] == 2.0  # 300 us a step over the ping-pong's 150 us a round trip
     assert graph.lockstep_figure([_lock_row(None, "x")], 5000.0)["ratio_median"] is None
     rt = {"cores": 0.5, "period_error_p99_ms": 0.05, "deadline_miss_fraction": 0.0, "fallback_fraction": 0.0,
           "recording_complete_by_run": [True]}  # fmt: skip

@@ -20,7 +20,7 @@ def test_fast_logger_writes_through_rcutils_and_honours_the_level() -> None:
         "import os, rclpy\n"
         "from rclpy.logging import LoggingSeverity\n"
         "from halfcar_ros.nodes.fast_log import fast_logger\n"
-        "ctx = rclpy.Context(); rclpy.init(context=ctx, domain_id=115)\n"
+        "ctx = rclpy.Context(); rclpy.init(context=ctx, domain_id=92)\n"
         "node = rclpy.create_node('fastlog_test', context=ctx)\n"
         "emit = fast_logger(node.get_logger())\n"
         "emit('info', 'first line')\n"

@@ -43,7 +43,7 @@ def test_rate_loop_runs_late_ticks_back_to_back_and_reports_them_as_one_episode(
     from halfcar_ros.nodes.runner import make_executor
 
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=86)
+    rclpy.init(context=context, domain_id=89)
     executor = make_executor(context)
     loop = RateLoop(200.0)
     ticks: list[float] = []
@@ -80,7 +80,7 @@ def test_deferred_work_runs_between_ticks_and_what_is_left_at_the_end() -> None:
     from halfcar_ros.nodes.runner import make_executor
 
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=86)
+    rclpy.init(context=context, domain_id=89)
     executor = make_executor(context)
     loop = RateLoop(500.0)
     events: list[str] = []

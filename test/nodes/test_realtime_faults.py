@@ -29,7 +29,7 @@ RECONNECT_TIMEOUT_S = 75.0
 def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
     env = {
         **os.environ,
-        "ROS_DOMAIN_ID": "84",
+        "ROS_DOMAIN_ID": "88",
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
         "PYTHONUNBUFFERED": "1",
         "HALFCAR_SUMMARY_DIR": str(tmp_path),
