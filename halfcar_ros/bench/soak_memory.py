@@ -115,6 +115,9 @@ class MemorySampler:
             track = self.tracks.get(pid)
             if track is None:
                 track = self.tracks[pid] = ProcTrack(pid, _name(pid) if pid != self.root else "run_graph")
+            elif pid != self.root and track.name not in self.names:
+                # first sampled between its fork and its exec, it had its parent's command line
+                track.name = _name(pid)
             track.samples.append(Sample(round(t, 3), rss))
             alive.add(track.name)
         if not all(name in alive for name in self.names):
