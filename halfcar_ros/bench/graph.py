@@ -168,7 +168,8 @@ def lockstep_figure(rows: list[dict[str, Any]], steps: float) -> dict[str, Any]:
         # the CPU per step in round trips' CPU: a figure the VM's speed moves far less than the microseconds
         "cpu_over_ping_pong_cpu": None if cpu is None or not pong_cpu else cpu / pong_cpu,
         "cpu_us_per_step_by_process": {
-            name: round(1e6 * cpu / steps, 1) for name, cpu in ((median or {}).get("cpu_s_by_process") or {}).items()
+            name: round(1e6 * seconds / steps, 1)
+            for name, seconds in ((median or {}).get("cpu_s_by_process") or {}).items()
         },
         "failures": [row["failed"] for row in rows if row["failed"] is not None],
         "runs": rows,
