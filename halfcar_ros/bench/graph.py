@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -95,12 +96,16 @@ def run_graph(
     (None, or the run's error line from ``summary.json``) and, with ``stall_probe``, its ``machine_stalls``.
 
     A run that fails (on an overloaded machine: a node that could not keep up) is a measurement like
-    any other; only a run that wrote no summary raises (the bench cannot measure it).
+    any other; only a run that wrote no summary raises (the bench cannot measure it).  A failed run's
+    folder (its nodes' logs and summaries, its bag) is kept for a person to read: its path is in
+    ``kept`` and on stderr.  A run that succeeded leaves nothing behind.
     """
     from halfcar_ros.graph.processes import package_lib_dir
 
-    with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
-        out = Path(tmp) / "run"
+    tmp = tempfile.mkdtemp(prefix="bench_graph_")
+    out = Path(tmp) / "run"
+    keep = True  # also when run_graph itself does not return (the timeout)
+    try:
         result = subprocess.run(
             [
                 str(package_lib_dir() / "run_graph"),
@@ -113,14 +118,21 @@ def run_graph(
             text=True,
             timeout=600,
         )  # fmt: skip
+        keep = result.returncode != 0
         path = out / "logs" / "summary.json" if record else out / "summary.json"
         if not path.is_file():
             raise RuntimeError(f"run_graph {mode} failed and wrote no summary: {result.stderr.strip()[-2000:]}")
         summary = json.loads(path.read_text())
+    finally:
+        if keep:
+            print(f"[bench] the failed {mode} run's folder is kept: {tmp}", file=sys.stderr, flush=True)
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
     plant: dict[str, Any] = dict(summary["nodes"].get("plant_simulator") or {})
     plant["cpu"] = summary["run"].get("cpu")
     plant["recording_complete"] = (summary["run"].get("recording") or {}).get("complete")
     plant["failed"] = None if result.returncode == 0 else (summary["run"].get("error") or f"exit {result.returncode}")
+    plant["kept"] = tmp if keep else None
     if "machine_stalls" in summary:
         plant["machine_stalls"] = summary["machine_stalls"]
     return plant
@@ -150,6 +162,7 @@ def lockstep_row(plant: dict[str, Any], baseline: dict[str, Any]) -> dict[str, A
         "cpu_s_by_process": None if failed else cpu.get("by_process"),
         "recording_complete": plant.get("recording_complete"),
         "failed": failed,
+        "kept": plant.get("kept"),
     }
 
 
@@ -201,6 +214,7 @@ def realtime_figure(found: list[dict[str, Any]]) -> dict[str, Any]:
     out["fallback_steps_by_run"] = [r.get("fallback_steps") for r in found]
     out["recording_complete_by_run"] = [r.get("recording_complete") for r in found]
     out["failures"] = [r["failed"] for r in found if r.get("failed")]
+    out["kept"] = [r["kept"] for r in found if r.get("kept")]
     return out
 
 
@@ -229,6 +243,7 @@ def stall_probed(seconds: float, runs: int) -> dict[str, Any]:
             "machine_stall_max_ms": stalls.get("gap_max_ms"),
             "probe_gap_coverage": stalls.get("probe_gap_coverage"),
             "failed": plant.get("failed"),
+            "kept": plant.get("kept"),
         })  # fmt: skip
     return {"runs": rows}
 

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import shutil
+import tempfile
+from pathlib import Path
 from typing import Any
+
+import pytest
 
 from halfcar_ros.bench import graph
 
@@ -65,12 +70,13 @@ def test_a_failed_lockstep_run_is_listed_left_out_of_the_medians_and_fails_its_g
 def test_a_failed_realtime_run_keeps_its_figures_counts_as_the_worst_and_fails_its_goals() -> None:
     def run(misses: float | None, failed: str | None = None) -> dict[str, Any]:
         return {"deadline_miss_fraction": misses, "period_error_p99_ms": 0.05, "fallback_steps": 0, "ticks": 30001,
-                "cpu": {"cores": 0.6}, "recording_complete": failed is None, "failed": failed}  # fmt: skip
+                "cpu": {"cores": 0.6}, "recording_complete": failed is None, "failed": failed,
+                "kept": None if failed is None else "/tmp/bench_graph_x"}  # fmt: skip
 
     figure = graph.realtime_figure([run(0.002), run(None, "power_monitor did not stop"), run(0.001)])
     assert figure["deadline_miss_fraction"] == 0.002  # the median, the run with no figure the worst
     assert figure["deadline_miss_fraction_by_run"] == [0.002, None, 0.001]
-    assert figure["failures"] == ["power_monitor did not stop"]
+    assert figure["failures"] == ["power_monitor did not stop"] and figure["kept"] == ["/tmp/bench_graph_x"]
     assert figure["recording_complete_by_run"] == [True, False, True]
     good = graph.realtime_figure([run(0.0)])
     lock = {"ratio_median": 1.0, "cpu_us_per_step_median": 300.0}
@@ -84,12 +90,25 @@ def test_a_failed_realtime_run_keeps_its_figures_counts_as_the_worst_and_fails_i
     assert v["realtime_miss_fraction[separate,two_hogs]"]["met"]
 
 
-def test_a_run_that_fails_is_measured_with_its_error_line() -> None:
+def test_a_run_that_fails_is_measured_with_its_error_line_and_its_folder_kept(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A real run_graph run that fails (the controller killed, the plant's lockstep timeout): the bench gets
-    the plant's summary and the run's error line instead of an exception."""
+    the plant's summary and the run's error line instead of an exception, and the run's folder stays for a
+    person to read; a run that succeeds leaves nothing."""
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     plant = graph.run_graph(
         "lockstep", 3.0, 87, record=False,
         extra=("--kill", "controller@0.3", "-p", "sim.lockstep_timeout:=0.5"),
     )  # fmt: skip
     assert plant["failed"] is not None and "lockstep timeout" in plant["failed"], plant["failed"]
     assert "steps_done" in plant and plant["steps_done"] < 3000
+    kept = Path(plant["kept"])
+    assert kept.parent == tmp_path
+    assert (kept / "run" / "summary.json").is_file() and (kept / "run" / "controller.log").is_file()
+    assert graph.lockstep_row(plant, {"median_us": 200.0, "cpu_us_per_round_trip": 150.0})["kept"] == plant["kept"]
+    shutil.rmtree(kept)
+
+    done = graph.run_graph("lockstep", 0.5, 87, record=False)
+    assert done["failed"] is None and done["kept"] is None
+    assert list(tmp_path.iterdir()) == []
