@@ -35,16 +35,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
-import subprocess
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from halfcar_ros.bench.graph_run import run_graph_once
 from halfcar_ros.bench.hogs import Hogs
 from halfcar_ros.bench.ping_pong import PINGS, ping_pong
 
@@ -100,39 +98,22 @@ def run_graph(
     folder (its nodes' logs and summaries, its bag) is kept for a person to read: its path is in
     ``kept`` and on stderr.  A run that succeeded leaves nothing behind.
     """
-    from halfcar_ros.graph.processes import package_lib_dir
-
-    tmp = tempfile.mkdtemp(prefix="bench_graph_")
-    out = Path(tmp) / "run"
-    keep = True  # also when run_graph itself does not return (the timeout)
-    try:
-        result = subprocess.run(
-            [
-                str(package_lib_dir() / "run_graph"),
-                "--params", _params_file(), "--controller", "composite", "--mode", mode,
-                "--duration", str(float(duration)), "--out", str(out), "--domain-id", str(domain),
-                "--record" if record else "--no-record", "--quiet", *(["--composed"] if composed else []),
-                *(["--stall-probe"] if stall_probe else []), *extra,
-            ],
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )  # fmt: skip
-        keep = result.returncode != 0
-        path = out / "logs" / "summary.json" if record else out / "summary.json"
-        if not path.is_file():
-            raise RuntimeError(f"run_graph {mode} failed and wrote no summary: {result.stderr.strip()[-2000:]}")
-        summary = json.loads(path.read_text())
-    finally:
-        if keep:
-            print(f"[bench] the failed {mode} run's folder is kept: {tmp}", file=sys.stderr, flush=True)
-        else:
-            shutil.rmtree(tmp, ignore_errors=True)
+    run = run_graph_once(
+        [
+            "--params", _params_file(), "--controller", "composite", "--mode", mode,
+            "--duration", str(float(duration)), "--domain-id", str(domain),
+            "--record" if record else "--no-record", "--quiet", *(["--composed"] if composed else []),
+            *(["--stall-probe"] if stall_probe else []), *extra,
+        ],
+        mode,
+        record,
+    )  # fmt: skip
+    summary = run.summary
     plant: dict[str, Any] = dict(summary["nodes"].get("plant_simulator") or {})
     plant["cpu"] = summary["run"].get("cpu")
     plant["recording_complete"] = (summary["run"].get("recording") or {}).get("complete")
-    plant["failed"] = None if result.returncode == 0 else (summary["run"].get("error") or f"exit {result.returncode}")
-    plant["kept"] = tmp if keep else None
+    plant["failed"] = run.failed
+    plant["kept"] = run.kept
     if "machine_stalls" in summary:
         plant["machine_stalls"] = summary["machine_stalls"]
     return plant

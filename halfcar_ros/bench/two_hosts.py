@@ -25,10 +25,10 @@ import os
 import statistics
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from halfcar_ros.bench.graph_run import run_graph_once
 from halfcar_ros.graph.dds_env import DEFAULT_DISCOVERY, DISCOVERY_CHOICES, DISCOVERY_RANGE, link_env, two_host_env
 from halfcar_ros.graph.netns import ADDRESSES, Link, LinkError
 
@@ -84,24 +84,18 @@ def two_host_ping_pong(
 
 def two_host_run(mode: str, duration: float, *extra: str) -> dict[str, Any]:
     """One ``run_graph --two-hosts`` run (no recorder, as the one-host bench runs); its summary, with ``failed``
-    (None, or the run's error line).  Only a run that wrote no summary raises."""
-    from halfcar_ros.graph.processes import package_lib_dir
-
-    with tempfile.TemporaryDirectory(prefix="bench_two_hosts_") as tmp:
-        out = Path(tmp) / "run"
-        result = subprocess.run(
-            [str(package_lib_dir() / "run_graph"), "--params", str(_PACKAGE_PARENT / "config" / "halfcar.yaml"),
-             "--controller", "composite", "--mode", mode, "--duration", str(duration), "--out", str(out),
-             "--domain-id", str(DOMAIN_ID), "--two-hosts", "--no-record", "--quiet", *extra],
-            capture_output=True, text=True, timeout=600,
-        )  # fmt: skip
-        path = out / "summary.json"
-        if not path.is_file():
-            raise LinkError(
-                f"run_graph --two-hosts {mode} failed and wrote no summary: {result.stderr.strip()[-2000:]}"
-            )
-        summary: dict[str, Any] = json.loads(path.read_text())
-    summary["failed"] = None if result.returncode == 0 else (summary["run"].get("error") or f"exit {result.returncode}")
+    (None, or the run's error line) and ``kept`` (a failed run's folder).  Only a run that wrote no summary
+    raises."""
+    run = run_graph_once(
+        ["--params", str(_PACKAGE_PARENT / "config" / "halfcar.yaml"), "--controller", "composite", "--mode", mode,
+         "--duration", str(duration), "--domain-id", str(DOMAIN_ID), "--two-hosts", "--no-record", "--quiet", *extra],
+        f"--two-hosts {mode}",
+        record=False,
+        error=LinkError,
+    )  # fmt: skip
+    summary = run.summary
+    summary["failed"] = run.failed
+    summary["kept"] = run.kept
     return summary
 
 
