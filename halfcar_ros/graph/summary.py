@@ -14,7 +14,7 @@ from halfcar_ros.graph.machine_stalls import machine_stalls
 from halfcar_ros.graph.processes import Proc, hung_in_teardown
 from halfcar_ros.graph.recording_check import loss_text, order_text, recording_check
 from halfcar_ros.nodes.names import RECORDER
-from halfcar_ros.nodes.reports import read_summary
+from halfcar_ros.nodes.reports import read_summary, unacknowledged_text
 
 #: A realtime run whose plant missed more of its ticks than this is flagged: the machine did not hold the rate.
 LATE_TICKS_WARNING = 0.01
@@ -60,9 +60,7 @@ def node_entry(folder: Path, p: Proc, node: str, warnings: list[str]) -> dict[st
         warnings.append(
             f"the recorder was killed (injected fault): the bag is incomplete; run bag_repair {folder.parent}"
         )
-    rejoined = rejoin_text(node, entry)
-    if rejoined is not None:
-        warnings.append(rejoined)
+    warnings.extend(text for text in (unacknowledged_warning(node, entry), rejoin_text(node, entry)) if text)
     holds = entry.get("road_holds") if node == "plant_simulator" else None
     if isinstance(holds, int) and holds > 0:
         warnings.append(
@@ -70,6 +68,15 @@ def node_entry(folder: Path, p: Proc, node: str, warnings: list[str]) -> dict[st
             "newest row) over them (road_holds)"
         )
     return entry
+
+
+def unacknowledged_warning(node: str, entry: Mapping[str, Any]) -> str | None:
+    """The warning of a node whose readers had not all acknowledged its last messages (``unacknowledged``)."""
+    topics = entry.get("unacknowledged")
+    if not isinstance(topics, list) or not topics:
+        return None
+    waited = entry.get("ack_wait_s")
+    return f"{node}: {unacknowledged_text(topics, float(waited) if isinstance(waited, (int, float)) else 0.0)}"
 
 
 def rejoin_text(node: str, entry: Mapping[str, Any]) -> str | None:

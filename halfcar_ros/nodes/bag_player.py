@@ -354,9 +354,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         node.play(executor, lambda: stop.set)
         if stop.set:
             node.extra["stopped_by_signal"] = True
-        acked = time.monotonic()
-        node.flush(node.options.ack_timeout)
-        node.extra["ack_wait_s"] = round(time.monotonic() - acked, 3)
+        node.final_flush(node.options.ack_timeout)
         code = node.exit_code
         text = node.summary_text()
         node.log("info", text)

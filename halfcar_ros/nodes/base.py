@@ -31,7 +31,7 @@ from halfcar_ros.nodes.polling import Polled, ignore_message
 from halfcar_ros.nodes.publisher import Pub
 from halfcar_ros.nodes.qos import latched_qos, qos_for, with_depth
 from halfcar_ros.nodes.rate_loop import RateLoop
-from halfcar_ros.nodes.reports import ERROR, REJECTED, REJOINING, EventLog, event_text
+from halfcar_ros.nodes.reports import ERROR, REJECTED, REJOINING, EventLog, event_text, unacknowledged_text
 from halfcar_ros.nodes.sim_time import SIM_TIME_TOPIC, SimTimeSetter, sim_time_from_state
 from halfcar_ros.topics import LAYOUTS, PARAMETERS_TOPIC, STATUS_TOPIC, FloatArray, TopicLayout
 
@@ -295,13 +295,21 @@ class HalfcarNode(Node):
             self.done = True
             self.usage.end()
 
-    def flush(self, timeout_s: float = FINAL_ACK_TIMEOUT_S) -> bool:
-        """Wait until every reliable reader has acknowledged everything published."""
+    def flush(self, timeout_s: float = FINAL_ACK_TIMEOUT_S) -> list[str]:
+        """Wait until every reliable reader has acknowledged everything published, at most ``timeout_s``
+        in all; the topics whose readers had not (empty: all had)."""
         deadline = time.monotonic() + timeout_s
-        ok = True
-        for pub in self._pubs:
-            ok = pub.wait(max(0.0, deadline - time.monotonic())) and ok
-        return ok
+        return [pub.topic for pub in self._pubs if not pub.wait(max(0.0, deadline - time.monotonic()))]
+
+    def final_flush(self, timeout_s: float = FINAL_ACK_TIMEOUT_S) -> None:
+        """:meth:`flush` at the node's end: its wait in ``ack_wait_s``; topics a reader had not acknowledged
+        in ``unacknowledged``, with one warning line (a reader starved or stopped may never get them)."""
+        started = time.monotonic()
+        unacknowledged = self.flush(timeout_s)
+        self.extra["ack_wait_s"] = waited = round(time.monotonic() - started, 3)
+        if unacknowledged:
+            self.extra["unacknowledged"] = unacknowledged
+            self.log("warning", unacknowledged_text(unacknowledged, waited))
 
     # -- to be specialised -------------------------------------------------------------------
     def wait_inputs(self) -> Sequence[Subscription]:

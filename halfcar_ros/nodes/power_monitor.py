@@ -9,12 +9,16 @@ has arrived (a subscription outside the executor) and answers each state at once
 power rows goes out together.  Its slack is the QoS history (seconds of plant progress); nothing
 waits for the power rows.  Should a state ever be lost (the node starved for longer than the
 history lasts), the node does not integrate across the gap: it ends with exit code 1 and one error
-line naming the missing steps.  It exits 0 after the final state (k = N).
+line naming the missing steps.  So it does when the plant's state writer has gone with states still
+missing (their delivery needs the writer: a plant that ended before this node had acknowledged
+them, e.g. while it was starved), at once instead of waiting for states that cannot come.  It
+exits 0 after the final state (k = N).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -32,6 +36,8 @@ POLL_S = 0.01
 POWER_BATCH = 10
 #: Sharing a loop with other nodes: the most states one wake takes (a backlog is worked off a few per tick).
 SHARED_WAKE_STATES = 5
+#: How often the plant's state writer is looked for (:meth:`PowerMonitorNode.watch_plant`) [s].
+WRITER_CHECK_S = 0.1
 
 
 class PowerMonitorNode(HalfcarNode):
@@ -50,6 +56,8 @@ class PowerMonitorNode(HalfcarNode):
         self.sub: Polled | None = None  # created once the controller's reader is there (ReaderOrderGate)
         self.reader_gate = ReaderOrderGate(self, STATE.name)
         self.pending: list[list[float]] = []
+        self.plant_seen = False
+        self.writer_check_at = 0.0
 
     def wait_timeout_s(self) -> float:
         return POLL_S
@@ -67,6 +75,27 @@ class PowerMonitorNode(HalfcarNode):
         self.sub.poll(SHARED_WAKE_STATES if self.shares_loop else 0)
         if len(self.pending) >= (1 if self.shares_loop else POWER_BATCH):
             self.publish_pending()
+        self.watch_plant(self.sub)
+
+    def watch_plant(self, sub: Polled) -> None:
+        """End with an error once the plant's state writer has gone and, everything it delivered taken,
+        states are still missing: nothing can send them now."""
+        now = time.monotonic()
+        if self.done or now < self.writer_check_at:
+            return
+        self.writer_check_at = now + WRITER_CHECK_S
+        if sub.get_publisher_count() > 0:
+            self.plant_seen = True
+            return
+        if not self.plant_seen:
+            return
+        sub.poll()  # what the writer delivered before it went
+        if not self.done:
+            after = f"after state {self.steps_done}" if self.steps_done >= 0 else "before any state"
+            self.fail(
+                f"{STATE.name}: the plant's writer has gone {after}; states {self.steps_done + 1}..{self.n_steps} "
+                "never arrived, and the energy integrals would stop short"
+            )
 
     def publish_pending(self) -> None:
         rows, self.pending = self.pending, []
@@ -97,6 +126,7 @@ class PowerMonitorNode(HalfcarNode):
         k = self.accept_index(STATE, row)
         if k is None:
             return
+        self.plant_seen = True  # (should its writer go before the next look for it)
         power = self.monitor.update_values(row)
         self.pending.append(power)
         self.counters.msgs_out += 1

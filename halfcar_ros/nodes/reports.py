@@ -12,7 +12,7 @@ import contextlib
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,16 @@ RECORDING = "recording"  # the recorder has created its bag and subscribed
 #: a live parameter change took effect (``name``, ``old``, ``new``, and ``t``, ``k`` of the first
 #: command computed with it); the recorder records it with the run
 PARAMETER_CHANGED = "parameter_changed"
+
+
+def unacknowledged_text(topics: Sequence[str], waited_s: float) -> str:
+    """The warning of a node whose last messages on ``topics`` some reader had not acknowledged when it
+    stopped waiting, ``waited_s`` after its end (its summary's ``unacknowledged``): that reader may never
+    get them."""
+    return (
+        f"{', '.join(topics)}: not every reader had acknowledged the last messages {waited_s:.3g} s after the "
+        "end; a reader may never get them (doc/faults.md#lost-messages)"
+    )
 
 
 def summary_dir() -> Path | None:

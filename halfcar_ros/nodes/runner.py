@@ -167,9 +167,7 @@ def run_loop(nodes: Sequence[HalfcarNode], executor: Executor, context: Context,
 
 def report_end(node: HalfcarNode) -> None:
     """Wait for the last acknowledgements, then log and write the summary."""
-    acked = time.monotonic()
-    node.flush()
-    node.extra["ack_wait_s"] = round(time.monotonic() - acked, 3)
+    node.final_flush()
     text = node.summary_text()
     node.log("info", text)
     write_summary({**with_cpu_per_step(node.summary()), "summary_line": text.removeprefix("summary: ")})

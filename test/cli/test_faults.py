@@ -12,6 +12,9 @@
   rosbags' AnyReader read it, with the same counts);
 * the recorder SIGKILLed mid-run: the run goes on; ``bag_repair`` recovers every message older
   than the recorder's last flush (nothing missing up to there, at most ``flush_interval`` lost);
+* realtime, the power monitor stopped (SIGSTOP: starved) until the plant has ended: the plant names
+  the topic whose last states were not acknowledged, and the power monitor, running again, ends the
+  run at once naming the states that can no longer come;
 * an output folder that cannot be created (under a regular file; under /proc, where even root
   cannot create folders): one line and exit 2 before any node runs.
 
@@ -182,10 +185,13 @@ def test_lockstep_controller_killed_plant_stops_after_timeout_and_bag_is_valid(t
     left = [path.name for path in set(SHM_DIR.glob(SEGMENT_LOCKS)) - segments_before if not _locked(path)]
     assert left == [], left
     assert result.returncode == 1, result.stdout + result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert "plant_simulator exited with code 1" in lines[0] and "lockstep timeout" in lines[0], lines[0]
-    assert "is the controller running?" in lines[0] and "sim.lockstep_timeout = 1 s" in lines[0], lines[0]
+    *warnings, error = result.stderr.strip().splitlines()
+    assert "plant_simulator exited with code 1" in error and "lockstep timeout" in error, error
+    assert "is the controller running?" in error and "sim.lockstep_timeout = 1 s" in error, error
+    # and at most the warning that a reader (the killed controller's, until it is known to be gone)
+    # never acknowledged the plant's last states
+    unacknowledged = f"run_graph: warning: plant_simulator: {STATE.name}: not every reader had acknowledged"
+    assert all(line.startswith(unacknowledged) for line in warnings) and len(warnings) <= 1, result.stderr
     assert elapsed < 60
     summary = _summary(out)
     assert summary["run"]["ok"] is False and summary["run"]["faults"][0]["node"] == "controller"
@@ -376,3 +382,59 @@ def test_a_sigkilled_run_graph_leaves_no_node_or_recorder_running(tmp_path: Path
         time.sleep(0.2)
     assert _processes_with(marker) == []
     assert load_bag(out).rows[STATE.name].shape[0] > 500  # the recorder, sent SIGTERM, closed its bag
+
+
+def test_a_power_monitor_stopped_past_the_plants_end_fails_the_run_naming_the_lost_states(tmp_path: Path) -> None:
+    """The power monitor SIGSTOPped 1 s into a 5 s realtime run and let go once the plant has exited: the
+    plant waited its 5 s for the acknowledgements and warns naming /halfcar/state; the power monitor
+    fails the run at once (not the supervisor's 15 s later) naming the states it never got."""
+    import signal
+
+    params = tmp_path / "mine.yaml"
+    params.write_text(CONFIG.read_text())
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [str(package_lib_dir() / "run_graph"), "--params", str(params), "--mode", "realtime", "--duration", "5",
+         "--out", str(out), "--no-record", "--domain-id", "119", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        log = out / "plant_simulator.log"  # (unrecorded: the logs are in the folder itself)
+        deadline = time.monotonic() + 60
+        while not (log.is_file() and "starting" in log.read_text("utf-8", "replace")):
+            assert time.monotonic() < deadline, "the plant did not start within 60 s"
+            time.sleep(0.2)
+        time.sleep(1.0)
+        mine = set(_processes_with(str(params)))
+        monitor = [pid for pid in mine if pid in _processes_with("/halfcar_ros/power_monitor ")]
+        plant = [pid for pid in mine if pid in _processes_with("/halfcar_ros/plant_simulator ")]
+        assert len(monitor) == 1 and len(plant) == 1, (monitor, plant)
+        os.kill(monitor[0], signal.SIGSTOP)
+        deadline = time.monotonic() + 120
+        while Path(f"/proc/{plant[0]}").exists() and "zombie" not in _state(plant[0]):
+            assert time.monotonic() < deadline, "the plant did not end within 120 s"
+            time.sleep(0.2)
+        os.kill(monitor[0], signal.SIGCONT)
+        _stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 1, stderr
+    error = stderr.strip().splitlines()[-1]
+    assert error.startswith(
+        f"run_graph: error: power_monitor exited with code 1: [ERROR] {STATE.name}: the plant's writer has gone "
+        "after state "
+    ), stderr
+    assert error.endswith("..5000 never arrived, and the energy integrals would stop short"), error
+    warnings = _summary(out)["run"]["warnings"]
+    assert any(w.startswith(f"plant_simulator: {STATE.name}: not every reader had acknowledged") for w in warnings)
+    assert _summary(out)["nodes"]["plant_simulator"]["unacknowledged"] == [STATE.name]
+
+
+def _state(pid: int) -> str:
+    """The process's state from /proc (e.g. "Z (zombie)"), empty once it is gone."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return ""
+    return next((line.split(":", 1)[1].strip() for line in status.splitlines() if line.startswith("State:")), "")

@@ -165,11 +165,15 @@ def test_lockstep_partition_longer_than_the_timeout_fails_naming_the_command_and
                         "-p", "sim.lockstep_timeout:=1.0", "--link-partition", "0.5:120", "--quiet")  # fmt: skip
     assert result.returncode == 1, result.stdout + result.stderr
     # (a node whose Fast DDS teardown hung, rarely, after its summary is one warning line more: not this test's)
-    lines = [line for line in result.stderr.strip().splitlines() if TEARDOWN_HUNG not in line]
-    assert len(lines) == 1, result.stderr
-    assert "plant_simulator exited with code 1" in lines[0] and "lockstep timeout" in lines[0], lines[0]
-    assert "command for step" in lines[0] and COMMAND.name in lines[0], lines[0]
-    assert "is the controller running?" in lines[0] and "sim.lockstep_timeout = 1 s" in lines[0], lines[0]
+    *warnings, error = [line for line in result.stderr.strip().splitlines() if TEARDOWN_HUNG not in line]
+    assert "plant_simulator exited with code 1" in error and "lockstep timeout" in error, error
+    assert "command for step" in error and COMMAND.name in error, error
+    assert "is the controller running?" in error and "sim.lockstep_timeout = 1 s" in error, error
+    # what crossed no link was never acknowledged: the plant's last states among them (the controller's
+    # commands, and whatever else a node sent across before its end)
+    unacknowledged = ": not every reader had acknowledged the last messages "
+    assert f"run_graph: warning: plant_simulator: {STATE.name}{unacknowledged}" in result.stderr, result.stderr
+    assert all(line.startswith("run_graph: warning: ") and unacknowledged in line for line in warnings), warnings
     summary = _summary(out)
     [partition] = summary["two_hosts"]["link_faults"]
     assert partition["dropped_packets"] > 0  # ended with the run, before its T1

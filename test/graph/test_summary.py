@@ -1,8 +1,9 @@
-"""summary.json's warnings: a realtime plant that missed more than 1 % of its ticks, a node that rejoined."""
+"""summary.json's warnings: a realtime plant that missed more than 1 % of its ticks, a node that rejoined,
+a node whose last messages a reader had not acknowledged."""
 
 from __future__ import annotations
 
-from halfcar_ros.graph.summary import LATE_TICKS_WARNING, late_ticks_text, rejoin_text
+from halfcar_ros.graph.summary import LATE_TICKS_WARNING, late_ticks_text, rejoin_text, unacknowledged_warning
 
 
 def test_more_than_one_percent_of_late_ticks_is_a_warning_naming_the_rate_and_the_cpu() -> None:
@@ -28,3 +29,13 @@ def test_a_node_that_started_again_on_a_new_participant_is_a_warning() -> None:
     assert once is not None and once.startswith("controller: heard nothing from the plant and started again on a ")
     assert "participant once (rejoins;" in once and "doc/faults.md" in once
     assert "participant 2 times" in (rejoin_text("controller", {"rejoins": 2}) or "")
+
+
+def test_a_node_whose_last_messages_a_reader_had_not_acknowledged_is_a_warning_naming_the_topics() -> None:
+    entry = {"unacknowledged": ["/halfcar/state", "/halfcar/clock"], "ack_wait_s": 5.002}
+    assert unacknowledged_warning("plant_simulator", entry) == (
+        "plant_simulator: /halfcar/state, /halfcar/clock: not every reader had acknowledged the last messages "
+        "5 s after the end; a reader may never get them (doc/faults.md#lost-messages)"
+    )
+    assert unacknowledged_warning("plant_simulator", {"ack_wait_s": 0.05}) is None
+    assert unacknowledged_warning("plant_simulator", {"unacknowledged": []}) is None

@@ -128,7 +128,7 @@ def test_played_state_into_fresh_power_monitor_gives_recorded_power(run_bag: Pat
         player.play(executor, lambda: False)
         assert player.done and player.exit_code == 0, player.error
         assert spin_until(executor, lambda: monitor.done and len(collector.blobs[POWER.name]) == n + 1, 20.0)
-        assert player.flush(5.0)
+        assert player.flush(5.0) == []
     finally:
         executor.shutdown()
     assert player.counts == {STATE.name: n + 1}
@@ -172,7 +172,7 @@ def test_rate_offset_filter_and_clock(run_bag: Path, ros_context: Any) -> None:
             loops[rate] = float(player.summary()["play_wall_s"])
             assert player.exit_code == 0, player.error
             assert spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 501, 10.0)
-            assert player.flush(5.0)
+            assert player.flush(5.0) == []
             executor.spin_once(timeout_sec=0.05)
             # the filter: only /halfcar/state (and the generated /clock), the offset: exactly k >= 500, bytes intact
             assert collector.blobs[STATE.name] == [blob for _t, blob in recorded], f"rate {rate}"
