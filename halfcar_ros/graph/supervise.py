@@ -15,7 +15,7 @@ from pathlib import Path
 from halfcar_ros.graph.busy import EXTENSION_S, BusyWatch, waited_text
 from halfcar_ros.graph.faults import FaultInjector
 from halfcar_ros.graph.processes import Proc
-from halfcar_ros.nodes.reports import PROGRESS, RECORDING, STARTED, EventReader, events_path
+from halfcar_ros.nodes.reports import PROGRESS, RECORDING, STARTED, EventReader, events_path, read_summary
 
 RECORDER_READY_TIMEOUT_S = 30.0
 #: After the plant has finished, how long the other nodes get to finish by themselves [s]; one still
@@ -23,6 +23,11 @@ RECORDER_READY_TIMEOUT_S = 30.0
 FINISH_GRACE_S = 15.0
 #: How often the supervisor looks [s].
 POLL_S = 0.05
+#: A node failing while the plant, having reported an error of its own (in its summary, written before its
+#: writers go), is still ending: the plant's exit is waited for this long at most, and the plant's error named,
+#: not what it did to the others (a power monitor without the states).  Covers the plant's teardown watchdog
+#: and its faulthandler backstop (:mod:`~halfcar_ros.nodes.teardown`) [s].
+PLANT_EXIT_WAIT_S = 12.0
 
 
 class Progress:
@@ -64,6 +69,33 @@ def wait_ready(recorder: Proc, folder: Path, interrupted: Callable[[], bool]) ->
     return f"recorder did not report 'recording' within {RECORDER_READY_TIMEOUT_S:g} s"
 
 
+class FirstFailure:
+    """The failure a run is named by: the first process that failed, the plant first; a node that fails
+    while the plant, having reported an error, is still ending is put off until the plant has exited (at
+    most :data:`PLANT_EXIT_WAIT_S`), so that the run is named by the cause."""
+
+    def __init__(self, plant: Proc, folder: Path) -> None:
+        self.plant = plant
+        self.folder = folder
+        self.deferred_at: float | None = None
+
+    def first(self, procs: Sequence[Proc]) -> str | None:
+        """The failure text (``NAME exited with code N: error line``), or None while none is to be named."""
+        failed = [p for p in (self.plant, *(p for p in procs if p is not self.plant)) if p.succeeded() is False]
+        failed = [p for p in failed if not p.killed]
+        if not failed:
+            return None
+        if failed[0] is not self.plant and self.plant.poll() is None and self.plant_reported_error():
+            self.deferred_at = self.deferred_at or time.monotonic()
+            if time.monotonic() - self.deferred_at < PLANT_EXIT_WAIT_S:
+                return None
+        return f"{failed[0].name} {failed[0].ended()}: {failed[0].error_line()}"
+
+    def plant_reported_error(self) -> bool:
+        summary = read_summary(self.folder, "plant_simulator")
+        return summary is not None and summary.get("exit_code") not in (None, 0)
+
+
 def supervise(
     graph: list[Proc],
     folder: Path,
@@ -89,6 +121,7 @@ def supervise(
     """
     plant = next(p for p in graph if "plant_simulator" in p.hosts)
     plant_events = EventReader(events_path(folder, "plant_simulator"))
+    plant_failure = FirstFailure(plant, folder)
     plant_done_at: float | None = None
     busy = BusyWatch()
     extended: set[str] = set()
@@ -102,9 +135,9 @@ def supervise(
                 progress.update(float(event["t"]))
         if injector is not None:
             injector.poll(graph)
-        for p in (*graph, *observers):
-            if p.succeeded() is False and not p.killed:
-                return f"{p.name} {p.ended()}: {p.error_line()}"
+        failure = plant_failure.first((*graph, *observers))
+        if failure is not None:
+            return failure
         if plant.succeeded() and plant_done_at is None:
             plant_done_at = time.monotonic()
         if all(p.poll() is not None for p in graph):

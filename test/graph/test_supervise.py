@@ -19,14 +19,19 @@ from halfcar_ros.graph.supervise import Progress, supervise
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "halfcar.yaml"
 
 
-def _fake_node(folder: Path, name: str, reported: int | None, lines: list[str], code: int) -> Proc:
+def _fake_node(
+    folder: Path, name: str, reported: int | None, lines: list[str], code: int, exit_after_s: float = 0.0
+) -> Proc:
     """A process that prints ``lines`` into its log, writes its summary file (exit code ``reported``,
-    none if None) and exits with ``code``: the shapes of a node's end that supervise must judge."""
+    none if None) and exits with ``code`` (``exit_after_s`` later): the shapes of a node's end that
+    supervise must judge."""
     if reported is not None:
         (folder / f"{name}.summary.json").write_text(json.dumps({"node": name, "exit_code": reported}))
     log_path = folder / f"{name}.log"
     log = log_path.open("wb")
-    script = f"import sys\nprint({chr(10).join(lines)!r}, flush=True)\nsys.exit({code})\n"
+    script = (
+        f"import sys, time\nprint({chr(10).join(lines)!r}, flush=True)\ntime.sleep({exit_after_s})\nsys.exit({code})\n"
+    )
     popen = subprocess.Popen([sys.executable, "-c", script], stdout=log, stderr=subprocess.STDOUT)
     return Proc(name, popen, log_path, log)
 
@@ -116,6 +121,37 @@ def test_a_recorder_that_fails_fails_the_run(tmp_path: Path) -> None:
     for p in (plant, recorder):
         p.log.close()
     assert got == "recorder exited with code 1: recorder: error: cannot write bag: No space left on device"
+
+
+@pytest.mark.parametrize("plant_reported", [True, False])
+def test_a_node_that_fails_while_the_failed_plant_ends_names_the_plants_error(
+    tmp_path: Path, plant_reported: bool
+) -> None:
+    """The plant has written its summary with an error (lockstep timeout) and is still ending (its teardown,
+    3 s here) when the power monitor, its states gone with the plant's writer, exits 1: the run is named by
+    the plant's error, the cause.  A plant still running without an error: the power monitor's is named."""
+    error = "lockstep timeout: no command for step 226 on /halfcar/command (is the controller running?)"
+    plant = _fake_node(
+        tmp_path,
+        "plant_simulator",
+        1 if plant_reported else None,
+        [f"[ERROR] [1.0] [plant_simulator]: {error}"],
+        1,
+        exit_after_s=3.0 if plant_reported else 60.0,
+    )
+    lost = "/halfcar/state: the plant's writer has gone after state 226; states 227..3000 never arrived"
+    monitor = _fake_node(tmp_path, "power_monitor", None, [f"[ERROR] [1.0] [power_monitor]: {lost}"], 1)
+    monitor.popen.wait()
+    graph = [monitor, plant]
+    got = supervise(graph, tmp_path, Progress(0.05, quiet=True), time.monotonic(), 60.0, lambda: False)
+    plant.popen.kill()
+    for p in graph:
+        p.popen.wait()
+        p.log.close()
+    if plant_reported:
+        assert got == f"plant_simulator exited with code 1: [ERROR] [1.0] [plant_simulator]: {error}"
+    else:
+        assert got == f"power_monitor exited with code 1: [ERROR] [1.0] [power_monitor]: {lost}"
 
 
 @pytest.mark.parametrize("far", [True, False])
