@@ -15,6 +15,7 @@ from pathlib import Path
 from halfcar_ros.graph.busy import EXTENSION_S, BusyWatch, waited_text
 from halfcar_ros.graph.faults import FaultInjector
 from halfcar_ros.graph.processes import Proc
+from halfcar_ros.nodes.names import PLANT
 from halfcar_ros.nodes.reports import PROGRESS, RECORDING, STARTED, EventReader, events_path, read_summary
 
 RECORDER_READY_TIMEOUT_S = 30.0
@@ -81,8 +82,8 @@ class FirstFailure:
 
     def first(self, procs: Sequence[Proc]) -> str | None:
         """The failure text (``NAME exited with code N: error line``), or None while none is to be named."""
-        failed = [p for p in (self.plant, *(p for p in procs if p is not self.plant)) if p.succeeded() is False]
-        failed = [p for p in failed if not p.killed]
+        others = (p for p in procs if p is not self.plant)
+        failed = [p for p in (self.plant, *others) if p.succeeded() is False and not p.killed]
         if not failed:
             return None
         if failed[0] is not self.plant and self.plant.poll() is None and self.plant_reported_error():
@@ -92,7 +93,7 @@ class FirstFailure:
         return f"{failed[0].name} {failed[0].ended()}: {failed[0].error_line()}"
 
     def plant_reported_error(self) -> bool:
-        summary = read_summary(self.folder, "plant_simulator")
+        summary = read_summary(self.folder, PLANT)
         return summary is not None and summary.get("exit_code") not in (None, 0)
 
 
@@ -119,8 +120,8 @@ def supervise(
     working when the grace ends (:class:`~halfcar_ros.graph.busy.BusyWatch`) is waited for, up to
     ``busy.EXTENSION_S`` longer, with a line in ``notices`` (:func:`~halfcar_ros.graph.busy.waited_text`).
     """
-    plant = next(p for p in graph if "plant_simulator" in p.hosts)
-    plant_events = EventReader(events_path(folder, "plant_simulator"))
+    plant = next(p for p in graph if PLANT in p.hosts)
+    plant_events = EventReader(events_path(folder, PLANT))
     plant_failure = FirstFailure(plant, folder)
     plant_done_at: float | None = None
     busy = BusyWatch()
