@@ -6,6 +6,7 @@ import contextlib
 import ctypes
 import gc
 import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -48,6 +49,9 @@ class LoopStats:
         self.gc_pause_max = 0.0
         self.gc_pause_total = 0.0
         self._gc_started = 0.0
+        #: sleeps of a loop behind its schedule after its late ticks (:meth:`RateLoop.yield_after`), and their total [s]
+        self.overload_yields = 0
+        self.overload_yield_s = 0.0
 
     def on_gc(self, phase: str, info: dict[str, int]) -> None:
         """``gc.callbacks`` hook: count collections and time their pauses."""
@@ -129,6 +133,8 @@ class LoopStats:
             "gc_collections_by_generation": list(self.gc_collections),
             "gc_pause_max_ms": self.gc_pause_max * 1e3,
             "gc_pause_total_ms": self.gc_pause_total * 1e3,
+            "overload_yields": self.overload_yields,
+            "overload_yield_ms": self.overload_yield_s * 1e3,
         }
 
 
@@ -139,6 +145,10 @@ SERVICE_PERIOD_S = 0.01
 MAX_LEAD_S = 0.0002
 #: Weight of the newest wake-up in the latency estimate.
 LEAD_GAIN = 0.05
+#: CPU time [s] a loop may spend on ticks back to back (each a deadline miss) before it leaves its CPU
+#: part of the time (:meth:`RateLoop.yield_after`).  A host's stalls are steal, not the thread's CPU
+#: time, and catching up after one of 100 ms costs about 130 ticks' work (20-40 ms here): full speed.
+BACK_TO_BACK_CPU_S = 0.05
 #: The longest a deferred job waits for a gap of half a period before a tick [s]: then it runs anyway.
 MAX_DEFER_S = 0.1
 
@@ -163,6 +173,11 @@ class RateLoop:
     Tick i is *late* by ``start_i - (t0 + i h)``; its deadline is the start of the next period, so a
     tick whose work ends after ``t0 + (i + 1) h`` is a deadline miss.  A late loop does not skip
     ticks (simulated time must keep pace with wall time): it runs them back to back, each a miss.
+    Under SCHED_FIFO, which this kernel does not throttle, back-to-back ticks hold the CPU for as
+    long as the loop is behind, and the lower-priority nodes (road, power monitor, recorder) get none
+    of it.  So once they have taken :data:`BACK_TO_BACK_CPU_S` of CPU, a SCHED_FIFO loop sleeps after
+    each late tick (:meth:`yield_after`): still catching up if it can, else keeping pace with the graph.
+    Under normal scheduling the kernel shares the CPU itself, and the loop does not sleep.
     """
 
     def __init__(self, rate_hz: float, capacity: int = 1_000_000) -> None:
@@ -216,6 +231,19 @@ class RateLoop:
         while perf() < due:
             pass
 
+    def yield_after(self, wall_s: float, cpu_s: float) -> None:
+        """The sleep after a late tick that took ``wall_s`` (``cpu_s`` of it this thread's CPU).
+
+        A tick shorter than the period leaves the loop able to catch up: it sleeps half the slack,
+        catching up at half the pace.  A longer one cannot be caught up: the loop is overloaded and
+        sleeps as long as the tick worked, half its CPU for the rest of the graph, falling further
+        behind (every tick still a miss) instead of starving the nodes below it.
+        """
+        seconds = (self.period - wall_s) / 2 if wall_s < self.period else cpu_s
+        time.sleep(seconds)
+        self.stats.overload_yields += 1
+        self.stats.overload_yield_s += seconds
+
     def _run(
         self,
         executor: Any,
@@ -225,6 +253,9 @@ class RateLoop:
     ) -> None:
         period = self.period
         perf = time.perf_counter
+        cpu = time.thread_time
+        fifo = os.sched_getscheduler(0) == os.SCHED_FIFO  # the thread's policy, taken before the loop
+        behind_from: float | None = None  # this thread's CPU time when its ticks began to run back to back
         t0 = perf() + period
         serviced = perf()
         i = 0
@@ -238,12 +269,20 @@ class RateLoop:
                 self.run_deferred(now, due - now)
             self.sleep_until(due)
             start = perf()
+            cpu_start = cpu()
             counted = tick()
             end = perf()
             if counted:
                 self.stats.add(start, start - due)
                 if end > due + period:
                     self.stats.add_miss(self.stats.ticks - 1, due, end, start - due)
+                    cpu_end = cpu()
+                    if behind_from is None:
+                        behind_from = cpu_start
+                    elif fifo and cpu_end - behind_from > BACK_TO_BACK_CPU_S:
+                        self.yield_after(end - start, cpu_end - cpu_start)
+                else:
+                    behind_from = None
             elif end > due + period:
                 # an uncounted tick (before the start, or the start itself) has no simulated time to
                 # keep pace with: the schedule moves on to the next period after it, keeping its phase

@@ -327,7 +327,8 @@ def test_stall_probe_is_refused_in_lockstep(tmp_path: Path) -> None:
 
 def test_a_rate_the_machine_cannot_hold_is_flagged(tmp_path: Path) -> None:
     """20 kHz: a 50 us period, shorter than one plant tick of Python on any machine, so the plant misses
-    most of its ticks; the run completes and says, in one warning line, that the rate was not held."""
+    most of its ticks; the run completes and says, in one warning line, that the rate was not held.  Under
+    SCHED_FIFO the plant, its ticks back to back, leaves its CPU part of the time (overload_yields)."""
     out = tmp_path / "fast"
     result = subprocess.run(
         [*_run_graph(), "--params", str(CONFIG), "--mode", "realtime", "--duration", "0.5", "--out", str(out),
@@ -345,3 +346,5 @@ def test_a_rate_the_machine_cannot_hold_is_flagged(tmp_path: Path) -> None:
     plant = summary["nodes"]["plant_simulator"]
     assert plant["deadline_misses"] > 0.01 * plant["ticks"]
     assert lines[0].removeprefix("run_graph: warning: ") in summary["run"]["warnings"]
+    if plant["scheduling"].startswith("SCHED_FIFO"):
+        assert plant["overload_yields"] > 0

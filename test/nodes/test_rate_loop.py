@@ -108,3 +108,127 @@ def test_deferred_work_runs_between_ticks_and_what_is_left_at_the_end() -> None:
         inside = event == "start" or (inside and event != "end")
     starts_before_job_3 = events[: events.index("job 3")].count("start")
     assert starts_before_job_3 >= 4  # after the tick that deferred it (the fourth)
+
+
+#: A process pinned to ``cpu`` under SCHED_FIFO ``priority`` that counts on its CPU for ``seconds`` and prints
+#: when it got the CPU (CLOCK_MONOTONIC, every 20 000 turns); exit 3 where SCHED_FIFO is not permitted.
+_COUNTER = """
+import os, sys, time
+cpu, priority, seconds = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+os.sched_setaffinity(0, {cpu})
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+except PermissionError:
+    sys.exit(3)
+print("ready", flush=True)
+stamps, n, end = [], 0, time.perf_counter() + seconds
+while time.perf_counter() < end:
+    n += 1
+    if n % 20000 == 0:
+        stamps.append(time.perf_counter())
+print(" ".join(f"{s:.6f}" for s in stamps), flush=True)
+"""
+
+#: A RateLoop at 1 kHz pinned beside it at SCHED_FIFO 50, every tick two periods of work, for ``seconds``;
+#: prints when its back-to-back ticks had taken four times BACK_TO_BACK_CPU_S, its end, and how often it yielded.
+_OVERLOADED_LOOP = """
+import os, sys, time
+import rclpy
+from halfcar_ros.nodes.rate_loop import BACK_TO_BACK_CPU_S, RateLoop
+from halfcar_ros.nodes.runner import make_executor
+cpu, seconds, domain = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+os.sched_setaffinity(0, {cpu})
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+context = rclpy.Context()
+rclpy.init(context=context, domain_id=domain)
+executor = make_executor(context)
+loop = RateLoop(1000.0)
+def tick():
+    start = time.perf_counter()
+    while time.perf_counter() < start + 2 * loop.period:
+        pass
+    return True
+begin = time.perf_counter()
+loop.run(executor, tick, lambda: time.perf_counter() > begin + seconds)
+print(loop.stats.starts[0] + 4 * BACK_TO_BACK_CPU_S, time.perf_counter(), loop.stats.overload_yields, flush=True)
+"""
+
+
+def test_an_overloaded_loop_leaves_its_cpu_to_lower_priority_threads() -> None:
+    """Under SCHED_FIFO, which this kernel does not throttle, a loop whose ticks each take two periods
+    would hold its CPU for as long as it ran.  Once its ticks back to back have taken BACK_TO_BACK_CPU_S it
+    sleeps after each for as long as the tick worked, so a lower-priority process pinned to the same CPU
+    keeps running (without the sleeps it gets no turn at all until the loop ends)."""
+    import os
+    import subprocess
+    import sys
+
+    cpu = max(os.sched_getaffinity(0))
+    counter = subprocess.Popen(
+        [sys.executable, "-c", _COUNTER, str(cpu), "10", "4.0"], stdout=subprocess.PIPE, text=True
+    )
+    assert counter.stdout is not None
+    if counter.stdout.readline().strip() != "ready":
+        assert counter.wait(timeout=30) == 3
+        pytest.skip("SCHED_FIFO is not permitted here")
+    loop = subprocess.run(
+        [sys.executable, "-c", _OVERLOADED_LOOP, str(cpu), "1.5", "89"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    stamps = [float(s) for s in counter.stdout.readline().split()]
+    assert counter.wait(timeout=60) == 0
+    assert loop.returncode == 0, loop.stderr
+    overloaded_from, loop_end, yields = loop.stdout.split()
+    assert int(yields) > 100
+    turns = [s for s in stamps if float(overloaded_from) < s < float(loop_end)]
+    assert turns, (overloaded_from, loop_end, stamps)
+
+
+#: A RateLoop at 100 Hz under SCHED_FIFO 50: ticks of half a period's CPU, and a 300 ms stall in the tenth
+#: (wall time, no CPU time); prints its yields, its lateness after the stall and its least over the last
+#: 100 of 400 ticks.
+_STALLED_LOOP = """
+import os, sys, time
+import rclpy
+from halfcar_ros.nodes.rate_loop import RateLoop
+from halfcar_ros.nodes.runner import make_executor
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+context = rclpy.Context()
+rclpy.init(context=context, domain_id=int(sys.argv[1]))
+executor = make_executor(context)
+loop = RateLoop(100.0)
+ticks = 0
+def tick():
+    global ticks
+    ticks += 1
+    if ticks == 10:
+        time.sleep(0.3)
+    begin = time.thread_time()
+    while time.thread_time() < begin + loop.period / 2:
+        pass
+    return True
+loop.run(executor, tick, lambda: ticks >= 400)
+stats = loop.stats
+print(stats.overload_yields, stats.lateness[12], stats.lateness[300:400].min(), flush=True)
+"""
+
+
+def test_a_loop_behind_after_a_stall_still_catches_up_while_it_leaves_cpu() -> None:
+    """Ticks of half a period's work and a 300 ms stall in one: the SCHED_FIFO loop is 30 ticks behind, and
+    its catch-up outlasts BACK_TO_BACK_CPU_S.  It then sleeps half of each tick's slack, not a tick's length
+    (which at half a period would leave it 30 ticks behind for good), and is back on its schedule."""
+    import subprocess
+    import sys
+
+    from halfcar_ros.nodes.scheduling import fifo_permitted
+
+    if not fifo_permitted():
+        pytest.skip("SCHED_FIFO is not permitted here")
+    run = subprocess.run([sys.executable, "-c", _STALLED_LOOP, "89"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    yields, behind, least = run.stdout.split()
+    assert int(yields) > 0
+    assert float(behind) > 0.25  # behind by the stall
+    assert float(least) < 0.01  # and caught up: within one period of its schedule
