@@ -255,7 +255,7 @@ class RateLoop:
         perf = time.perf_counter
         cpu = time.thread_time
         fifo = os.sched_getscheduler(0) == os.SCHED_FIFO  # the thread's policy, taken before the loop
-        behind_from: float | None = None  # this thread's CPU time when its ticks began to run back to back
+        behind_from: float | None = None  # SCHED_FIFO: this thread's CPU time at the end of its first missed tick
         t0 = perf() + period
         serviced = perf()
         i = 0
@@ -269,18 +269,19 @@ class RateLoop:
                 self.run_deferred(now, due - now)
             self.sleep_until(due)
             start = perf()
-            cpu_start = cpu()
+            cpu_start = cpu() if behind_from is not None else 0.0  # only a loop behind needs its CPU time
             counted = tick()
             end = perf()
             if counted:
                 self.stats.add(start, start - due)
                 if end > due + period:
                     self.stats.add_miss(self.stats.ticks - 1, due, end, start - due)
-                    cpu_end = cpu()
-                    if behind_from is None:
-                        behind_from = cpu_start
-                    elif fifo and cpu_end - behind_from > BACK_TO_BACK_CPU_S:
-                        self.yield_after(end - start, cpu_end - cpu_start)
+                    if fifo:
+                        cpu_end = cpu()
+                        if behind_from is None:
+                            behind_from = cpu_end
+                        elif cpu_end - behind_from > BACK_TO_BACK_CPU_S:
+                            self.yield_after(end - start, cpu_end - cpu_start)
                 else:
                     behind_from = None
             elif end > due + period:
