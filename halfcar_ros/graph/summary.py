@@ -145,7 +145,11 @@ def late_ticks_text(plant: Mapping[str, Any] | None, rate_hz: float, usage: Mapp
     if misses <= LATE_TICKS_WARNING * ticks:
         return None
     cpus = len(os.sched_getaffinity(0))
-    used = f" (the graph used {usage['cores']:.2f} cores of {cpus})" if usage is not None else ""
+    used = ""
+    if usage is not None:
+        # more than the CPUs over the loop's wall time: the rest was done after the loop's end
+        after = ": its observers worked on after the loop" if usage["cores"] > cpus else ""
+        used = f" (the graph used {usage['cores']:.2f} cores of {cpus}{after})"
     return (
         f"plant_simulator: {int(misses)} of {int(ticks)} ticks ({100 * misses / ticks:.2f} %) missed their "
         f"deadline, more than {100 * LATE_TICKS_WARNING:g} %: the machine did not hold {rate_hz:g} Hz{used}; "

@@ -3,6 +3,8 @@ a node whose last messages a reader had not acknowledged."""
 
 from __future__ import annotations
 
+import os
+
 from halfcar_ros.graph.summary import LATE_TICKS_WARNING, late_ticks_text, rejoin_text, unacknowledged_warning
 
 
@@ -12,6 +14,15 @@ def test_more_than_one_percent_of_late_ticks_is_a_warning_naming_the_rate_and_th
     assert text.startswith("plant_simulator: 554 of 30001 ticks (1.85 %) missed their deadline, more than 1 %: ")
     assert "the machine did not hold 1000 Hz (the graph used 1.72 cores of " in text
     assert "cores of" not in (late_ticks_text({"deadline_misses": 554, "ticks": 30001.0}, 1000.0, None) or "")
+
+
+def test_more_cores_than_cpus_over_the_loop_is_named_as_work_after_it() -> None:
+    cpus = len(os.sched_getaffinity(0))
+    plant = {"deadline_misses": 554, "ticks": 30001.0}
+    over = late_ticks_text(plant, 20000.0, {"cores": cpus + 0.39})
+    assert over is not None
+    assert f"(the graph used {cpus + 0.39:.2f} cores of {cpus}: its observers worked on after the loop)" in over
+    assert "after the loop" not in (late_ticks_text(plant, 20000.0, {"cores": cpus - 0.28}) or "")
 
 
 def test_up_to_one_percent_or_no_tick_counts_is_no_warning() -> None:
