@@ -110,10 +110,12 @@ def test_deferred_work_runs_between_ticks_and_what_is_left_at_the_end() -> None:
     assert starts_before_job_3 >= 4  # after the tick that deferred it (the fourth)
 
 
-#: A process pinned to ``cpu`` under SCHED_FIFO ``priority`` that counts on its CPU for ``seconds`` and prints
-#: when it got the CPU (CLOCK_MONOTONIC, every 20 000 turns); exit 3 where SCHED_FIFO is not permitted.
+#: A process pinned to ``cpu`` under SCHED_FIFO ``priority`` that counts on its CPU until its stdin is closed
+#: (at most ``seconds``) and prints when it got the CPU (CLOCK_MONOTONIC, every 20 000 turns); exit 3 where
+#: SCHED_FIFO is not permitted.  Its stdin is looked at between turns: a thread waiting on it would never run
+#: beside a SCHED_FIFO thread of its own priority on the same CPU.
 _COUNTER = """
-import os, sys, time
+import os, select, sys, time
 cpu, priority, seconds = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 os.sched_setaffinity(0, {cpu})
 try:
@@ -126,6 +128,8 @@ while time.perf_counter() < end:
     n += 1
     if n % 20000 == 0:
         stamps.append(time.perf_counter())
+        if select.select([sys.stdin], [], [], 0)[0]:  # closed: the test is done with it
+            break
 print(" ".join(f"{s:.6f}" for s in stamps), flush=True)
 """
 
@@ -165,18 +169,24 @@ def test_an_overloaded_loop_leaves_its_cpu_to_lower_priority_threads() -> None:
 
     cpu = max(os.sched_getaffinity(0))
     counter = subprocess.Popen(
-        [sys.executable, "-c", _COUNTER, str(cpu), "10", "4.0"], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", _COUNTER, str(cpu), "10", "300"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
     )
-    assert counter.stdout is not None
+    assert counter.stdin is not None and counter.stdout is not None
     if counter.stdout.readline().strip() != "ready":
         assert counter.wait(timeout=30) == 3
         pytest.skip("SCHED_FIFO is not permitted here")
-    loop = subprocess.run(
-        [sys.executable, "-c", _OVERLOADED_LOOP, str(cpu), "1.5", "89"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    try:  # the counter counts for as long as the loop runs, however long its start takes on a loaded machine
+        loop = subprocess.run(
+            [sys.executable, "-c", _OVERLOADED_LOOP, str(cpu), "1.5", "89"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        counter.stdin.close()
     stamps = [float(s) for s in counter.stdout.readline().split()]
     assert counter.wait(timeout=60) == 0
     assert loop.returncode == 0, loop.stderr
