@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -59,16 +60,19 @@ def netns() -> None:
     pytest.skip(reason)
 
 
-#: A process that pins itself to one CPU, waits until CLOCK_MONOTONIC time ``at`` and then holds the
-#: CPU at SCHED_FIFO 99 for ``seconds``: a machine stall made to order (exit 3: not permitted).
+#: A process that pins itself to one CPU, takes SCHED_FIFO 99, says "ready", reads the CLOCK_MONOTONIC time
+#: ``at`` from its stdin, waits until then and holds the CPU for ``seconds``: a machine stall made to order
+#: (exit 3: not permitted).  ``at`` is chosen once it is ready, so a slow start cannot make it miss ``at``.
 _HOG = """
 import os, sys, time
-cpu, at, seconds = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+cpu, seconds = int(sys.argv[1]), float(sys.argv[2])
 os.sched_setaffinity(0, {cpu})
 try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
 except OSError:
     sys.exit(3)
+print("ready", flush=True)
+at = float(sys.stdin.readline())
 while time.perf_counter() < at - 0.002:
     time.sleep(0.001)
 while time.perf_counter() < at:
@@ -80,8 +84,9 @@ os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # the interpreter's
 
 
 @pytest.fixture
-def machine_stall() -> Iterator[Callable[[list[int], float, float], list[subprocess.Popen[bytes]]]]:
-    """``machine_stall(cpus, at, seconds)``: hold each of ``cpus`` at SCHED_FIFO 99 from perf time ``at``.
+def machine_stall() -> Iterator[Callable[[list[int], float, float], float]]:
+    """``at = machine_stall(cpus, delay, seconds)``: hold each of ``cpus`` at SCHED_FIFO 99 for ``seconds``
+    from perf time ``at``, ``delay`` after every holder is ready (however long their start took).
 
     Skips the test where SCHED_FIFO is not permitted; the processes are waited for at the end.
     """
@@ -89,12 +94,27 @@ def machine_stall() -> Iterator[Callable[[list[int], float, float], list[subproc
 
     if not fifo_permitted():
         pytest.skip("SCHED_FIFO is not permitted here")
-    started: list[subprocess.Popen[bytes]] = []
+    started: list[subprocess.Popen[str]] = []
 
-    def stall(cpus: list[int], at: float, seconds: float) -> list[subprocess.Popen[bytes]]:
-        for cpu in cpus:
-            started.append(subprocess.Popen([sys.executable, "-c", _HOG, str(cpu), repr(at), repr(seconds)]))
-        return started
+    def stall(cpus: list[int], delay: float, seconds: float) -> float:
+        holders = [
+            subprocess.Popen(
+                [sys.executable, "-c", _HOG, str(cpu), repr(seconds)],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            for cpu in cpus
+        ]
+        started.extend(holders)
+        for holder in holders:
+            assert holder.stdout is not None and holder.stdout.readline().strip() == "ready"
+        at = time.perf_counter() + delay
+        for holder in holders:
+            assert holder.stdin is not None
+            holder.stdin.write(f"{at!r}\n")
+            holder.stdin.close()
+        return at
 
     yield stall
     for proc in started:

@@ -276,8 +276,7 @@ def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (log.is_file() and "; starting" in log.read_text()):
             time.sleep(0.02)
-        at = time.perf_counter() + 1.0
-        machine_stall(sorted(os.sched_getaffinity(0)), at, 0.040)
+        at = machine_stall(sorted(os.sched_getaffinity(0)), 1.0, 0.040)
         stdout, stderr = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:  # run_graph's children get SIGTERM when it dies (PR_SET_PDEATHSIG)

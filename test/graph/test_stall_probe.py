@@ -78,12 +78,11 @@ def test_record_problem_names_what_is_wrong(record: object, problem: str | None)
 
 
 def test_probe_sees_a_cpu_held_at_sched_fifo_99_as_one_gap_covering_the_hold(
-    machine_stall: Callable[[list[int], float, float], list[subprocess.Popen[bytes]]],
+    machine_stall: Callable[[list[int], float, float], float],
 ) -> None:
     """A normal-priority probe on CPU 0 while a SCHED_FIFO 99 process holds CPU 0 for 40 ms."""
     cpu = min(os.sched_getaffinity(0))
-    at = time.perf_counter() + 0.4
-    machine_stall([cpu], at, 0.040)
+    at = machine_stall([cpu], 0.4, 0.040)
     affinity = os.sched_getaffinity(0)
     try:
         record = stall_probe.probe(cpu, duration_s=1.0, priority=0)  # pins this (the test) process
