@@ -134,13 +134,19 @@ def test_realtime_controller_killed_then_restarted(tmp_path: Path) -> None:
     plant_events = [e for e in events if e.get("node") == "plant_simulator"]
     assert any(e["event"] == "fallback_start" and abs(e["t"] - fb_start) < 1e-9 for e in plant_events), plant_events
     assert any(e["event"] == "fallback_end" and abs(e["t"] - fb_end) < 1e-9 for e in plant_events), plant_events
-    # fallback latency (simulated time): from the last command of the killed controller to passive
-    # (published before the restart: the new controller's first answers may be to older states)
+    # fallback latency (simulated time): passive from the first step whose command, the killed controller's
+    # last one the plant received, is older than the timeout (state k carries the age applied over step k-1)
+    age_fb = float(st["command_age"][first_fb])
+    assert timeout_s < age_fb <= timeout_s + h + 1e-9, age_fb
+    assert st["command_age"][first_fb - 1] <= timeout_s
+    plant_last_cmd = fb_start - age_fb
+    # the bag's commands published before the restart (the new controller's first answers may be to older
+    # states): none newer than the plant's last.  The bag can lack the killed controller's last ones: a
+    # recorder behind on a loaded machine had not received them when their writer was killed
     cmd = _fields(bag, COMMAND)
     cmd_stamps = bag.publish_times[COMMAND.name]
     last_cmd = cmd["t"][cmd_stamps < faults[1]["wall_time"] * 1e9].max()
-    latency = fb_start - last_cmd
-    assert timeout_s - h - 1e-9 <= latency <= timeout_s + 2 * h + 1e-9, latency
+    assert last_cmd <= plant_last_cmd + 1e-9, (last_cmd, plant_last_cmd)
     # the closed loop resumed after the restart: fresh commands applied again
     after = st["t"] > fb_end + 0.3
     assert after.sum() > 500 and (~fallback[after]).mean() > 0.9
@@ -160,7 +166,7 @@ def test_realtime_controller_killed_then_restarted(tmp_path: Path) -> None:
     assert metrics["hil_command_age_max"]["value"] >= t_restart - t_kill
     print(
         f"\nrealtime controller kill at t = {t_kill:.3f} s (sim): fallback at {fb_start:.3f} s, latency "
-        f"{latency * 1e3:.1f} ms after the last command (command_timeout {timeout_s * 1e3:g} ms); restart at "
+        f"{age_fb * 1e3:.1f} ms after the last command (command_timeout {timeout_s * 1e3:g} ms); restart at "
         f"{t_restart:.3f} s, loop closed again at {fb_end:.3f} s (+{fb_end - t_restart:.2f} s: process start-up and "
         f"discovery); passive share {share:.3f}; {k.size} states recorded, none missing; M_hat "
         f"{cs['M_hat'][last_old]:.2f} kg before the kill, {cs['M_hat'][first_new]:.2f} kg after the restart; "
