@@ -13,9 +13,9 @@ A gap is stored as ``[from, to]``: the probe's sleep started at ``from`` and it 
 :class:`~halfcar_ros.nodes.rate_loop.LoopStats` miss episode ``[due of the first missed tick, end of
 the last]`` that overlaps a gap of any CPU coincided with a machine stall (:func:`attribute`).
 A stall longer than ``SLEEP_S + THRESHOLD_S`` (0.7 ms) always contains a wake-up of the probe and
-is seen; a plant tick misses its deadline after ~0.9 ms of delay (1 kHz).  Gaps cover well under
-1 % of a run's time, so chance overlaps are rare; the attribution says how much of the run the gap
-windows covered (``probe_gap_coverage``).
+is seen; a plant tick misses its deadline after ~0.9 ms of delay (1 kHz).  On a quiet host gaps
+cover well under 1 % of a run's time, so chance overlaps are rare; a noisy one can take a quarter of
+it.  The attribution says how much of the run the gap windows covered (``probe_gap_coverage``).
 
 Cost: ~2000 wake-ups per second per CPU of a few microseconds each at the top priority, which
 raise a probed run's period error a little (doc/performance.md).

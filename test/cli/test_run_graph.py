@@ -293,7 +293,16 @@ def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path
     assert stalls["misses"] == plant["deadline_misses"] and stalls["plant_summary"] is True
     assert len(stalls["probes"]) == len(os.sched_getaffinity(0))
     assert all(p["gap_max_ms"] >= 35.0 for p in stalls["probes"]), stalls["probes"]
-    assert 0.0 < stalls["probe_gap_coverage"] < 0.2
+    # The share of the loop inside some CPU's gap, recomputed on a 10 us grid from the probes' own
+    # records: it holds the 40 ms stall, whatever else the host took on a noisy VM.
+    loop = (plant["loop_perf_from"], plant["loop_perf_to"])
+    grid = np.arange(loop[0], loop[1], 1e-5)
+    covered = np.zeros(grid.shape, dtype=bool)
+    for path in out.glob("stall_probe.cpu*.json"):
+        for a, b in json.loads(path.read_text())["gaps"]:
+            covered |= (grid >= a) & (grid <= b)
+    assert stalls["probe_gap_coverage"] == pytest.approx(covered.mean(), abs=1e-4)
+    assert 0.035 <= stalls["probe_gap_coverage"] * (loop[1] - loop[0]) and stalls["probe_gap_coverage"] < 1.0
     assert "[run_graph] stall probe: " in stdout and "during a machine stall" in stdout
     assert sorted(p.name for p in out.glob("stall_probe.cpu*.json")) == [
         f"stall_probe.cpu{c}.json" for c in sorted(os.sched_getaffinity(0))
