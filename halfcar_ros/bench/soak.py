@@ -56,7 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, help="output folder (must not exist)")
     parser.add_argument("--domain-id", type=int, default=120, help="ROS_DOMAIN_ID of the run (default 120)")
     parser.add_argument("--sample-period", type=float, default=2.0, help="memory sampling period [s] (default 2)")
-    parser.add_argument("--warmup", type=float, help="memory baseline after this long [s] (default min(60, T/4))")
+    parser.add_argument(
+        "--warmup", type=float, help="memory baseline this long after the plant's first step [s] (default min(60, T/4))"
+    )
     parser.add_argument("--max-growth-pct", type=float, default=10.0, help="memory goal [%%] (default 10)")
     parser.add_argument("--max-growth-mb", type=float, default=0.0, help="alternative absolute memory goal [MB]")
     parser.add_argument("--max-miss-fraction", type=float, default=0.001, help="deadline-miss goal (default 0.001)")
@@ -126,9 +128,11 @@ def checked(args: argparse.Namespace) -> tuple[float, float, Path]:
     return duration, warmup, out
 
 
-def watch(proc: subprocess.Popen[bytes], sampler: MemorySampler, period: float, say: Callable[[str], None]) -> None:
-    """Sample memory every ``period`` s until ``proc`` ends; a line when all nodes are up, then every minute."""
-    started = time.monotonic()
+def watch(
+    proc: subprocess.Popen[bytes], sampler: MemorySampler, period: float, say: Callable[[str], None], started: float
+) -> None:
+    """Sample memory every ``period`` s until ``proc`` ends, at seconds since ``started`` (``time.monotonic``);
+    a line when all nodes are up, then every minute."""
     next_sample, next_note = started, started + 60.0
     while proc.poll() is None:
         now = time.monotonic()
@@ -166,7 +170,7 @@ def run(argv: list[str] | None = None) -> int:
             proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
             sampler = MemorySampler(proc.pid, NODE_NAMES)
             try:
-                watch(proc, sampler, args.sample_period, say)
+                watch(proc, sampler, args.sample_period, say, started)
             except KeyboardInterrupt:
                 proc.send_signal(2)
                 proc.wait(timeout=60)
@@ -180,6 +184,7 @@ def run(argv: list[str] | None = None) -> int:
         all_up_at=sampler.all_up_at,
         last_up_at=sampler.last_up_at,
         warmup=warmup,
+        started=started,
         args=args,
         duration=duration,
         wall=time.monotonic() - started,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -160,11 +161,15 @@ def evaluate(
     all_up_at: float | None,
     last_up_at: float | None,
     warmup: float,
+    started: float,
     args: argparse.Namespace,
     duration: float,
     wall: float,
 ) -> dict[str, Any]:
-    """The soak report (dict) and its verdicts."""
+    """The soak report (dict) and its verdicts.  Sample times are seconds since ``started``
+    (``time.monotonic``, the clock of the plant's ``loop_perf_from``); the memory baseline is taken
+    ``warmup`` s after the plant's first step (a slow machine may still be starting the nodes for
+    seconds after every process is up), or after all processes were up if the plant never stepped."""
     summary = run_summary(run_dir)
     nodes: dict[str, Any] = summary.get("nodes", {})
     run_info: dict[str, Any] = summary.get("run", {})
@@ -174,11 +179,13 @@ def evaluate(
         verdicts.append(f"FAIL run: run_graph exited with {run_graph_code}: {run_info.get('error')}")
     messages_ok, text, rows, lost = message_verdict(run_dir, nodes)
     verdicts.append(text)
-    start = (all_up_at or 0.0) + warmup
+    first_due = nodes.get("plant_simulator", {}).get("loop_perf_from")
+    loop_at = float(first_due) - started if isinstance(first_due, (int, float)) and math.isfinite(first_due) else None
+    start = max(all_up_at or 0.0, loop_at or 0.0) + warmup
     # the last samples while the run was still going, before the nodes' shutdown
     end = last_up_at - max(2.0 * args.sample_period, 2.0) if last_up_at is not None else float("inf")
     memory_ok, text, memory = memory_verdict(tracks, start, end, args.max_growth_pct, args.max_growth_mb)
-    verdicts.append(text + (f" after {warmup:g} s of warm-up" if memory_ok else ""))
+    verdicts.append(text + (f" after {warmup:g} s of warm-up from the plant's first step" if memory_ok else ""))
     timing = {name: {k: nodes.get(name, {})[k] for k in TIMING_KEYS if k in nodes.get(name, {})}
               for name in ("plant_simulator", "controller")}  # fmt: skip
     stalls = summary.get("machine_stalls")
@@ -193,6 +200,8 @@ def evaluate(
         "wall_time_s": round(wall, 2),
         "warmup_s": warmup,
         "all_nodes_up_at_s": all_up_at,
+        "plant_loop_from_s": loop_at,
+        "memory_baseline_from_s": start,
         "run_graph_exit_code": run_graph_code,
         "run": run_info,
         "messages": rows,
@@ -232,7 +241,8 @@ def markdown(report: Mapping[str, Any]) -> str:
             for b in report["between_nodes"]
         ],
         "",
-        f"## Memory (RSS; baseline after {report['warmup_s']:g} s of warm-up; figure: soak.png)",
+        f"## Memory (RSS; baseline at {report['memory_baseline_from_s']:.1f} s, {report['warmup_s']:g} s after the "
+        "plant's first step; figure: soak.png)",
         "",
         "| process | samples | baseline MB | final MB | peak MB | growth MB | growth % | limit MB |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
@@ -262,8 +272,7 @@ def figure(report: Mapping[str, Any], path: Path) -> None:
         series = entry["series"]
         if series:
             ax.plot([t for t, _ in series], [mb for _, mb in series], label=name, lw=1.2)
-    up = report.get("all_nodes_up_at_s") or 0.0
-    ax.axvspan(0.0, up + float(report["warmup_s"]), color="0.9", label="start-up and warm-up")
+    ax.axvspan(0.0, float(report["memory_baseline_from_s"]), color="0.9", label="start-up and warm-up")
     ax.set_xlabel("time since the soak started [s]")
     ax.set_ylabel("resident memory [MB]")
     ax.set_title(f"Soak: {report['duration_s']:g} s realtime, {report.get('hogs', 0)} CPU hogs, "

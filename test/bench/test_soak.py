@@ -6,8 +6,9 @@ it is tested on: on a VM slowed to a fifth of its speed the 1 kHz graph needed 1
 the hogs and the probes while the host held each vCPU off for 2.2 s of the 20, its recorder
 received the states up to 42 s late, and the run ended with 17751 states not yet delivered.  The
 guarantee tested is that nothing is lost while the graph fits beside other work; what it costs at
-1 kHz is ``make bench``'s and the long soak's.  Memory growth is counted from 5 s after every node
-is up and bounded by 10 % of the process size or 20 MB, whichever is larger: the writers' histories
+1 kHz is ``make bench``'s and the long soak's.  Memory growth is counted from 5 s after the plant's
+first step (on a slow, loaded VM the nodes were still at half their size 5 s after every process was
+up) and bounded by 10 % of the process size or 20 MB, whichever is larger: the writers' histories
 (DYNAMIC_REUSABLE, depth 30000) fill a sample at a time through the whole run, about 0.6 kB per
 sample, so the controller's two writers alone grow about 0.3 MB/s, 4-5 MB over the 15 s window; a
 leak of a few kB per step -- e.g. a list growing every tick -- adds 15 MB or more.  The hogs (one
@@ -49,6 +50,9 @@ def test_soak_20s_beside_two_hogs_no_message_lost_memory_flat(tmp_path: Path) ->
     assert recording["complete"] and recording["missing"] == 0, recording
     state = next(row for row in report["messages"] if row["topic"] == "/halfcar/state")
     assert state["published"] == 20 * RATE_HZ + 1
+    loop_at = report["plant_loop_from_s"]  # the plant's first step, on the sampler's clock
+    assert 0.0 < report["all_nodes_up_at_s"] and 0.0 < loop_at < report["wall_time_s"] - 20.0
+    assert report["memory_baseline_from_s"] >= loop_at + 5.0
     for name in NODE_NAMES:
         entry = report["memory"][name]
         assert entry["samples"] >= 5, (name, entry)
