@@ -2,8 +2,9 @@
 
 *Complete*: the states are k = 0..N, each once and finite; the power rows and the road rows (where
 recorded) are one per state; the bag holds every message the nodes published (the ``run_graph``
-summary beside the bag, where there is one, says so per topic); ``run_graph`` did not report a
-failure.  An incomplete run is refused by ``analyze`` unless ``--partial``.
+summary beside the bag, where there is one, says so per topic) and every command the plant applied
+(its states say which); ``run_graph`` did not report a failure.  An incomplete run is refused by
+``analyze`` unless ``--partial``.
 
 *Degraded* (realtime only): the controller under test was not fully in the loop, so no claim about
 it may be decided on the run (:func:`degradation`; the bound and its reasons are in
@@ -20,12 +21,14 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from halfcar_ros.analysis.runs import Run
+from halfcar_ros.core.command_hold import applied_not_recorded, unrecorded_text
 from halfcar_ros.core.params import ParamError
 
 #: The share of realtime steps that may apply a command older than one period.
@@ -56,6 +59,9 @@ def incomplete_reason(run_: Run, verdict: dict[str, Any]) -> str | None:
     bad = int((~np.isfinite(columns)).any(axis=1).sum()) if columns.size else 0
     if bad:
         reasons.append(f"{bad} states with non-finite values (this package's plant stops instead of publishing one)")
+    lacking = unrecorded_commands_text(run_.topics, run_.params.sim.dt)
+    if lacking is not None:
+        reasons.append(lacking)
     recording = verdict.get("recording")
     if isinstance(recording, dict) and recording.get("missing"):
         lost = {t: e.get("missing") for t, e in (recording.get("topics") or {}).items() if e.get("missing")}
@@ -63,6 +69,17 @@ def incomplete_reason(run_: Run, verdict: dict[str, Any]) -> str | None:
     if verdict.get("ok") is False:
         reasons.append(f"run_graph reported: {verdict.get('error')}")
     return "; ".join(reasons) or None
+
+
+def unrecorded_commands_text(topics: Mapping[str, Mapping[str, Any]], h: float) -> str | None:
+    """One line on the commands the plant applied (by its recorded states) that the recorded
+    ``/halfcar/command`` lacks (:func:`~halfcar_ros.core.command_hold.applied_not_recorded`), or None
+    (none lacking, or no states or commands recorded)."""
+    state, command = topics.get("/halfcar/state"), topics.get("/halfcar/command")
+    if state is None or command is None or not {"t", "command_age", "passive_fallback"} <= set(state):
+        return None
+    lacking = applied_not_recorded(state["t"], state["command_age"], state["passive_fallback"], command["t"], h)
+    return unrecorded_text(lacking) if lacking.size else None
 
 
 def degradation(run_: Run, summary: dict[str, Any]) -> list[str]:

@@ -4,7 +4,9 @@ At step k (time t_k) the plant applies the newest command it has.  Its *age* is 
 where ``t_cmd`` is the ``t`` field of the command (the time of the state it was computed from;
 before any command, 0), so in normal operation it is one period.  While the age exceeds
 ``sim.command_timeout`` the plant applies u = 0 (passive fallback).  This class keeps that rule
-and its record: every step's age, the fallback steps and their windows.
+and its record: every step's age, the fallback steps and their windows.  :func:`applied_not_recorded`
+reads the rule backwards: from the states, which commands the plant applied, and which of them a
+recording lacks.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from halfcar_ros.core.params import Params
+from halfcar_ros.topics import FloatArray
 
 #: Fallback windows kept with their times (later ones are counted only).
 WINDOWS_KEPT = 1000
@@ -79,3 +82,29 @@ class CommandHold:
             "fallback_episodes": self.episodes,
             "fallback_windows": self.windows[:100],
         }
+
+
+def applied_not_recorded(
+    t: FloatArray, age: FloatArray, fallback: FloatArray, command_t: FloatArray, h: float
+) -> FloatArray:
+    """The ``t`` of every command the plant applied, by its states, that ``command_t`` lacks (sorted).
+
+    State k carries the age and fallback flag of the step before it (from ``t_k - h``), so its
+    command is the one of ``t = t_k - h - age`` unless the step was passive.  Times are compared on
+    the step grid (``round(t / h)``).  Commands of t < h/2 are left out: a step before any command
+    has the age of one of t = 0 too.  A recording whose ``command_t`` lacks some lost commands the
+    plant had received (e.g. the last ones of a writer killed while the recorder was behind).
+    """
+    held = (np.asarray(t, dtype=np.float64) - h) - np.asarray(age, dtype=np.float64)
+    held = held[(np.asarray(fallback, dtype=np.float64) < 0.5) & (held > h / 2)]
+    wanted = np.unique(np.round(held / h))
+    have = np.round(np.asarray(command_t, dtype=np.float64) / h)
+    return np.asarray(wanted[~np.isin(wanted, have)] * h, dtype=np.float64)
+
+
+def unrecorded_text(lacking: FloatArray) -> str:
+    """One line on :func:`applied_not_recorded`'s commands (not empty)."""
+    return (
+        f"the bag lacks {lacking.size} commands the plant applied (t = {lacking[0]:.3f} to {lacking[-1]:.3f} s; "
+        "a writer killed before the recorder had them loses its last ones)"
+    )

@@ -9,12 +9,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from halfcar_ros.core.command_hold import applied_not_recorded, unrecorded_text
 from halfcar_ros.core.params import Params
 from halfcar_ros.graph.machine_stalls import machine_stalls
 from halfcar_ros.graph.processes import Proc, hung_in_teardown
 from halfcar_ros.graph.recording_check import loss_text, order_text, recording_check
 from halfcar_ros.nodes.names import RECORDER
 from halfcar_ros.nodes.reports import read_summary, unacknowledged_text
+from halfcar_ros.topics import COMMAND, STATE
 
 #: A realtime run whose plant missed more of its ticks than this is flagged: the machine did not hold the rate.
 LATE_TICKS_WARNING = 0.01
@@ -163,6 +165,35 @@ def remote_nodes(two_hosts: Mapping[str, Any] | None) -> frozenset[str]:
     return frozenset(n for names in placement.values() if "recorder" not in names for n in names)
 
 
+def killed_writers_commands(check: dict[str, Any], bag_dir: Path, h: float, warnings: list[str]) -> None:
+    """A controller was killed, so its commands have no count: check the bag's against the ones the
+    plant applied (its recorded states say which), and count those it lacks in ``check``
+    (``missing_of_killed_writers``: the fault's loss, a warning rather than the run's failure)."""
+    from halfcar_ros.bag.reader import load_bag
+    from halfcar_ros.bag.writer import BagError
+
+    try:
+        bag = load_bag(bag_dir, topics=[STATE.name, COMMAND.name])
+        state, command = bag.topics[STATE.name], bag.topics[COMMAND.name]
+    except (BagError, OSError, KeyError) as exc:
+        warnings.append(f"the bag's commands could not be checked against the plant's states ({exc})")
+        return
+    lacking = applied_not_recorded(state["t"], state["command_age"], state["passive_fallback"], command["t"], h)
+    if not lacking.size:
+        return
+    entry = check["topics"].setdefault(COMMAND.name, {"published": None, "recorded": int(command["t"].size)})
+    entry["missing"] = (entry.get("missing") or 0) + int(lacking.size)
+    entry["applied_not_recorded"] = {
+        "count": int(lacking.size),
+        "t_from": float(lacking[0]),
+        "t_to": float(lacking[-1]),
+    }
+    check["missing"] += int(lacking.size)
+    check["missing_of_killed_writers"] = int(lacking.size)
+    check["complete"] = False
+    warnings.append(unrecorded_text(lacking) + " (the bag is incomplete: analyze needs --partial)")
+
+
 def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> dict[str, Any]:
     """Write and return ``summary.json``.
 
@@ -187,7 +218,10 @@ def write_run_summary(folder: Path, run: RunRecord, procs: Sequence[Proc]) -> di
     if late is not None:
         warnings.append(late)
     check = recording_check(nodes, remote_nodes(run.two_hosts)) if run.record else None
-    if check is not None and check["missing"] > check["missing_over_link"] and failure is None:
+    if check is not None and any(name.startswith("controller.killed") for name in nodes):
+        killed_writers_commands(check, folder.parent, params.sim.dt, warnings)
+    lost_to_faults = check.get("missing_of_killed_writers", 0) if check is not None else 0
+    if check is not None and check["missing"] > check["missing_over_link"] + lost_to_faults and failure is None:
         failure = loss_text(check)
     elif check is not None and check["missing_over_link"]:
         warnings.append(loss_text(check, over_link=True) + " (the bag is incomplete: analyze needs --partial)")

@@ -76,3 +76,18 @@ def test_missing_road_rows_and_a_bag_that_lost_messages_are_incomplete() -> None
     verdict = {"recording": {"missing": 2, "topics": {"/halfcar/command": {"missing": 2}}}}
     reason = incomplete_reason(_run("composite"), verdict) or ""
     assert "the bag lacks messages its nodes published: /halfcar/command 2" in reason
+
+
+def test_a_bag_lacking_commands_the_plant_applied_is_incomplete() -> None:
+    """The states say which command each step applied (t - h - command_age); the bag must hold it."""
+    run = _run("composite", REALTIME)
+    assert incomplete_reason(run, {}) is None
+    command = run.topics["/halfcar/command"]
+    h = REALTIME.sim.dt
+    keep = (command["t"] < 0.5 - h / 2) | (command["t"] > 0.52 + h / 2)  # 21 commands of t = 0.50-0.52 s
+    run.topics["/halfcar/command"] = {k: v[keep] for k, v in command.items()}
+    reason = incomplete_reason(run, {}) or ""
+    assert "the bag lacks 21 commands the plant applied (t = 0.500 to 0.520 s" in reason, reason
+    passive = _run("composite", REALTIME, passive_fallback=(200, 1001, 1.0))  # from step 199 on, none applied
+    passive.topics["/halfcar/command"] = {k: v[keep] for k, v in passive.topics["/halfcar/command"].items()}
+    assert incomplete_reason(passive, {}) is None

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from halfcar_ros.core.command_hold import CommandHold
+import numpy as np
+
+from halfcar_ros.core.command_hold import CommandHold, applied_not_recorded
 from halfcar_ros.core.params import defaults
 
 PARAMS = defaults().with_values(runnable=True, **{"sim.mode": "realtime", "sim.duration": 0.1})
@@ -28,3 +30,33 @@ def test_the_newest_command_is_held_and_a_stale_one_gives_passive_steps_in_one_w
     report = hold.report()
     assert report["fallback_steps"] == 2 and report["fallback_episodes"] == 1
     assert report["fallback_windows"] == [[late_k * H, (late_k + 2) * H]]
+
+
+def test_the_commands_applied_are_read_back_from_the_states_and_a_recording_lacking_some_is_caught() -> None:
+    """Forward: the hold over 100 steps, the controller answering each state a step later, silent
+    for steps 40-69 (a kill); the states as the plant publishes them (state k: the age and flag of
+    step k - 1).  Backward: the applied commands the recording lacks, and nothing else."""
+    params = defaults().with_values(
+        runnable=True, **{"sim.mode": "realtime", "sim.duration": 0.1, "sim.command_timeout": 0.01}
+    )
+    h = params.sim.dt
+    hold = CommandHold(params)
+    sent = {k: (k * h, float(k), 1.0 + k, -1.0) for k in range(100) if not 40 <= k < 70}
+    newest, age, flag, rows = None, 0.0, 0.0, []
+    for k in range(101):
+        t = k * h
+        rows.append((t, age, flag))
+        if k - 1 in sent:  # the answer to state k - 1 arrives before step k
+            newest = sent[k - 1]
+        applied = hold.apply(k, t, newest)
+        age, flag = applied.age, 1.0 if applied.fallback else 0.0
+    t_s, age_s, flag_s = (np.array(c) for c in zip(*rows, strict=True))
+    applied_steps = {k for k in sent if k < 99 and not 40 <= k < 70} - {0}  # step 0's is taken as "none yet"
+    assert flag_s.sum() > 0  # the silence outlasted the timeout: passive steps, whose held command is not applied
+    everything = np.array([c[0] for c in sent.values()])
+    assert applied_not_recorded(t_s, age_s, flag_s, everything, h).size == 0
+    lost = [37, 38, 39, 75]  # the killed writer's last three, and one after the restart
+    kept = np.array([c[0] for k, c in sent.items() if k not in lost])
+    np.testing.assert_allclose(applied_not_recorded(t_s, age_s, flag_s, kept, h), np.array(lost) * h, atol=1e-12)
+    never_applied = np.array([c[0] for k, c in sent.items() if k in applied_steps])  # k = 99: after the last step
+    assert applied_not_recorded(t_s, age_s, flag_s, never_applied, h).size == 0

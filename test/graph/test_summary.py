@@ -1,11 +1,21 @@
 """summary.json's warnings: a realtime plant that missed more than 1 % of its ticks, a node that rejoined,
-a node whose last messages a reader had not acknowledged."""
+a node whose last messages a reader had not acknowledged, a bag lacking a killed controller's last commands."""
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
+from typing import Any
 
-from halfcar_ros.graph.summary import LATE_TICKS_WARNING, late_ticks_text, rejoin_text, unacknowledged_warning
+import numpy as np
+
+from halfcar_ros.graph.summary import (
+    LATE_TICKS_WARNING,
+    killed_writers_commands,
+    late_ticks_text,
+    rejoin_text,
+    unacknowledged_warning,
+)
 
 
 def test_more_than_one_percent_of_late_ticks_is_a_warning_naming_the_rate_and_the_cpu() -> None:
@@ -50,3 +60,48 @@ def test_a_node_whose_last_messages_a_reader_had_not_acknowledged_is_a_warning_n
     )
     assert unacknowledged_warning("plant_simulator", {"ack_wait_s": 0.05}) is None
     assert unacknowledged_warning("plant_simulator", {"unacknowledged": []}) is None
+
+
+def _check(bag: Path, keep: Any) -> tuple[dict[str, Any], list[str]]:
+    from halfcar_ros.analysis.synthetic import synthetic_rows
+    from halfcar_ros.bag.record import write_topic_rows
+    from halfcar_ros.core.params import defaults
+    from halfcar_ros.topics import COMMAND
+
+    params = defaults().with_values(runnable=True, **{"sim.duration": 0.2})
+    rows = synthetic_rows(params, "composite")
+    rows[COMMAND.name] = rows[COMMAND.name][keep(rows[COMMAND.name][:, 1])]
+    write_topic_rows(bag, rows)
+    check: dict[str, Any] = {
+        "topics": {COMMAND.name: {"published": None, "recorded": 0, "missing": None}},
+        "missing": 0,
+        "missing_over_link": 0,
+        "complete": True,
+    }
+    warnings: list[str] = []
+    killed_writers_commands(check, bag, params.sim.dt, warnings)
+    return check, warnings
+
+
+def test_a_bag_lacking_commands_the_plant_applied_is_incomplete_with_one_warning(tmp_path: Path) -> None:
+    """A real bag (states of a 0.2 s run, commands 100-119 left out): counted as the killed writers'."""
+    check, warnings = _check(tmp_path / "lacking", lambda k: (k < 100) | (k >= 120))
+    entry = check["topics"]["/halfcar/command"]
+    assert entry["missing"] == 20 and check["missing"] == 20 and check["missing_of_killed_writers"] == 20
+    assert entry["applied_not_recorded"]["t_from"] == 0.1 and np.isclose(entry["applied_not_recorded"]["t_to"], 0.119)
+    assert check["complete"] is False
+    assert warnings == [
+        "the bag lacks 20 commands the plant applied (t = 0.100 to 0.119 s; a writer killed before the recorder "
+        "had them loses its last ones) (the bag is incomplete: analyze needs --partial)"
+    ]
+    whole, none = _check(tmp_path / "whole", lambda k: k >= 0)
+    assert none == [] and whole["complete"] is True
+    assert "applied_not_recorded" not in whole["topics"]["/halfcar/command"]
+
+
+def test_a_bag_that_cannot_be_read_is_said_so_and_not_counted(tmp_path: Path) -> None:
+    check: dict[str, Any] = {"topics": {}, "missing": 0, "missing_over_link": 0, "complete": True}
+    warnings: list[str] = []
+    killed_writers_commands(check, tmp_path / "no_bag", 0.001, warnings)
+    assert check == {"topics": {}, "missing": 0, "missing_over_link": 0, "complete": True}
+    assert len(warnings) == 1 and warnings[0].startswith("the bag's commands could not be checked against the plant's")
