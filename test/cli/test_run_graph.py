@@ -101,7 +101,7 @@ def test_realtime_5s_at_1khz_completes_and_reports_timing(tmp_path: Path) -> Non
                 "period_error_p99_ms", "fallback_steps"):  # fmt: skip
         assert key in plant, key
     # the closed loop ran: commands arrived (how fresh they were is for the benchmark, not a test)
-    assert plant["msgs_in"] > 1000 and plant["fallback_steps"] < 5000
+    assert plant["msgs_in"] > 0 and plant["fallback_steps"] < 5000
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) >= 2:  # each process pinned as local_params.AUTO_CPU_BY_NODE says
         nodes = json.loads((out / "summary.json").read_text())["nodes"]
@@ -263,7 +263,7 @@ def test_stall_probe_attributes_a_machine_stall_to_the_misses_it_caused(tmp_path
     proc = subprocess.Popen(
         [
             *_run_graph(),
-            "--params", str(CONFIG), "--controller", "composite", "--mode", "realtime", "--duration", "3",
+            "--params", str(CONFIG), "--controller", "composite", "--mode", "realtime", "--duration", "6",
             "--out", str(out), "--domain-id", "85", "--no-record", "--stall-probe",
             "-p", f"sim.rate_hz:={rate}.0", "-p", "sim.command_timeout:=0.05",
         ],

@@ -82,7 +82,7 @@ def _reader_qos() -> Any:
 def _player(context: Any, bag: Path, **params: object) -> Any:
     from halfcar_ros.nodes.bag_player import BagPlayerNode
 
-    values: dict[str, object] = {"bag": str(bag), "wait_for_subscribers": 1, "wait_timeout": 10.0, **params}
+    values: dict[str, object] = {"bag": str(bag), "wait_for_subscribers": 1, "wait_timeout": 60.0, **params}
     return BagPlayerNode(context=context, parameter_overrides=flat_overrides(values))  # type: ignore[arg-type]
 
 
@@ -160,7 +160,7 @@ def test_rate_offset_filter_and_clock(run_bag: Path, ros_context: Any) -> None:
     walls: dict[float, float] = {}
     loops: dict[float, float] = {}  # the playing loop's own wall time
     try:
-        for rate in (1.0, 0.0):
+        for rate in (0.25, 0.0):
             for blobs in (*collector.blobs.values(), *collector.times.values()):
                 blobs.clear()
             player = _player(context, run_bag, topics=f"{STATE.name}", rate=rate, start_offset=0.5, clock=True)
@@ -171,7 +171,7 @@ def test_rate_offset_filter_and_clock(run_bag: Path, ros_context: Any) -> None:
             walls[rate] = time.monotonic() - start
             loops[rate] = float(player.summary()["play_wall_s"])
             assert player.exit_code == 0, player.error
-            assert spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 501, 10.0)
+            assert spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 501, 60.0)
             assert player.flush(5.0) == []
             executor.spin_once(timeout_sec=0.05)
             # the filter: only /halfcar/state (and the generated /clock), the offset: exactly k >= 500, bytes intact
@@ -182,19 +182,17 @@ def test_rate_offset_filter_and_clock(run_bag: Path, ros_context: Any) -> None:
             np.testing.assert_allclose(clock, rows[:, 0], rtol=0.0, atol=1e-9)  # one /clock per row, at its t
             summary = player.summary()
             assert summary["messages_by_topic"] == {STATE.name: 501}
-            if rate == 1.0:
+            if rate > 0.0:  # never early: the last row 0.5 s of bag, 2 s of wall, after the first
                 received = np.asarray(collector.times[STATE.name])
-                span = received[-1] - received[0]  # recorded: 0.5 s between the first and the last row
-                assert 0.4 < span < 2.0, span
-                assert 0.4 < summary["play_wall_s"] < 2.0, summary
+                assert received[-1] - received[0] > 1.6, received[-1] - received[0]
+                assert summary["play_wall_s"] >= 2.0 and summary["speed_factor"] <= 0.25 * (1 + 1e-9), summary
             executor.remove_node(player)
     finally:
         executor.shutdown()
-    print(f"0.5 s of bag: rate 1.0 took {walls[1.0]:.3f} s, rate 0 {walls[0.0]:.3f} s")
-    assert 0.4 < walls[1.0] < 2.0
-    # rate 1 waits for each row's time (0.5 s of bag), rate 0 for none; compared on the playing loop alone,
-    # not on the whole play with its set-up (beside two hogs on a throttled VM: 0.33 s against 0.63 s)
-    assert loops[0.0] < loops[1.0] / 2, loops
+    print(f"0.5 s of bag: rate 0.25 took {walls[0.25]:.3f} s, rate 0 {walls[0.0]:.3f} s")
+    # rate 0.25 waits for each row's time (2 s), rate 0 for none; compared on the playing loop alone, not
+    # on the whole play with its set-up (rate 1 beside two hogs on a throttled VM: 0.33 s against 0.63 s)
+    assert loops[0.0] < loops[0.25] / 2, loops
 
 
 def _env(domain: int) -> dict[str, str]:
@@ -222,7 +220,7 @@ def test_bad_parameters_exit_2_with_one_line(run_bag: Path, tmp_path: Path) -> N
             argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(102), cwd=ROOT
         )
     for name, proc in procs.items():
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=300)  # seven processes importing rclpy at once
         lines = [line for line in (out + err).splitlines() if line.strip()]
         assert proc.returncode == 2, (name, out, err)
         assert len(lines) == 1, (name, lines)
@@ -250,13 +248,13 @@ def test_executable_plays_across_processes(run_bag: Path, monkeypatch: pytest.Mo
         "-p",
         "wait_for_subscribers:=1",
         "-p",
-        "wait_timeout:=10.0",
+        "wait_timeout:=60.0",
     ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(103))
     try:
-        assert spin_until(executor, lambda: proc.poll() is not None, 30.0)
-        spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 1001, 5.0)
-        out = proc.communicate(timeout=5)[0]
+        assert spin_until(executor, lambda: proc.poll() is not None, 120.0)
+        spin_until(executor, lambda: len(collector.blobs[STATE.name]) == 1001, 30.0)
+        out = proc.communicate(timeout=30)[0]
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -357,14 +355,14 @@ def test_executables_player_into_power_monitor_process(run_bag: Path, tmp_path: 
     )
     # The monitor exits once its readers have acknowledged everything; make sure this test's collector
     # is one of them (discovered) before any state is played.
-    assert spin_until(executor, lambda: collector.node.count_publishers(POWER.name) >= 1, 30.0), "no power publisher"
+    assert spin_until(executor, lambda: collector.node.count_publishers(POWER.name) >= 1, 120.0), "no power publisher"
     argv = [sys.executable, "-m", "halfcar_ros.nodes.bag_player", "--ros-args", "-p", f"bag:={run_bag}"]
     for p in (f"topics:=[{STATE.name}]", "rate:=0.0", "wait_for_subscribers:=1", "durability:=transient_local"):
         argv += ["-p", p]
     player = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     try:
-        done = spin_until(executor, lambda: player.poll() is not None and monitor.poll() is not None, 40.0)
-        spin_until(executor, lambda: len(collector.blobs[POWER.name]) == bag.rows[POWER.name].shape[0], 5.0)
+        done = spin_until(executor, lambda: player.poll() is not None and monitor.poll() is not None, 120.0)
+        spin_until(executor, lambda: len(collector.blobs[POWER.name]) == bag.rows[POWER.name].shape[0], 30.0)
     finally:
         for proc in (player, monitor):
             if proc.poll() is None:

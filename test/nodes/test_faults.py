@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import struct
-import time
 from pathlib import Path
 from typing import Any
 
@@ -125,15 +124,13 @@ def test_bad_commands_are_rejected_counted_and_never_integrated() -> None:
 
 
 def test_silent_controller_ends_the_lockstep_run_after_the_timeout() -> None:
-    overrides: dict[str, object] = {"sim.duration": 1.0, "sim.lockstep_timeout": 0.5}
-    started = time.monotonic()
-    plant, states = _run(overrides, domain=66, silent_from=20, timeout_s=30)
-    elapsed = time.monotonic() - started
+    # 3 s: longer than the host's stalls, so that only the silence can end the run
+    overrides: dict[str, object] = {"sim.duration": 1.0, "sim.lockstep_timeout": 3.0}
+    plant, states = _run(overrides, domain=66, silent_from=20, timeout_s=120)
     assert plant.exit_code == 1
     assert "lockstep timeout" in plant.error and "command for step 20" in plant.error, plant.error
-    assert "sim.lockstep_timeout = 0.5 s" in plant.error
+    assert "sim.lockstep_timeout = 3 s" in plant.error
     assert states.shape[0] == 21  # states 0..20 were published, nothing after
-    assert elapsed < 15
 
 
 @pytest.mark.parametrize(

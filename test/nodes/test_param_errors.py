@@ -58,7 +58,7 @@ def test_every_node_rejects_each_bad_value_with_exit_2_and_one_line(bad_files: d
                 env=_env(70),
             )
     for (node, case), proc in procs.items():
-        out, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=300)
         _, _, param, allowed = CASES[case]
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert proc.returncode == 2, (node, case, proc.returncode, err)
@@ -86,7 +86,7 @@ def test_command_line_overrides_are_checked_too(node: str, args: list[str], patt
         capture_output=True,
         text=True,
         env=_env(70),
-        timeout=60,
+        timeout=300,
     )
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
@@ -128,7 +128,7 @@ def test_more_bad_inputs_give_exit_2_and_one_line(tmp_path: Path) -> None:
             ),
         )
     for case, (path, proc) in procs.items():
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=300)
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert proc.returncode == 2, (case, err)
         assert len(lines) == 1, (case, err)

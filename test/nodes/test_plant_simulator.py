@@ -94,7 +94,9 @@ def test_a_road_without_preload_starts_the_plant_after_the_wait_and_equals_offli
 def test_a_diverging_plant_node_fails_the_run_with_the_step_and_state_instead_of_publishing_it() -> None:
     from halfcar_ros.nodes.inprocess import run_inprocess
 
-    result = run_inprocess(str(CONFIG), {"vehicle.m_f": 1.0, "sim.duration": 1.0}, domain_id=DOMAIN + 1, timeout_s=5.0)
+    result = run_inprocess(
+        str(CONFIG), {"vehicle.m_f": 1.0, "sim.duration": 1.0}, domain_id=DOMAIN + 1, timeout_s=120.0
+    )
     plant = result.summaries["plant_simulator"]
     assert result.exit_codes["plant_simulator"] == 1
     match = re.search(r"the plant diverged in step (\d+) -> \d+", plant["error"] or "")

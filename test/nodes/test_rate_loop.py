@@ -54,6 +54,14 @@ def test_rate_loop_runs_late_ticks_back_to_back_and_reports_them_as_one_episode(
             time.sleep(0.030)
         return True
 
+    slack: list[float] = []  # before each tick: how long until it was due (<= 0: it was due already)
+    wait = loop.sleep_until
+
+    def sleep_until(due: float) -> None:
+        slack.append(due - time.perf_counter())
+        wait(due)
+
+    loop.sleep_until = sleep_until  # type: ignore[method-assign]
     try:
         loop.run(executor, tick, lambda: len(ticks) >= 30)
     finally:
@@ -65,9 +73,9 @@ def test_rate_loop_runs_late_ticks_back_to_back_and_reports_them_as_one_episode(
     stalled = next(w for w in windows if w["tick"] <= 5 < w["tick"] + w["misses"])
     assert stalled["tick"] + stalled["misses"] >= 11  # ticks 5..10 missed, in one episode
     assert stalled["duration_ms"] >= 30.0
-    # no tick skipped: 6..10 ran right after the slow one, back to back (waiting a period for each would
-    # take 25 ms more), then the schedule went on
-    assert 0.030 <= ticks[10] - ticks[5] < 0.050
+    # no tick skipped: 6..10 were due when the slow one ended and ran back to back, without a wait
+    assert all(s <= 0.0 for s in slack[6:11]), slack[:12]
+    assert ticks[10] - ticks[5] >= 0.030
     assert loop.stats.deadline_misses >= 6
 
 
