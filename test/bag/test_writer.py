@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -192,21 +192,26 @@ def test_unknown_topic_is_an_error(tmp_path):
         bag.write("/nope", 0, b"")
 
 
-def test_chunks_reach_the_file_within_the_flush_interval(tmp_path):
+def test_chunks_reach_the_file_within_the_flush_interval(tmp_path, monkeypatch):
+    import halfcar_ros.bag.writer as writer
+
+    now = [100.0]  # the writer's clock, moved by hand: a host's stall cannot add a flush
+    monkeypatch.setattr(writer, "time", types.SimpleNamespace(monotonic=lambda: now[0]))
     bag = BagWriter(tmp_path / "b", flush_interval=0.05)
     bag.add_topic(STATE.name, FLOAT64_MULTI_ARRAY)
     blob = STATE.encode(np.zeros(STATE.size))
     for k in range(10):
         bag.write(STATE.name, k, blob)
+        now[0] += 0.004
     data = (tmp_path / "b" / "b_0.mcap").read_bytes()
     assert sum(op == 0x06 for op, _s, _e in scan(memoryview(data)).records) == 0  # still in memory
-    time.sleep(0.06)
+    now[0] += 0.02  # 0.06 s after the chunk's first message
     bag.poll()  # a timer while no messages arrive
     data = (tmp_path / "b" / "b_0.mcap").read_bytes()
     assert sum(op == 0x06 for op, _s, _e in scan(memoryview(data)).records) == 1
     for k in range(10, 20):
         bag.write(STATE.name, k, blob)
-    time.sleep(0.06)
+    now[0] += 0.06
     bag.write(STATE.name, 20, blob)  # a write after the interval flushes too
     data = (tmp_path / "b" / "b_0.mcap").read_bytes()
     assert sum(op == 0x06 for op, _s, _e in scan(memoryview(data)).records) == 2

@@ -9,18 +9,22 @@ from halfcar_ros.bench.soak_memory import MemorySampler
 
 
 def test_a_process_sampled_between_its_fork_and_its_exec_is_named_once_it_has_execed() -> None:
+    go_r, go_w = os.pipe()
     pid = os.fork()
-    if pid == 0:  # the child: still this process's command line for 2 s, then a node's
+    if pid == 0:  # the child: still this process's command line until told, then a node's
         try:
-            time.sleep(2.0)
-            os.execv("/bin/sleep", ["/opt/ws/install/halfcar_ros/lib/halfcar_ros/recorder", "3"])
+            os.close(go_w)
+            os.read(go_r, 1)
+            os.execv("/bin/sleep", ["/opt/ws/install/halfcar_ros/lib/halfcar_ros/recorder", "30"])
         finally:
             os._exit(1)
+    os.close(go_r)
     try:
         sampler = MemorySampler(os.getpid(), ("recorder",))
         assert not sampler.sample(0.0)  # before the exec: the child looks like its parent
         assert sampler.tracks[pid].name != "recorder"
-        deadline = time.monotonic() + 10.0
+        os.close(go_w)  # now exec
+        deadline = time.monotonic() + 60.0
         while not sampler.sample(time.monotonic()) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert sampler.tracks[pid].name == "recorder"

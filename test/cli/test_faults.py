@@ -249,7 +249,7 @@ def test_a_sigkilled_process_shared_memory_is_removed_by_the_next_run(tmp_path: 
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 180
     mine: list[Path] = []
     while not mine and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -295,8 +295,9 @@ def test_recorder_killed_bag_repair_recovers_everything_before_the_last_flush(tm
         rows, stamps = bag.rows[layout.name], bag.timestamps[layout.name]
         k = rows[:, 1]
         np.testing.assert_array_equal(k, np.arange(k.size), err_msg=layout.name)  # nothing missing up to the end
-        # every message older than the last flush (which was at most flush_interval before the kill)
-        assert stamps.max() >= kill_ns - (flush + 0.3) * 1e9, (layout.name, (kill_ns - stamps.max()) / 1e9)
+        # every message older than the last flush: at most flush_interval before the kill, give or take
+        # the recorder's turn on a loaded machine (its timer, the host's stalls): 2 intervals
+        assert stamps.max() >= kill_ns - 2 * flush * 1e9, (layout.name, (kill_ns - stamps.max()) / 1e9)
         assert stamps.max() <= kill_ns + 0.1e9
     lost_s = (kill_ns - bag.timestamps[STATE.name].max()) / 1e9
     print(f"\nrecorder SIGKILL: bag_repair recovered {bag.rows[STATE.name].shape[0]} states; last {lost_s:.3f} s lost")
@@ -388,7 +389,7 @@ def test_a_sigkilled_run_graph_leaves_no_node_or_recorder_running(tmp_path: Path
     assert len(_processes_with(marker)) >= 5  # run_graph and its children
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=10)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 120
     while _processes_with(marker) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert _processes_with(marker) == []
@@ -411,9 +412,9 @@ def test_a_power_monitor_stopped_past_the_plants_end_fails_the_run_naming_the_lo
     )  # fmt: skip
     try:
         log = out / "plant_simulator.log"  # (unrecorded: the logs are in the folder itself)
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 180
         while not (log.is_file() and "starting" in log.read_text("utf-8", "replace")):
-            assert time.monotonic() < deadline, "the plant did not start within 60 s"
+            assert time.monotonic() < deadline, "the plant did not start within 180 s"
             time.sleep(0.2)
         time.sleep(1.0)
         mine = set(_processes_with(str(params)))

@@ -63,8 +63,9 @@ def test_a_live_change_of_k1_at_2s_is_in_the_bag_and_in_the_analysis_and_a_refus
         futures: dict[str, Any] = {}
         while graph.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.01)
+            ready = client.services_are_ready()  # a request sent before the service matched is lost
             for what, at, value in plan:
-                if what not in futures and latest["t"] >= at:
+                if what not in futures and latest["t"] >= at and ready:
                     futures[what] = client.set_parameters([Parameter("controller.k_1", value=value)])
             for what, future in futures.items():
                 if what not in results and future.done():

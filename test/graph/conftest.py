@@ -52,7 +52,7 @@ class Peer:
         self.popen.stdin.write(line + "\n")
         self.popen.stdin.flush()
 
-    def expect(self, prefix: str, timeout: float = 60.0) -> str:
+    def expect(self, prefix: str, timeout: float = 180.0) -> str:
         """The next line starting with ``prefix`` (lines before it are dropped)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

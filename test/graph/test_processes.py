@@ -12,11 +12,11 @@ import pytest
 
 from halfcar_ros.graph.processes import Proc, stop
 
-#: On SIGINT: work (a busy CPU) for 1.5 s, then exit 0; as a recorder writes what it has queued.
+#: On SIGINT: work (a busy CPU) for 5 s, then exit 0; as a recorder writes what it has queued.
 WORKS_ON = """
 import signal, sys, time
 def finish(*_):
-    until = time.monotonic() + 1.5
+    until = time.monotonic() + 5.0
     while time.monotonic() < until:
         pass
     sys.exit(0)
@@ -47,12 +47,13 @@ def test_a_process_still_working_after_its_sigint_is_waited_for_one_that_waits_g
     proc = _proc(tmp_path, "recorder", script)
     notices: list[str] = []
     try:
-        stop([proc], grace_int=0.3, grace_term=5.0, notices=notices)
+        # a 2 s grace: the busy watch's looks (every 50 ms) outlast a host's stall
+        stop([proc], grace_int=2.0, grace_term=5.0, notices=notices)
     finally:
         proc.log.close()
     assert proc.popen.returncode == returncode  # working: it finished by itself, not by SIGTERM
     if waited:
         assert len(notices) == 1 and notices[0].startswith("recorder ended "), notices
-        assert "s after its SIGINT, beyond the 0.3 s grace: still working" in notices[0]
+        assert "s after its SIGINT, beyond the 2 s grace: still working" in notices[0]
     else:
         assert notices == []

@@ -191,14 +191,14 @@ def test_a_node_still_working_when_the_grace_ends_is_waited_for_with_a_notice(tm
     (tmp_path / "power_monitor.summary.json").write_text(json.dumps({"node": "power_monitor", "exit_code": 0}))
     log_path = tmp_path / "power_monitor.log"
     log = log_path.open("wb")
-    script = "import time\nuntil = time.monotonic() + 2.0\nwhile time.monotonic() < until:\n    pass\n"
+    script = "import time\nuntil = time.monotonic() + 6.0\nwhile time.monotonic() < until:\n    pass\n"
     working = Proc("power_monitor", subprocess.Popen([sys.executable, "-c", script]), log_path, log)
     notices: list[str] = []
     started = time.monotonic()
     try:
         got = supervise(
             [plant, working], tmp_path, Progress(0.05, quiet=True), started, 60.0, lambda: False,
-            notices=notices, finish_grace_s=0.3,
+            notices=notices, finish_grace_s=2.0,  # the busy watch's looks (every 50 ms) outlast a host's stall
         )  # fmt: skip
     finally:
         working.popen.kill()
@@ -208,5 +208,5 @@ def test_a_node_still_working_when_the_grace_ends_is_waited_for_with_a_notice(tm
     assert got is None
     assert working.popen.returncode == 0  # it finished by itself
     assert len(notices) == 1 and notices[0].startswith("power_monitor ended "), notices
-    expected = waited_text(["power_monitor"], 0.0, "the plant finished", 0.3)
+    expected = waited_text(["power_monitor"], 0.0, "the plant finished", 2.0)
     assert notices[0].endswith(expected.split(" s after ", 1)[1])

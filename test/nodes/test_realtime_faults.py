@@ -44,7 +44,7 @@ def test_controller_killed_and_restarted_in_realtime(tmp_path: Path) -> None:
     procs = {name: start(name, name) for name in ("power_monitor", "road_profile", "controller", "plant_simulator")}
     plant_log = tmp_path / "plant_simulator.log"
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 180
         while b"starting" not in plant_log.read_bytes() and time.monotonic() < deadline:
             time.sleep(0.05)
         started = time.monotonic()

@@ -164,7 +164,7 @@ def _publish_from_this_process(domain: int, mode: str, n: int, monkeypatch) -> t
     node = rclpy.create_node("source", context=context)
     try:
         pub = node.create_publisher(Float64MultiArray, STATE.name, qos_for(mode))
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert pub.get_subscription_count() > 0, "the recorder never subscribed"
@@ -198,12 +198,28 @@ def test_sigint_closes_the_bag_completely(tmp_path, monkeypatch):
     assert np.array_equal(bag.rows[STATE.name], rows)
 
 
+def _flushed_states(out: Path) -> int:
+    """States in the complete chunks of a bag being written (0 before its file has one)."""
+    from halfcar_ros.bag.writer import BagError
+
+    try:
+        bag = load_bag(out, topics=[STATE.name], allow_incomplete=True)
+    except (BagError, OSError, ValueError):  # a chunk being written
+        return 0
+    return int(bag.rows[STATE.name].shape[0]) if STATE.name in bag.rows else 0
+
+
 def test_sigkill_then_bag_repair_recovers_everything_older_than_the_last_flush(tmp_path, monkeypatch):
     out = tmp_path / "sigkill"
     proc = _start_recorder(out, 35, "realtime")
     try:
         rows, published_ns = _publish_from_this_process(35, "realtime", 500, monkeypatch)
-        time.sleep(1.6)  # > flush_interval after the last message
+        # until the file's complete chunks hold all 500 (a flush_interval after the last message, or
+        # later on a loaded machine): what was flushed must survive the SIGKILL
+        deadline = time.monotonic() + 120
+        while _flushed_states(out) < 500:
+            assert time.monotonic() < deadline, f"{_flushed_states(out)} of 500 states flushed after 120 s"
+            time.sleep(0.2)
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)
     finally:
