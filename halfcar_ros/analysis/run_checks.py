@@ -14,7 +14,8 @@ doc/timing-modes.md):
   scenario raises the peak heave acceleration six-fold;
 * a held road row (the plant's ``road_holds``): the input is not the scenario's;
 * more than :data:`MAX_LATE_COMMAND_SHARE` of the steps applied a command older than one period
-  (the state's ``command_age``): 1 % of such steps move a_w by about 0.5 %, the claims' own margin.
+  (the state's ``command_age``) with a force other than the on-time command's: 1 % of such steps
+  move a_w by about 0.5 %, the claims' own margin (:func:`late_command_steps`).
 """
 
 from __future__ import annotations
@@ -98,14 +99,34 @@ def degradation(run_: Run, summary: dict[str, Any]) -> list[str]:
     holds = _count(plant.get("road_holds")) if isinstance(plant, dict) else None
     if holds:
         reasons.append(f"the road was held on {holds} steps (a road row came late; the input is not the scenario's)")
-    ages = np.asarray(state.get("command_age", ()), dtype=np.float64)
-    late = int((ages > LATE_AGE_PERIODS * run_.params.sim.dt).sum())
+    late = late_command_steps(state, run_.topics.get("/halfcar/command"), run_.params.sim.dt)
     if late > MAX_LATE_COMMAND_SHARE * steps:
         reasons.append(
             f"{late} steps ({100 * late / steps:.2f} %) applied a command older than one period "
             f"(bound {100 * MAX_LATE_COMMAND_SHARE:g} %)"
         )
     return reasons
+
+
+def late_command_steps(state: Mapping[str, Any], command: Mapping[str, Any] | None, h: float) -> int:
+    """The steps that applied a command older than one period *and* a force other than the on-time
+    command's.  State k carries step k-1's age; on time, that step applies the command of
+    ``t_(k-2)``.  A late step whose force equals that command's (the passive law's are all 0)
+    changed nothing; one whose on-time command is not recorded counts as late."""
+    ages = np.asarray(state.get("command_age", ()), dtype=np.float64)
+    late = ages > LATE_AGE_PERIODS * h
+    fields = ("t", "u_f", "u_r")
+    if not late.any() or command is None or not set(fields) <= set(command) or not len(command["t"]):
+        return int(late.sum())
+    steps = np.round(np.asarray(command["t"], dtype=np.float64) / h).astype(np.int64)
+    order = np.argsort(steps, kind="stable")
+    steps = steps[order]
+    u = np.column_stack([np.asarray(command[f], dtype=np.float64)[order] for f in fields[1:]])
+    wanted = np.round(np.asarray(state["t"], dtype=np.float64)[late] / h).astype(np.int64) - 2
+    at = np.clip(np.searchsorted(steps, wanted), 0, steps.size - 1)
+    applied = np.column_stack([np.asarray(state[f], dtype=np.float64)[late] for f in fields[1:]])
+    same = (steps[at] == wanted) & (u[at] == applied).all(axis=1)
+    return int(late.sum() - same.sum())
 
 
 def run_graph_summary(bag: str) -> dict[str, Any]:

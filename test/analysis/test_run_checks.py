@@ -48,9 +48,26 @@ def test_late_commands_degrade_a_realtime_run_beyond_the_bound_only() -> None:
     steps = REALTIME.sim.steps + 1
     allowed = int(MAX_LATE_COMMAND_SHARE * steps)
     late_age = 2 * REALTIME.sim.dt
-    assert degradation(_run("composite", REALTIME, command_age=(100, 100 + allowed, late_age)), {}) == []
-    reasons = degradation(_run("composite", REALTIME, command_age=(100, 100 + allowed + 2, late_age)), {})
+    other = (100, 100 + allowed + 2, 2999.0)  # a force other than the on-time command's (3000 N)
+    assert degradation(_run("composite", REALTIME, command_age=(100, 100 + allowed, late_age), u_f=other), {}) == []
+    reasons = degradation(_run("composite", REALTIME, command_age=(100, 100 + allowed + 2, late_age), u_f=other), {})
     assert len(reasons) == 1 and "older than one period" in reasons[0]
+
+
+def test_a_late_command_that_applied_the_on_time_force_does_not_degrade_a_run() -> None:
+    """The passive law's commands are all 0: a late one applies what the on-time one would have."""
+    steps = REALTIME.sim.steps + 1
+    late = (100, 100 + int(MAX_LATE_COMMAND_SHARE * steps) + 5, 2 * REALTIME.sim.dt)
+    assert degradation(_run("passive", REALTIME, command_age=late), {}) == []
+    composite = _run("composite", REALTIME, command_age=late, u_f=(late[0], late[1], 2999.0))
+    assert len(degradation(composite, {})) == 1
+    # the same late steps, their forces now the on-time commands' (state k applies the command of t_(k-2))
+    state, command = composite.topics["/halfcar/state"], composite.topics["/halfcar/command"]
+    for k in range(late[0], late[1]):
+        state["u_f"][k], state["u_r"][k] = command["u_f"][k - 2], command["u_r"][k - 2]
+    assert degradation(composite, {}) == []
+    del composite.topics["/halfcar/command"]  # no record of the on-time commands: late is late
+    assert len(degradation(composite, {})) == 1
 
 
 def test_every_claim_on_a_degraded_run_is_not_decided_with_the_reason() -> None:
