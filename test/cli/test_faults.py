@@ -148,7 +148,7 @@ def test_realtime_controller_killed_then_restarted(tmp_path: Path) -> None:
     last_cmd = cmd["t"][cmd_stamps < faults[1]["wall_time"] * 1e9].max()
     assert last_cmd <= plant_last_cmd + 1e-9, (last_cmd, plant_last_cmd)
     # run_graph read the bag's commands against the plant's: those it lacks are the fault's, said, not a failure
-    lacking = summary["run"]["recording"]["topics"]["/halfcar/command"].get("applied_not_recorded")
+    lacking = summary["run"]["recording"]["topics"].get("/halfcar/command", {}).get("applied_not_recorded")
     if last_cmd >= plant_last_cmd - 1e-9:
         assert lacking is None and summary["run"]["recording"]["complete"], summary["run"]["recording"]
     else:
@@ -201,9 +201,11 @@ def test_lockstep_controller_killed_plant_stops_after_timeout_and_bag_is_valid(t
     assert "plant_simulator exited with code 1" in error and "lockstep timeout" in error, error
     assert "is the controller running?" in error and "sim.lockstep_timeout = 1 s" in error, error
     # and at most the warning that a reader (the killed controller's, until it is known to be gone)
-    # never acknowledged the plant's last states
+    # never acknowledged the plant's last states, and the one naming the commands the bag lacks (below)
     unacknowledged = f"run_graph: warning: plant_simulator: {STATE.name}: not every reader had acknowledged"
-    assert all(line.startswith(unacknowledged) for line in warnings) and len(warnings) <= 1, result.stderr
+    lacks = "run_graph: warning: the bag lacks "
+    assert all(line.startswith((unacknowledged, lacks)) for line in warnings), result.stderr
+    assert sum(line.startswith(unacknowledged) for line in warnings) <= 1, result.stderr
     summary = _summary(out)
     assert summary["run"]["ok"] is False and summary["run"]["faults"][0]["node"] == "controller"
     plant = summary["nodes"]["plant_simulator"]
@@ -222,6 +224,15 @@ def test_lockstep_controller_killed_plant_stops_after_timeout_and_bag_is_valid(t
     # but the recorder not yet received died with its process (the recorder may lag a little): the
     # recorded commands are a gap-free prefix, at most one more than the plant got
     assert 0 < commands.size <= n, (commands.size, n)
+    # the plant applied commands 0..n-2 (state k carries step k-1's): those the bag lacks are named, once
+    missing = max(n - 1 - commands.size, 0)
+    entry = summary["run"]["recording"]["topics"].get(COMMAND.name, {})  # no count of the killed writer's
+    said = [line for line in warnings if line.startswith(lacks)]
+    if missing:
+        assert entry["applied_not_recorded"]["count"] == missing, entry
+        assert len(said) == 1 and said[0].startswith(f"{lacks}{missing} commands the plant applied"), said
+    else:
+        assert "applied_not_recorded" not in entry and said == [], (entry, said)
     counts: dict[str, int] = {}
     with AnyReader([out]) as reader:
         for connection, _t, raw in reader.messages():
