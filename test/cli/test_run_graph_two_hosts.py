@@ -169,10 +169,13 @@ def test_lockstep_partition_longer_than_the_timeout_fails_naming_the_command_and
     assert "plant_simulator exited with code 1" in error and "lockstep timeout" in error, error
     assert "command for step" in error and COMMAND.name in error, error
     assert "is the controller running?" in error and "sim.lockstep_timeout = 1 s" in error, error
-    # what crossed no link was never acknowledged: the plant's last states among them (the controller's
-    # commands, and whatever else a node sent across before its end)
+    # what crossed no link was never acknowledged: the command the plant waited for at least (the
+    # plant's last states too where the partition fell before their acknowledgements: beside two hogs
+    # it once fell after), and whatever else a node sent across before its end
     unacknowledged = ": not every reader had acknowledged the last messages "
-    assert f"run_graph: warning: plant_simulator: {STATE.name}{unacknowledged}" in result.stderr, result.stderr
+    lost = (f"run_graph: warning: controller: {COMMAND.name}{unacknowledged}",
+            f"run_graph: warning: plant_simulator: {STATE.name}{unacknowledged}")  # fmt: skip
+    assert any(line.startswith(lost) for line in warnings), result.stderr
     assert all(line.startswith("run_graph: warning: ") and unacknowledged in line for line in warnings), warnings
     summary = _summary(out)
     [partition] = summary["two_hosts"]["link_faults"]
